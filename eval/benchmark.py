@@ -26,8 +26,8 @@ from typing import Any
 
 from eval import scenarios as _scenarios
 from eval.push import DIRECTIONS, PushSpec, run_push
-from eval.robustness import Randomization
 from eval.runner import RunSpec, parallel_map, run_spec
+from odd_gym.randomization import Randomization
 
 DEFAULT_SEEDS = 20
 QUICK_SEEDS = 3

@@ -3,7 +3,7 @@ many jobs on a process pool (:func:`run_many`).
 
 Determinism: a run depends only on (policy, scenario, seed, randomisation, contact). The env is reset with the
 seed and a fixed initial state (the scenario's d and yaw, zero pitch); the randomised robot is drawn from the seed
-(:func:`eval.robustness.sample`), so every policy meets the same robots and the same sensor-noise streams. The
+(:func:`odd_gym.randomization.sample`), so every policy meets the same robots and the same sensor-noise streams. The
 pool only changes where a job runs, never its result, and results come back in job order.
 
 The policy is built for the *nominal* robot (``policies.make(name, nominal)``): it sees only the observation and
@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from eval import metrics
-from eval.robustness import Randomization, sample
 from eval.scenarios import Scenario
+from odd_gym.randomization import Randomization, sample
 
 LOG_KEYS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current", "wheel_speed")
 

@@ -38,7 +38,8 @@ def _register() -> None:
     except ImportError:  # the robot runtime installs without gymnasium
         return
     if "ODD-v0" not in registry:
-        register(id="ODD-v0", entry_point="odd_gym.env:OddEnv", max_episode_steps=2000)
+        register(id="ODD-v0", entry_point="odd_gym.env:OddEnv", vector_entry_point="odd_gym.vector_env:OddVectorEnv",
+                 max_episode_steps=2000)
 
 
 _register()

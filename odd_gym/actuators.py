@@ -14,10 +14,12 @@ Contents
 * :class:`SpeedLoop` / :class:`SpeedLoopGains` -- the wheel-speed PI loop that turns wheel-speed
   targets into C620 current commands (the loop that runs on the robot's computer).
 
-Both classes are called at 400 Hz from Python in the env's inner loop. Their per-call cost is a few
-microseconds because the four motors are processed with plain float arithmetic on Python lists
-(numpy's per-call overhead on a 4-vector, ~0.3-2 us per ufunc, would dominate), and one fresh
-``np.ndarray`` is built for the result.
+The arithmetic of both is written once, in the per-motor kernels :func:`motor_update` and
+:func:`speed_pi_update`, and compiled with numba where it is installed (:mod:`odd_gym._jit`; the same code runs
+interpreted otherwise). The batched plant (:mod:`odd_gym.plant`) calls them for N robots x 4 motors inside one
+compiled substep; the classes here are the one-robot interface (the robot runtime's speed loop, tests).
+Parameters travel as rows of a float array with the columns ``MOTOR_*`` / ``SPEED_*`` below, one row per robot,
+so every robot of a batch can carry its own (randomised) values.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from odd_gym._jit import kernel
 from odd_gym.params import RobotParams
 
 #: A: C620 current command range.
@@ -77,17 +80,84 @@ def wheel_speed_to_rotor_rpm(wheel_speed, gear_ratio: float = M3508_GEAR_RATIO):
     return float(r) if r.ndim == 0 else r
 
 
-def _as_list(x, n: int, name: str) -> list:
-    """Input as a list of ``n`` floats (fast path for ndarrays)."""
-    lst = x.tolist() if isinstance(x, np.ndarray) else list(x)
-    if len(lst) != n:
-        raise ValueError(f"{name} must have {n} elements, got {len(lst)}")
-    return lst
+def _as_row(x, n: int, name: str) -> np.ndarray:
+    """Input as a float64 array of shape ``(1, n)``."""
+    a = np.asarray(x, dtype=np.float64).reshape(1, -1)
+    if a.shape[1] != n:
+        raise ValueError(f"{name} must have {n} elements, got {a.shape[1]}")
+    return a
 
 
 # ---------------------------------------------------------------------------------------------
 # Motor + ESC
 # ---------------------------------------------------------------------------------------------
+#: Columns of a motor-parameter row (:func:`motor_params`).
+MOTOR_IMAX, MOTOR_ALPHA, MOTOR_V_OVER_R, MOTOR_KE_OVER_R, MOTOR_KT, MOTOR_TC, MOTOR_B, MOTOR_INV_EPS = range(8)
+MOTOR_NPARAM = 8
+#: rad/s: default width of the tanh that smooths the gearbox's Coulomb friction (see :class:`MotorModel`).
+FRICTION_EPS = 0.05
+
+
+def motor_params(params: RobotParams, dt: float, friction_eps: float = FRICTION_EPS) -> np.ndarray:
+    """The motor-parameter row (shape ``(MOTOR_NPARAM,)``) of ``params`` for a step of ``dt`` s."""
+    if not dt > 0.0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    if friction_eps <= 0:
+        raise ValueError(f"friction_eps must be > 0, got {friction_eps}")
+    row = np.empty(MOTOR_NPARAM)
+    row[MOTOR_IMAX] = float(params.max_current)
+    row[MOTOR_ALPHA] = math.exp(-dt / float(params.current_loop_tau))
+    row[MOTOR_V_OVER_R] = float(params.supply_voltage) / float(params.phase_resistance)
+    row[MOTOR_KE_OVER_R] = float(params.back_emf_constant) / float(params.phase_resistance)
+    row[MOTOR_KT] = float(params.torque_constant)
+    row[MOTOR_TC] = float(params.motor_coulomb_friction)
+    row[MOTOR_B] = float(params.motor_viscous_friction)
+    row[MOTOR_INV_EPS] = 1.0 / float(friction_eps)
+    return row
+
+
+@kernel
+def motor_update(ref: float, i: float, w: float, prm: np.ndarray) -> tuple[float, float]:
+    """One motor, one step (see :class:`MotorModel`): commanded current ``ref`` (A), current state ``i`` (A),
+    wheel speed ``w`` (rad/s), parameter row ``prm``. Returns ``(new current state A, wheel torque N m)``.
+    ``ref`` must not be NaN (callers check)."""
+    imax = prm[0]
+    if ref > imax:
+        ref = imax
+    elif ref < -imax:
+        ref = -imax
+    i = ref + (i - ref) * prm[1]
+    emf = prm[3] * w
+    hi = prm[2] - emf
+    lo = -prm[2] - emf
+    if i > hi:
+        i = hi
+    if i < lo:
+        i = lo
+    if i > imax:
+        i = imax
+    elif i < -imax:
+        i = -imax
+    return i, prm[4] * i - prm[5] * math.tanh(w * prm[7]) - prm[6] * w
+
+
+@kernel
+def motor_step_batch(i_state: np.ndarray, cmd: np.ndarray, w: np.ndarray, prm: np.ndarray,
+                     torque: np.ndarray) -> int:
+    """:func:`motor_update` for N robots x n motors: arrays ``(N, n)``, ``prm`` ``(N, MOTOR_NPARAM)``; updates
+    ``i_state`` and writes ``torque`` in place. Returns -1, or the flat index of the first NaN command (nothing
+    of that robot is updated then)."""
+    nr, nm = i_state.shape
+    for r in range(nr):
+        for k in range(nm):
+            if cmd[r, k] != cmd[r, k]:
+                return r * nm + k
+        p = prm[r]
+        for k in range(nm):
+            i_state[r, k], torque[r, k] = motor_update(cmd[r, k], i_state[r, k], w[r, k], p)
+    return -1
+
+
 class MotorModel:
     """M3508 P19 + C620: current command (A) and wheel speed (rad/s) in, wheel torque (N m) out.
 
@@ -135,32 +205,28 @@ class MotorModel:
             reports as torque current), for feedback and logging.
     """
 
-    def __init__(self, params: RobotParams, n_motors: int = 4, friction_eps: float = 0.05) -> None:
+    def __init__(self, params: RobotParams, n_motors: int = 4, friction_eps: float = FRICTION_EPS) -> None:
         if friction_eps <= 0:
             raise ValueError(f"friction_eps must be > 0, got {friction_eps}")
         self.params = params
         self.n = int(n_motors)
+        self.friction_eps = float(friction_eps)
+        self._dt = -1.0
+        self._prm = np.zeros((1, MOTOR_NPARAM))
+        self._i = np.zeros((1, self.n))
+        self._tau = np.zeros((1, self.n))
         self._imax = float(params.max_current)
-        self._tau = float(params.current_loop_tau)
-        self._kt = float(params.torque_constant)
         self._ke_over_r = float(params.back_emf_constant) / float(params.phase_resistance)
         self._v_over_r = float(params.supply_voltage) / float(params.phase_resistance)
-        self._tc = float(params.motor_coulomb_friction)
-        self._b = float(params.motor_viscous_friction)
-        self._inv_eps = 1.0 / float(friction_eps)
-        self._dt = -1.0
-        self._alpha = 0.0
-        self._i = [0.0] * self.n
-        self.reset()
 
     def reset(self) -> None:
         """Zero the current state of every motor."""
-        self._i = [0.0] * self.n
+        self._i[:] = 0.0
 
     @property
     def current(self) -> np.ndarray:
         """A, shape (n,): actual torque current of each motor after the last :meth:`step`."""
-        return np.array(self._i)
+        return self._i[0].copy()
 
     def current_limits(self, wheel_speed) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) bound in A on the current at these wheel speeds (rad/s), as used in step."""
@@ -175,53 +241,19 @@ class MotorModel:
         ``current_cmd_A``: commanded torque current (A), ``wheel_speed``: wheel speed (rad/s), both
         shape (n,). Raises ``ValueError`` on a NaN command or ``dt <= 0``.
         """
-        return np.array(self.step_list(current_cmd_A, wheel_speed, dt))
+        if dt != self._dt:
+            self._prm[0] = motor_params(self.params, dt, self.friction_eps)
+            self._dt = dt
+        cmd = _as_row(current_cmd_A, self.n, "current_cmd_A")
+        w = _as_row(wheel_speed, self.n, "wheel_speed")
+        bad = motor_step_batch(self._i, cmd, w, self._prm, self._tau)
+        if bad >= 0:
+            raise ValueError(f"MotorModel.step: NaN current command for motor {bad}")
+        return self._tau[0].copy()
 
     def step_list(self, current_cmd_A, wheel_speed, dt: float) -> list[float]:
-        """:meth:`step` returning a list (the env's inner-loop fast path)."""
-        n = self.n
-        cmd = _as_list(current_cmd_A, n, "current_cmd_A")
-        w = _as_list(wheel_speed, n, "wheel_speed")
-        if dt != self._dt:
-            if not dt > 0.0:
-                raise ValueError(f"dt must be > 0, got {dt}")
-            self._dt = dt
-            self._alpha = math.exp(-dt / self._tau)
-        a = self._alpha
-        imax = self._imax
-        vr = self._v_over_r
-        kr = self._ke_over_r
-        kt = self._kt
-        tc = self._tc
-        b = self._b
-        ie = self._inv_eps
-        i_state = self._i
-        tanh = math.tanh
-        out = [0.0] * n
-        for k in range(n):
-            ref = cmd[k]
-            if ref != ref:
-                raise ValueError(f"MotorModel.step: NaN current command for motor {k}")
-            if ref > imax:
-                ref = imax
-            elif ref < -imax:
-                ref = -imax
-            i = ref + (i_state[k] - ref) * a
-            wk = w[k]
-            emf = kr * wk
-            hi = vr - emf
-            lo = -vr - emf
-            if i > hi:
-                i = hi
-            if i < lo:
-                i = lo
-            if i > imax:
-                i = imax
-            elif i < -imax:
-                i = -imax
-            i_state[k] = i
-            out[k] = kt * i - tc * tanh(wk * ie) - b * wk
-        return out
+        """:meth:`step` returning a list."""
+        return self.step(current_cmd_A, wheel_speed, dt).tolist()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -275,6 +307,59 @@ class SpeedLoopGains:
         return self.kp * params.torque_constant / (2.0 * math.pi * reflected_wheel_inertia(params))
 
 
+#: Columns of a speed-loop parameter row (:func:`speed_loop_params`).
+SPEED_KP, SPEED_KI, SPEED_UMAX = range(3)
+SPEED_NPARAM = 3
+
+
+def speed_loop_params(gains: SpeedLoopGains, max_current: float) -> np.ndarray:
+    """The speed-loop parameter row (shape ``(SPEED_NPARAM,)``): kp (A per rad/s), ki (A per rad), clamp (A)."""
+    return np.array([float(gains.kp), float(gains.ki), float(max_current)])
+
+
+@kernel
+def speed_pi_update(target: float, measured: float, integral: float, prm: np.ndarray,
+                    dt: float) -> tuple[float, float]:
+    """One motor, one step of the speed PI (see :class:`SpeedLoop`): wheel-speed target and measurement (rad/s),
+    integral term (A), parameter row, ``dt`` (s). Returns ``(current command A, new integral term A)``.
+    Inputs must not be NaN (callers check)."""
+    umax = prm[2]
+    e = target - measured
+    p = prm[0] * e
+    u = p + integral
+    # Integrate unless saturated and the error pushes further into saturation.
+    if not ((u >= umax and e > 0.0) or (u <= -umax and e < 0.0)):
+        integral += prm[1] * dt * e
+        if integral > umax:
+            integral = umax
+        elif integral < -umax:
+            integral = -umax
+        u = p + integral
+    if u > umax:
+        u = umax
+    elif u < -umax:
+        u = -umax
+    return u, integral
+
+
+@kernel
+def speed_loop_batch(integral: np.ndarray, target: np.ndarray, measured: np.ndarray, prm: np.ndarray, dt: float,
+                     out: np.ndarray) -> int:
+    """:func:`speed_pi_update` for N robots x n motors (arrays ``(N, n)``, ``prm`` ``(N, SPEED_NPARAM)``): updates
+    ``integral``, writes the current commands into ``out``. Returns -1, or the flat index of the first NaN input
+    (nothing of that robot is updated then)."""
+    nr, nm = integral.shape
+    for r in range(nr):
+        for k in range(nm):
+            e = target[r, k] - measured[r, k]
+            if e != e:
+                return r * nm + k
+        p = prm[r]
+        for k in range(nm):
+            out[r, k], integral[r, k] = speed_pi_update(target[r, k], measured[r, k], integral[r, k], p, dt)
+    return -1
+
+
 class SpeedLoop:
     """The paper's motor speed loop: PI on wheel speed -> C620 current command, for n motors.
 
@@ -307,8 +392,9 @@ class SpeedLoop:
             raise ValueError(f"max_current must be > 0, got {max_current}")
         self.max_current = float(max_current)
         self.n = int(n_motors)
-        self._integral = [0.0] * self.n
-        self.reset()
+        self._prm = speed_loop_params(self.gains, self.max_current).reshape(1, -1)
+        self._integral = np.zeros((1, self.n))
+        self._out = np.zeros((1, self.n))
 
     @classmethod
     def from_params(cls, params: RobotParams, gains: SpeedLoopGains | None = None) -> SpeedLoop:
@@ -317,49 +403,25 @@ class SpeedLoop:
 
     def reset(self) -> None:
         """Zero the integrators."""
-        self._integral = [0.0] * self.n
+        self._integral[:] = 0.0
 
     @property
     def integral(self) -> np.ndarray:
         """A, shape (n,): the integral term (``ki * integral(e dt)``) of each motor."""
-        return np.array(self._integral)
+        return self._integral[0].copy()
 
     def __call__(self, target_speed, measured_speed, dt: float) -> np.ndarray:
         """Current command (A, shape (n,)) for wheel-speed targets and measurements (rad/s), ``dt`` s after the
         last call."""
-        return np.array(self.call_list(target_speed, measured_speed, dt))
-
-    def call_list(self, target_speed, measured_speed, dt: float) -> list[float]:
-        """:meth:`__call__` returning a list (the env's inner-loop fast path)."""
-        n = self.n
-        tgt = _as_list(target_speed, n, "target_speed")
-        meas = _as_list(measured_speed, n, "measured_speed")
+        tgt = _as_row(target_speed, self.n, "target_speed")
+        meas = _as_row(measured_speed, self.n, "measured_speed")
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt}")
-        kp = self.gains.kp
-        kidt = self.gains.ki * dt
-        umax = self.max_current
-        integ = self._integral
-        out = [0.0] * n
-        for k in range(n):
-            e = tgt[k] - meas[k]
-            if e != e:
-                raise ValueError(f"SpeedLoop: NaN speed target or measurement for motor {k}")
-            p = kp * e
-            ik = integ[k]
-            u = p + ik
-            # Integrate unless saturated and the error pushes further into saturation.
-            if not ((u >= umax and e > 0.0) or (u <= -umax and e < 0.0)):
-                ik += kidt * e
-                if ik > umax:
-                    ik = umax
-                elif ik < -umax:
-                    ik = -umax
-                integ[k] = ik
-                u = p + ik
-            if u > umax:
-                u = umax
-            elif u < -umax:
-                u = -umax
-            out[k] = u
-        return out
+        bad = speed_loop_batch(self._integral, tgt, meas, self._prm, float(dt), self._out)
+        if bad >= 0:
+            raise ValueError(f"SpeedLoop: NaN speed target or measurement for motor {bad}")
+        return self._out[0].copy()
+
+    def call_list(self, target_speed, measured_speed, dt: float) -> list[float]:
+        """:meth:`__call__` returning a list."""
+        return self(target_speed, measured_speed, dt).tolist()

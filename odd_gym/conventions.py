@@ -25,6 +25,8 @@ import math
 
 import numpy as np
 
+from odd_gym._jit import kernel
+
 N_WHEELS = 4
 WHEEL_NAMES = ("wheel1", "wheel2", "wheel3", "wheel4")
 MOTOR_NAMES = ("motor1", "motor2", "motor3", "motor4")
@@ -55,6 +57,12 @@ def yaw_pitch_roll(quat_wxyz: np.ndarray) -> tuple[float, float, float]:
     roll > 0 the top leaning right (-B_y), as defined in this module's docstring.
     """
     w, x, y, z = quat_wxyz.tolist() if isinstance(quat_wxyz, np.ndarray) else quat_wxyz
+    return euler_zyx(w, x, y, z)
+
+
+@kernel
+def euler_zyx(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(yaw, pitch, roll) in rad of the unit quaternion (w, x, y, z): :func:`yaw_pitch_roll` on scalars."""
     r20 = 2.0 * (x * z - w * y)
     r21 = 2.0 * (y * z + w * x)
     r22 = 1.0 - 2.0 * (x * x + y * y)
@@ -64,6 +72,19 @@ def yaw_pitch_roll(quat_wxyz: np.ndarray) -> tuple[float, float, float]:
     roll = math.atan2(r21, r22)
     yaw = math.atan2(r10, r00)
     return yaw, pitch, roll
+
+
+@kernel
+def heading_velocity(v_world: np.ndarray, omega_body: np.ndarray, rot: np.ndarray,
+                     yaw: float) -> tuple[float, float, float]:
+    """(xdot_B, ydot_B, phidot_B) of a body: the horizontal world velocity ``v_world`` (m/s, [x, y, ...]) turned
+    into the heading frame of yaw ``yaw`` (rad), and the yaw rate (rad/s) = the world-z component of the body's
+    angular velocity ``omega_body`` (rad/s, in the body frame, as a free joint's qvel holds it), with ``rot`` the
+    body-to-world rotation matrix (9 values, row-major, MuJoCo's ``xmat``)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    vx, vy = v_world[0], v_world[1]
+    return (c * vx + s * vy, -s * vx + c * vy,
+            rot[6] * omega_body[0] + rot[7] * omega_body[1] + rot[8] * omega_body[2])
 
 
 def world_to_heading(v_world_xy: np.ndarray, yaw: float) -> np.ndarray:

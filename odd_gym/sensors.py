@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from odd_gym._jit import kernel
 from odd_gym.actuators import (
     ENCODER_COUNTS_PER_TURN,
     M3508_GEAR_RATIO,
@@ -92,19 +93,147 @@ class SensorNoise:
 # =============================================================================================
 # IMU (simulation)
 # =============================================================================================
+#: Samples of white noise drawn at once per robot (cheap per call; the same stream for the same seed).
+NOISE_BLOCK = 256
+
+
+@kernel
+def imu_measure_batch(rows: np.ndarray, x_true: np.ndarray, t_now: np.ndarray, buf: np.ndarray, tbuf: np.ndarray,
+                      head: np.ndarray, count: np.ndarray, last_t: np.ndarray, bias: np.ndarray,
+                      noise: np.ndarray, noise_i: np.ndarray, delay: np.ndarray, out: np.ndarray) -> int:
+    """The IMU model of :class:`ImuBank` for the robots ``rows`` at their times ``t_now`` (s, one per entry of
+    ``rows``): true values ``x_true`` (one row per entry of ``rows``: pitch, roll, gyro x y z, accel x y z) ->
+    ``out`` (same layout, same rows).
+    Returns -1, or the position in ``rows`` of a robot whose time went backwards (nothing done from there on)."""
+    cap = buf.shape[1]
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        t = t_now[j]
+        if t < last_t[r]:
+            return j
+        last_t[r] = t
+        k = noise_i[r]
+        noise_i[r] = k + 1
+        h = (head[r] + 1) % cap
+        head[r] = h
+        for c in range(8):
+            buf[r, h, c] = x_true[j, c] + bias[r, c] + noise[r, k, c]
+        tbuf[r, h] = t
+        n = count[r] + 1
+        if n > cap:
+            n = cap
+        count[r] = n
+        # Newest sample old enough; fall back to the oldest one held.
+        limit = t - delay[r] + 1e-6
+        idx = h
+        found = False
+        for _ in range(n):
+            if tbuf[r, idx] <= limit:
+                found = True
+                break
+            idx = (idx - 1) % cap
+        if not found:
+            idx = (h - n + 1) % cap
+        for c in range(8):
+            out[j, c] = buf[r, idx, c]
+    return -1
+
+
+class ImuBank:
+    """The STM32 board's IMU output for N robots: attitude [pitch, roll], gyro (3,), accelerometer (3,).
+
+    ``measure(rows, x_true, t)`` adds white noise and the episode's biases to the true values (one row
+    ``[pitch, roll, gyro x y z, accel x y z]`` per robot), pushes the result into each robot's ring buffer and
+    returns the **newest buffered sample that is at least** ``imu_delay`` **old** (``t_sample <= t - imu_delay``,
+    with 1 us tolerance). Called at a fixed period ``T`` that makes the delay exactly ``ceil(imu_delay / T)``
+    samples (e.g. 5 ms at 400 Hz: 2 samples; 0: the current sample). Until that much history exists after a
+    reset, the oldest sample is returned (the sensor "held" its first reading). The buffer holds ``capacity``
+    samples, so ``imu_delay / T`` must stay below ``capacity - 1``.
+
+    Each robot has its own :class:`SensorNoise` (so noise can be randomised per robot) and its own
+    ``np.random.Generator`` (given to :meth:`reset`): a robot's noise stream does not depend on the others.
+    ``t`` (s) must not decrease between resets.
+    """
+
+    def __init__(self, noises: SensorNoise | list[SensorNoise], n: int | None = None,
+                 sample_period: float | None = None, capacity: int = 64) -> None:
+        if isinstance(noises, SensorNoise):
+            noises = [noises] * (1 if n is None else int(n))
+        elif n is not None and len(noises) != n:
+            raise ValueError(f"got {len(noises)} SensorNoise for {n} robots")
+        self.n = len(noises)
+        self.capacity = int(capacity)
+        if sample_period is not None:
+            if not sample_period > 0:
+                raise ValueError(f"sample_period must be > 0, got {sample_period}")
+            worst = max(nz.imu_delay for nz in noises)
+            self.capacity = max(self.capacity, math.ceil(worst / sample_period) + 2)
+        self.sample_period = sample_period
+        if self.capacity < 2:
+            raise ValueError("capacity must be >= 2")
+        n = self.n
+        self._buf = np.zeros((n, self.capacity, 8))
+        self._tbuf = np.full((n, self.capacity), -np.inf)
+        self._head = np.full(n, -1, dtype=np.int64)
+        self._count = np.zeros(n, dtype=np.int64)
+        self._last_t = np.full(n, -np.inf)
+        self._bias = np.zeros((n, 8))
+        self._noise = np.zeros((n, NOISE_BLOCK, 8))
+        self._noise_i = np.full(n, NOISE_BLOCK, dtype=np.int64)
+        self._rngs: list[np.random.Generator] = [np.random.default_rng(0) for _ in range(n)]
+        self._std = np.zeros((n, 8))
+        self._bias_std = np.zeros((n, 8))
+        self._delay = np.zeros(n)
+        self.noises: list[SensorNoise] = list(noises)
+        for r, nz in enumerate(noises):
+            self.set_noise(r, nz)
+
+    def set_noise(self, robot: int, noise: SensorNoise) -> None:
+        """Give robot ``robot`` another noise description (takes effect at its next :meth:`reset`)."""
+        if self.sample_period is not None and math.ceil(noise.imu_delay / self.sample_period) + 2 > self.capacity:
+            raise ValueError(f"imu_delay {noise.imu_delay} s needs a longer buffer than {self.capacity} samples")
+        self.noises[robot] = noise
+        self._std[robot] = [noise.tilt_std] * 2 + [noise.gyro_std] * 3 + [noise.accel_std] * 3
+        self._bias_std[robot] = [noise.tilt_bias_std] * 2 + [noise.gyro_bias_std] * 3 + [noise.accel_bias_std] * 3
+        self._delay[robot] = noise.imu_delay
+
+    def reset(self, robot: int, rng: np.random.Generator) -> None:
+        """Start an episode of robot ``robot``: draw its biases from ``rng`` (kept for its noise), empty its buffer."""
+        self._rngs[robot] = rng
+        self._bias[robot] = rng.standard_normal(8) * self._bias_std[robot]
+        self._buf[robot] = 0.0
+        self._tbuf[robot] = -np.inf
+        self._head[robot] = -1
+        self._count[robot] = 0
+        self._last_t[robot] = -np.inf
+        self._noise_i[robot] = NOISE_BLOCK  # a fresh block is drawn at the first measurement
+
+    def bias(self, robot: int) -> np.ndarray:
+        """Robot ``robot``'s biases this episode: [tilt (2) rad, gyro (3) rad/s, accel (3) m/s^2]."""
+        return self._bias[robot].copy()
+
+    def _refill(self, rows: np.ndarray) -> None:
+        for r in rows[self._noise_i[rows] >= NOISE_BLOCK].tolist():
+            self._noise[r] = self._rngs[r].standard_normal((NOISE_BLOCK, 8)) * self._std[r]
+            self._noise_i[r] = 0
+
+    def measure(self, rows: np.ndarray, x_true: np.ndarray, t: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Measurements of the robots ``rows`` (int64 array) at their times ``t`` (s, float array like ``rows``)
+        into ``out`` (``(len(rows), 8)``)."""
+        self._refill(rows)
+        bad = imu_measure_batch(rows, x_true, t, self._buf, self._tbuf, self._head, self._count,
+                                self._last_t, self._bias, self._noise, self._noise_i, self._delay, out)
+        if bad >= 0:
+            r = int(rows[bad])
+            raise ValueError(f"Imu.measure: time went backwards for robot {r} ({t[bad]} < {self._last_t[r]}); "
+                             "call reset()")
+        return out
+
+
 class Imu:
-    """The STM32 board's IMU output: attitude [pitch, roll], gyro (3,), accelerometer (3,).
+    """The IMU model of one robot (:class:`ImuBank` with N = 1); see there for the model.
 
-    ``measure(pitch, roll, gyro_body, accel_body, t)`` adds white noise and the episode's biases to
-    the true values, pushes the result into a ring buffer and returns the **newest buffered sample
-    that is at least** ``imu_delay`` **old** (``t_sample <= t - imu_delay``, with 1 us tolerance).
-    Called at a fixed period ``T`` that makes the delay exactly ``ceil(imu_delay / T)`` samples
-    (e.g. 5 ms at 400 Hz: 2 samples; 0: the current sample). Until that much history exists after a
-    reset, the oldest sample is returned (the sensor "held" its first reading). The buffer holds
-    ``capacity`` samples, so ``imu_delay / T`` must stay below ``capacity - 1``.
-
-    ``t`` (s) must not decrease between resets. Noise comes from the Generator given to
-    :meth:`reset`, so a run is reproducible from its seed.
+    ``measure(pitch, roll, gyro_body, accel_body, t)`` -> ``(tilt (2,), gyro (3,), accel (3,))``.
     """
 
     def __init__(self, noise: SensorNoise | None = None, sample_period: float | None = None,
@@ -112,77 +241,31 @@ class Imu:
         """``sample_period`` (s, optional): the intended call period; if given, the buffer is checked
         to be long enough for ``imu_delay`` (and grown if needed). The delay itself is time-based."""
         self.noise = SensorNoise() if noise is None else noise
-        self.capacity = int(capacity)
-        if sample_period is not None:
-            if not sample_period > 0:
-                raise ValueError(f"sample_period must be > 0, got {sample_period}")
-            self.capacity = max(self.capacity, math.ceil(self.noise.imu_delay / sample_period) + 2)
+        self._bank = ImuBank(self.noise, 1, sample_period, capacity)
+        self.capacity = self._bank.capacity
         self.sample_period = sample_period
-        if self.capacity < 2:
-            raise ValueError("capacity must be >= 2")
-        self._std = [self.noise.tilt_std] * 2 + [self.noise.gyro_std] * 3 + [self.noise.accel_std] * 3
-        self._bias = [0.0] * 8
-        self._rng = np.random.default_rng(0)
-        self._reset_buffer()
-
-    def _reset_buffer(self) -> None:
-        self._buf: list[list[float]] = [[0.0] * 8 for _ in range(self.capacity)]
-        self._t = [-math.inf] * self.capacity
-        self._count = 0
-        self._head = -1
-        self._last_t = -math.inf
-        self._noise: list[list[float]] = []
-        self._noise_i = 0
+        self._rows = np.zeros(1, dtype=np.int64)
+        self._x = np.zeros((1, 8))
+        self._t = np.zeros(1)
+        self._out = np.zeros((1, 8))
 
     def reset(self, rng: np.random.Generator) -> None:
         """Start an episode: draw new biases from ``rng`` (kept for the noise) and empty the buffer."""
-        self._rng = rng
-        nz = self.noise
-        bias_std = np.array([nz.tilt_bias_std] * 2 + [nz.gyro_bias_std] * 3 + [nz.accel_bias_std] * 3)
-        self._bias = (rng.standard_normal(8) * bias_std).tolist()
-        self._reset_buffer()
+        self._bank.reset(0, rng)
 
     @property
     def bias(self) -> np.ndarray:
         """This episode's biases: [tilt (2) rad, gyro (3) rad/s, accel (3) m/s^2]."""
-        return np.array(self._bias)
-
-    def _next_noise(self) -> list[float]:
-        # White noise drawn in blocks of 256 samples (cheap per call; the same stream for the same seed).
-        if self._noise_i >= len(self._noise):
-            self._noise = (self._rng.standard_normal((256, 8)) * np.array(self._std)).tolist()
-            self._noise_i = 0
-        n = self._noise[self._noise_i]
-        self._noise_i += 1
-        return n
+        return self._bank.bias(0)
 
     def measure_list(self, pitch: float, roll: float, gyro_body, accel_body, t: float) -> list[float]:
-        """As :meth:`measure`, as one list ``[pitch, roll, gyro x y z, accel x y z]`` (the env's fast path)."""
-        if t < self._last_t:
-            raise ValueError(f"Imu.measure: time went backwards ({t} < {self._last_t}); call reset()")
-        self._last_t = t
-        g0, g1, g2 = gyro_body.tolist() if isinstance(gyro_body, np.ndarray) else gyro_body
-        a0, a1, a2 = accel_body.tolist() if isinstance(accel_body, np.ndarray) else accel_body
-        n = self._next_noise()
-        b = self._bias
-        x = [float(pitch) + b[0] + n[0], float(roll) + b[1] + n[1], g0 + b[2] + n[2], g1 + b[3] + n[3],
-             g2 + b[4] + n[4], a0 + b[5] + n[5], a1 + b[6] + n[6], a2 + b[7] + n[7]]
-        cap = self.capacity
-        self._head = head = (self._head + 1) % cap
-        self._buf[head] = x
-        self._t[head] = t
-        self._count = min(self._count + 1, cap)
-        # Newest sample old enough; fall back to the oldest one held.
-        limit = t - self.noise.imu_delay + 1e-6
-        ts = self._t
-        idx = head
-        for _ in range(self._count):
-            if ts[idx] <= limit:
-                break
-            idx = (idx - 1) % cap
-        else:
-            idx = (head - self._count + 1) % cap
-        return self._buf[idx]
+        """As :meth:`measure`, as one list ``[pitch, roll, gyro x y z, accel x y z]``."""
+        x = self._x[0]
+        x[0], x[1] = pitch, roll
+        x[2:5] = gyro_body
+        x[5:8] = accel_body
+        self._t[0] = t
+        return self._bank.measure(self._rows, self._x, self._t, self._out)[0].tolist()
 
     def measure(self, pitch: float, roll: float, gyro_body, accel_body, t: float):
         """Return ``(tilt (2,), gyro (3,), accel (3,))`` as the policy would see them at time ``t``."""
@@ -196,6 +279,14 @@ class Imu:
 def encoder_counts_to_rotor_angle(counts):
     """Rotor angle in rad (0 .. 2 pi) for C620 rotor-angle counts (0..8191)."""
     return np.asarray(counts, dtype=np.float64) * (_TWO_PI / ENCODER_COUNTS_PER_TURN)
+
+
+@kernel
+def rpm_feedback(wheel_speed: float, rpm_per_rad_s: float, rad_s_per_rpm: float) -> float:
+    """Wheel speed (rad/s) as the C620 reports it: true speed -> integer rotor rpm (round half to even, int16
+    range) -> rad/s. The constants come from :attr:`WheelEncoders.feedback_constants`."""
+    rpm = round(wheel_speed * rpm_per_rad_s)
+    return min(max(rpm, _RPM_MIN), _RPM_MAX) * rad_s_per_rpm
 
 
 class WheelEncoders:
@@ -239,10 +330,15 @@ class WheelEncoders:
         return np.array(self.speed_feedback_list(wheel_speed))
 
     def speed_feedback_list(self, wheel_speed) -> list[float]:
-        """:meth:`speed_feedback` as a list of floats (the env's fast path)."""
+        """:meth:`speed_feedback` as a list of floats."""
         k, inv = self._rpm_per_wheel_rad_s, self._wheel_rad_s_per_rpm
         ws = wheel_speed.tolist() if isinstance(wheel_speed, np.ndarray) else wheel_speed
-        return [min(max(round(w * k), _RPM_MIN), _RPM_MAX) * inv for w in ws]
+        return [rpm_feedback(w, k, inv) for w in ws]
+
+    @property
+    def feedback_constants(self) -> tuple[float, float]:
+        """(rpm per wheel rad/s, wheel rad/s per rpm): the arguments of :func:`rpm_feedback`."""
+        return self._rpm_per_wheel_rad_s, self._wheel_rad_s_per_rpm
 
 
 class MultiTurnTracker:
@@ -309,6 +405,17 @@ class MultiTurnTracker:
 # =============================================================================================
 # Draw-wire spacing sensor
 # =============================================================================================
+@kernel
+def rate_filter_update(prev: float, rate: float, value: float, gain: float, dt: float) -> float:
+    """One step of :class:`RateEstimator`'s filtered difference: the new rate (units of value per s)."""
+    return rate + gain * ((value - prev) / dt - rate)
+
+
+def rate_filter_gain(tau: float, dt: float) -> float:
+    """The low-pass gain ``1 - exp(-dt / tau)`` of :class:`RateEstimator` (1 for ``tau = 0``)."""
+    return 1.0 if tau == 0.0 else -math.expm1(-dt / tau)
+
+
 class RateEstimator:
     """Filtered finite-difference rate of a sampled signal (the robot runtime uses it on real
     draw-wire readings).
@@ -344,57 +451,127 @@ class RateEstimator:
             return self._rate
         if dt != self._dt:
             self._dt = dt
-            self._gain = 1.0 if self.tau == 0.0 else -math.expm1(-dt / self.tau)
-        raw = (value - self._prev) / dt
+            self._gain = rate_filter_gain(self.tau, dt)
+        self._rate = rate_filter_update(self._prev, self._rate, value, self._gain, dt)
         self._prev = value
-        self._rate = self._rate + self._gain * (raw - self._rate)
         return self._rate
 
 
-class DrawWire:
-    """The draw-wire sensor measuring the group spacing d, and its rate.
+@kernel
+def draw_wire_measure_batch(rows: np.ndarray, d_true: np.ndarray, dt: float, gain_err: np.ndarray,
+                            noise: np.ndarray, noise_i: np.ndarray, noise_std: np.ndarray, noise_bound: np.ndarray,
+                            prev: np.ndarray, has_prev: np.ndarray, rate: np.ndarray, rate_gain: np.ndarray,
+                            out: np.ndarray) -> None:
+    """The draw-wire model of :class:`DrawWireBank` for the robots ``rows``: true spacing ``d_true`` (m, one per
+    entry of ``rows``) -> ``out[j] = (d_meas m, d_rate m/s)``."""
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        err = gain_err[r]
+        if noise_std[r] > 0.0:
+            k = noise_i[r]
+            noise_i[r] = k + 1
+            n = noise_std[r] * noise[r, k]
+            b = noise_bound[r]
+            err += b if n > b else (-b if n < -b else n)
+        d_meas = d_true[j] * (1.0 + err)
+        if has_prev[r]:
+            rate[r] = rate_filter_update(prev[r], rate[r], d_meas, rate_gain[r], dt)
+        has_prev[r] = True
+        prev[r] = d_meas
+        out[j, 0] = d_meas
+        out[j, 1] = rate[r]
+
+
+class DrawWireBank:
+    """The draw-wire sensor measuring the group spacing d, and its rate, for N robots.
 
     Accuracy model (+-0.1 % of reading, paper): ``d_meas = d * (1 + g + n)`` with a per-episode gain
     error ``g ~ U(-s a, s a)`` and white noise ``n ~ N(0, ((1 - s) a / 3)^2)`` clipped at
     ``+-(1 - s) a`` (``a = draw_wire_accuracy``, ``s = draw_wire_bias_share``), so
-    ``|d_meas - d| <= a |d|`` always. The rate is :class:`RateEstimator` on ``d_meas``.
+    ``|d_meas - d| <= a |d|`` always. The rate is :class:`RateEstimator`'s filtered difference of ``d_meas``.
+    One :class:`SensorNoise` and one ``np.random.Generator`` per robot, as in :class:`ImuBank`.
     """
+
+    def __init__(self, noises: SensorNoise | list[SensorNoise], n: int | None = None) -> None:
+        if isinstance(noises, SensorNoise):
+            noises = [noises] * (1 if n is None else int(n))
+        elif n is not None and len(noises) != n:
+            raise ValueError(f"got {len(noises)} SensorNoise for {n} robots")
+        self.n = n = len(noises)
+        self.noises: list[SensorNoise] = list(noises)
+        self._bias_bound = np.zeros(n)
+        self._noise_bound = np.zeros(n)
+        self._noise_std = np.zeros(n)
+        self._tau = np.zeros(n)
+        self._gain = np.zeros(n)
+        self._noise = np.zeros((n, NOISE_BLOCK))
+        self._noise_i = np.full(n, NOISE_BLOCK, dtype=np.int64)
+        self._prev = np.zeros(n)
+        self._has_prev = np.zeros(n, dtype=np.bool_)
+        self._rate = np.zeros(n)
+        self._rate_gain = np.ones(n)
+        self._dt = -1.0
+        self._rngs: list[np.random.Generator] = [np.random.default_rng(0) for _ in range(n)]
+        for r, nz in enumerate(noises):
+            self.set_noise(r, nz)
+
+    def set_noise(self, robot: int, noise: SensorNoise) -> None:
+        """Give robot ``robot`` another noise description (takes effect at its next :meth:`reset`)."""
+        a, s = noise.draw_wire_accuracy, noise.draw_wire_bias_share
+        self.noises[robot] = noise
+        self._bias_bound[robot] = s * a
+        self._noise_bound[robot] = (1.0 - s) * a
+        self._noise_std[robot] = (1.0 - s) * a / 3.0
+        self._tau[robot] = noise.draw_wire_rate_tau
+        self._dt = -1.0
+
+    def reset(self, robot: int, rng: np.random.Generator) -> None:
+        """Start an episode of robot ``robot``: draw its gain error, reset its rate filter."""
+        self._rngs[robot] = rng
+        bb = float(self._bias_bound[robot])
+        self._gain[robot] = float(rng.uniform(-bb, bb)) if bb > 0 else 0.0
+        self._has_prev[robot] = False
+        self._rate[robot] = 0.0
+        self._noise_i[robot] = NOISE_BLOCK
+
+    def gain_error(self, robot: int) -> float:
+        return float(self._gain[robot])
+
+    def measure(self, rows: np.ndarray, d_true: np.ndarray, dt: float, out: np.ndarray) -> np.ndarray:
+        """``out[j] = (d_meas, d_rate)`` (m, m/s) for the robots ``rows``, ``dt`` s after their last call."""
+        if not dt > 0.0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        if dt != self._dt:
+            self._rate_gain[:] = [rate_filter_gain(float(tau), dt) for tau in self._tau]
+            self._dt = dt
+        for r in rows[(self._noise_i[rows] >= NOISE_BLOCK) & (self._noise_std[rows] > 0.0)].tolist():
+            self._noise[r] = self._rngs[r].standard_normal(NOISE_BLOCK)
+            self._noise_i[r] = 0
+        draw_wire_measure_batch(rows, d_true, float(dt), self._gain, self._noise, self._noise_i, self._noise_std,
+                                self._noise_bound, self._prev, self._has_prev, self._rate, self._rate_gain, out)
+        return out
+
+
+class DrawWire:
+    """The draw-wire sensor of one robot (:class:`DrawWireBank` with N = 1); see there for the model."""
 
     def __init__(self, noise: SensorNoise | None = None) -> None:
         self.noise = SensorNoise() if noise is None else noise
-        a = self.noise.draw_wire_accuracy
-        s = self.noise.draw_wire_bias_share
-        self._bias_bound = s * a
-        self._noise_bound = (1.0 - s) * a
-        self._noise_std = self._noise_bound / 3.0
-        self.rate_estimator = RateEstimator(self.noise.draw_wire_rate_tau)
-        self._rng = np.random.default_rng(0)
-        self._gain = 0.0
-        self._noise = []
-        self._noise_i = 0
+        self._bank = DrawWireBank(self.noise, 1)
+        self._rows = np.zeros(1, dtype=np.int64)
+        self._d = np.zeros(1)
+        self._out = np.zeros((1, 2))
 
     def reset(self, rng: np.random.Generator) -> None:
         """Start an episode: draw the gain error, reset the rate filter."""
-        self._rng = rng
-        self._gain = float(rng.uniform(-self._bias_bound, self._bias_bound)) if self._bias_bound > 0 else 0.0
-        self.rate_estimator.reset()
-        self._noise: list[float] = []
-        self._noise_i = 0
+        self._bank.reset(0, rng)
 
     @property
     def gain_error(self) -> float:
-        return self._gain
+        return self._bank.gain_error(0)
 
     def measure(self, d: float, dt: float) -> tuple[float, float]:
         """Return ``(d_meas, d_rate)`` in (m, m/s) for the true spacing ``d`` (m), ``dt`` s after the last call."""
-        err = self._gain
-        if self._noise_std > 0.0:
-            if self._noise_i >= len(self._noise):  # white noise drawn in blocks: cheap per call, same stream
-                self._noise = self._rng.standard_normal(256).tolist()
-                self._noise_i = 0
-            n = self._noise_std * self._noise[self._noise_i]
-            self._noise_i += 1
-            b = self._noise_bound
-            err += b if n > b else (-b if n < -b else n)
-        d_meas = float(d) * (1.0 + err)
-        return d_meas, float(self.rate_estimator.update(d_meas, dt))
+        self._d[0] = d
+        m, r = self._bank.measure(self._rows, self._d, dt, self._out)[0].tolist()
+        return m, r

@@ -12,10 +12,10 @@ import pytest
 
 from eval import benchmark, report, runner
 from eval.push import PushSpec, run_push, summarize
-from eval.robustness import Randomization, sample
 from eval.runner import RunResult, RunSpec
 from eval.scenarios import Scenario
 from odd_gym.params import RobotParams
+from odd_gym.randomization import Randomization, sample
 
 SHORT = Scenario(name="short", title="short", paper="", segments=((0.5, (0.0, 0.0, 0.0, 0.0)),
                                                                   (1.0, (0.3, 0.1, 0.3, 0.05))))

@@ -172,15 +172,19 @@ def test_render_rgb_array():
 
 
 def test_push_changes_momentum_by_the_impulse():
-    """A 2 N s push along world x: with zero motor current the wheels roll freely, so the floor only spins
-    them up; the body's momentum grows by J m / (m + 4 J_wheel / r^2) (J_wheel incl. the reflected rotor)."""
+    """A 2 N s push along world x at the platform's CoM, zero motor current: the whole robot's momentum grows by the
+    push plus the floor's friction impulse, which only spins the wheels up (it opposes the push). Two bounds: no
+    floor friction at all (the whole impulse J), and a rigid robot rolling without pitching, where the floor must
+    spin the wheels up with the body: J m / (m + 4 J_wheel / r^2) (J_wheel incl. the reflected rotor). A push this
+    high also pitches the robot about its wheels, so the wheels spin up less and the change lies in between."""
     import mujoco
 
     env = OddEnv(action_mode="current")
     env.reset(seed=0, options={"pitch": 0.0, "yaw": 0.0, "command": np.zeros(4)})
-    m, d = env.model, env.data
+    m = env.model
 
     def momentum_x() -> float:
+        d = env.data  # a fresh snapshot of the robot's state
         mujoco.mj_subtreeVel(m, d)
         return float(d.subtree_linvel[0][0] * m.body_mass.sum())
 
@@ -190,7 +194,8 @@ def test_push_changes_momentum_by_the_impulse():
         env.step(np.zeros(4))
     p1 = momentum_x()
     p = env.params
-    expected = 2.0 * p.total_mass / (p.total_mass + 4 * (p.wheel_inertia + p.wheel_armature) / p.wheel_radius**2)
-    assert p1 - p0 == pytest.approx(expected, rel=0.1)
+    rolling = 2.0 * p.total_mass / (p.total_mass + 4 * (p.wheel_inertia + p.wheel_armature) / p.wheel_radius**2)
+    assert rolling < p1 - p0 < 2.0 * 1.001
+    assert abs(p0) < 1e-3
     with pytest.raises(InvalidActionError):
         env.push([np.nan, 0.0])

@@ -96,8 +96,8 @@ def test_decision_holds_for_decimation_env_steps():
               pushes=Pushes(enabled=False))
     env = TrainEnv(decimation=3, **kw)
     env.reset(seed=0)
-    t0 = env.env._t
+    t0 = env.env.task.time[0]
     env.step(np.zeros(3))
-    assert env._steps == 3 and abs(env.env._t - t0 - 3 * env.env.dt) < 1e-9
+    assert env._steps == 3 and abs(env.env.task.time[0] - t0 - 3 * env.env.dt) < 1e-9
     with pytest.raises(ValueError, match="decimation"):
         TrainEnv(decimation=0, **kw)

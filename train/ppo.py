@@ -318,8 +318,8 @@ def main(argv: list[str] | None = None) -> int:
 def eval_summary(policy_path: Path, ecfg: dict[str, Any]) -> dict[str, Any]:
     """The exported policy vs the PID on the paper's scenarios (nominal robot) and a few randomised robots."""
     from eval import scenarios as sc
-    from eval.robustness import Randomization
     from eval.runner import RunSpec, run_many
+    from odd_gym.randomization import Randomization
 
     names = ecfg.get("scenarios", [s for s in sc.SCENARIOS if s != "stand"])
     seeds = int(ecfg.get("seeds", 3))

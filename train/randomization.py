@@ -3,7 +3,7 @@ curriculum and an optional residual (acceleration-like) action parameterisation.
 
 One :class:`TrainEnv` wraps an :class:`odd_gym.env.OddEnv` and, every ``resample_steps`` steps (at the next
 reset), rebuilds it for a new randomised robot. The plant and sensor ranges are the benchmark's own
-(:class:`eval.robustness.Randomization`, drawn with :func:`eval.robustness.sample`), optionally widened by
+(:class:`odd_gym.randomization.Randomization`, drawn with :func:`odd_gym.randomization.sample`), optionally widened by
 ``widen`` (a range ``lo..hi`` of a scale becomes ``lo/widen .. hi*widen`` around 1; absolute ranges grow
 around their centre). On top of the benchmark ranges: motor friction (x 0.7 .. 1.3), a slide friction scale, and
 an action latency of 0 or 1 policy step (5 ms) drawn per robot. Rebuilding the MuJoCo model costs ~25 ms, so
@@ -40,10 +40,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from eval.robustness import Randomization, sample
 from odd_gym import layout
 from odd_gym.config import EnvConfig
 from odd_gym.params import RobotParams
+from odd_gym.randomization import Randomization, sample
 from policies.pid import CORRECTION_WASHOUT_S
 
 PREV = layout.OBS_SLICES["prev_action"]

@@ -72,10 +72,28 @@ def _visual(body: mujoco.MjsBody, **kw) -> mujoco.MjsGeom:
     return g
 
 
-def _collider(body: mujoco.MjsBody, **kw) -> mujoco.MjsGeom:
-    """A robot geom that collides with the floor only (used for 'body touches ground')."""
-    return body.add_geom(contype=0, conaffinity=FLOOR_BIT, condim=3, group=GROUP_VISUAL, mass=0.0,
+#: Prefix of the contact sensors that count a body collider's contacts with the floor (one per collider).
+TOUCH_SENSOR_PREFIX = "touch_"
+
+
+def _collider(body: mujoco.MjsBody, name: str, **kw) -> mujoco.MjsGeom:
+    """A robot geom that collides with the floor only (used for 'body touches ground': :func:`_add_touch_sensors`
+    gives each one a contact sensor)."""
+    return body.add_geom(name=name, contype=0, conaffinity=FLOOR_BIT, condim=3, group=GROUP_VISUAL, mass=0.0,
                          friction=[0.6, 0.005, 0.0001], **kw)
+
+
+def _add_touch_sensors(spec: mujoco.MjSpec) -> None:
+    """A contact sensor ("found": the number of contacts, 0 or more) between each body collider and the floor.
+    Sensors only read the state, so the dynamics are unchanged; they let the batched plant see a fall without
+    reading ``data.contact``."""
+    found = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+    for g in list(spec.geoms):
+        if g.contype == 0 and g.conaffinity == FLOOR_BIT and g.group == GROUP_VISUAL and g.name:
+            s = spec.add_sensor(name=TOUCH_SENSOR_PREFIX + g.name, type=mujoco.mjtSensor.mjSENS_CONTACT,
+                                objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=g.name,
+                                reftype=mujoco.mjtObj.mjOBJ_GEOM, refname="floor")
+            s.intprm[0], s.intprm[1], s.intprm[2] = found, 0, 1  # data = found, no reduction, one slot
 
 
 def _set_inertial(body: mujoco.MjsBody, mass: float, ipos, inertia) -> None:
@@ -340,6 +358,8 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
                     objname="imu")
     spec.add_sensor(name="imu_quat", type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=mujoco.mjtObj.mjOBJ_SITE,
                     objname="imu")
+
+    _add_touch_sensors(spec)
 
     # group centres on the wheel axis
     groups[+1].add_site(name="L", pos=[0.0, 0.0, 0.0], size=[0.01, 0, 0], rgba=[0, 0, 1, 1], group=4)

@@ -77,6 +77,9 @@ class ModelIndex:
     wheel_geoms: np.ndarray
     """Geoms that carry the wheel-floor contacts (virtual capsules or rollers)."""
     equality_centering: int
+    touch_adr: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    """(len(body_geoms),) sensordata addresses of the contact sensors that count each body collider's contacts
+    with the floor (``builder.TOUCH_SENSOR_PREFIX``)."""
     _is_body_geom: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
     """(ngeom,) True for the geoms in :attr:`body_geoms` (fast lookup)."""
 
@@ -123,6 +126,10 @@ class ModelIndex:
             else:
                 body_geoms.append(g)
         contact = "virtual" if mujoco.mj_name2id(model, B, "contact1") >= 0 else "rollers"
+        touch = []
+        for g in body_geoms:
+            name = "touch_" + (mujoco.mj_id2name(model, G, g) or "")
+            touch.append(int(model.sensor_adr[_id(model, SE, name)]))
 
         return cls(
             contact=contact,
@@ -152,6 +159,7 @@ class ModelIndex:
             body_geoms=_ro(body_geoms),
             wheel_geoms=_ro(wheel_geoms),
             equality_centering=_id(model, EQ, "centering"),
+            touch_adr=_ro(touch),
             _is_body_geom=_ro_mask(model.ngeom, body_geoms),
         )
 
@@ -173,15 +181,19 @@ class ModelIndex:
                  yaw: float = 0.0) -> None:
         """Put the robot at the world origin with spacing ``spacing`` (m), ``pitch`` and ``yaw`` (rad, Z-Y order
         as in :func:`odd_gym.conventions.yaw_pitch_roll`), keeping the rest of ``data``; then ``mj_forward``."""
+        self.write_pose(data.qpos, spacing, pitch, yaw)
+        mujoco.mj_forward(model, data)
+
+    def write_pose(self, qpos: np.ndarray, spacing: float, pitch: float = 0.0, yaw: float = 0.0) -> None:
+        """Write the pose of :meth:`set_pose` into a qpos vector (the platform quaternion and the two slides)."""
         q, qy, qp = np.zeros(4), np.zeros(4), np.zeros(4)
         mujoco.mju_axisAngle2Quat(qy, np.array([0.0, 0.0, 1.0]), yaw)
         mujoco.mju_axisAngle2Quat(qp, np.array([0.0, 1.0, 0.0]), pitch)
         mujoco.mju_mulQuat(q, qy, qp)
-        data.qpos[self.root_qpos + 3 : self.root_qpos + 7] = q
+        qpos[self.root_qpos + 3 : self.root_qpos + 7] = q
         half = 0.5 * (spacing - self.d_init)
-        data.qpos[self.slide_left_qpos] = half
-        data.qpos[self.slide_right_qpos] = half
-        mujoco.mj_forward(model, data)
+        qpos[self.slide_left_qpos] = half
+        qpos[self.slide_right_qpos] = half
 
     def spacing(self, data: mujoco.MjData) -> float:
         """d = |LR| in m, from the slide positions."""
@@ -192,10 +204,6 @@ class ModelIndex:
         return float(data.qvel[self.slide_left_qvel]) + float(data.qvel[self.slide_right_qvel])
 
     def body_touches_ground(self, data: mujoco.MjData) -> bool:
-        """True if any non-wheel robot geom is in contact with the floor (after mj_step / mj_forward)."""
-        n = data.ncon
-        if n == 0:
-            return False
-        g = data.contact.geom[:n]
-        f, body = self.floor_geom, self._is_body_geom
-        return bool((((g[:, 0] == f) & body[g[:, 1]]) | ((g[:, 1] == f) & body[g[:, 0]])).any())
+        """True if any non-wheel robot geom is in contact with the floor (after mj_step / mj_forward), from the
+        touch sensors (:attr:`touch_adr`)."""
+        return bool((data.sensordata[self.touch_adr] > 0.0).any())

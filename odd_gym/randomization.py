@@ -1,4 +1,4 @@
-"""Domain randomisation for the robustness part of the benchmark.
+"""Domain randomisation of the ODD robot: the ranges of the benchmark's robustness part, used by training too.
 
 :class:`Randomization` holds the ranges; :func:`sample` draws one randomised robot (plant parameters and sensor
 noise) from a seed. The draw depends only on the seed and the ranges, so seed ``s`` is the same robot for every

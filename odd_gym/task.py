@@ -1,0 +1,349 @@
+"""The ``ODD-v0`` task for N robots at once: commands, observation, reward, termination on a :class:`Plant`.
+
+:class:`OddTask` is the whole task definition; :class:`odd_gym.env.OddEnv` is its N = 1 Gymnasium env and
+:class:`odd_gym.vector_env.OddVectorEnv` its N-robot Gymnasium vector env, so both compute the same numbers.
+A step of all robots is: actions checked and scaled -> ``frame_skip`` plant substeps -> true state -> command
+resampling (per robot, its own generator) -> reward terms -> sensor models -> observation, with the per-step
+arithmetic in compiled kernels (:mod:`odd_gym._jit`).
+
+Per-robot random streams: robot ``i``'s generator (given to :meth:`OddTask.reset`) draws its initial state, its
+sensor biases and noise, and its commands, in the same order as a single env does; so robot ``i`` of a vector env
+seeded like a single env follows the same trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from odd_gym import layout
+from odd_gym._jit import kernel
+from odd_gym.config import EnvConfig
+from odd_gym.errors import InvalidActionError
+from odd_gym.params import RobotParams
+from odd_gym.plant import N_TRUTH, T_D, T_IMU, T_PITCH, T_ROLL, T_TOUCH, T_VEL, T_WHEEL, Plant
+from odd_gym.sensors import SensorNoise
+
+#: Names of the reward terms, in the column order of :attr:`OddTask.reward_terms`.
+REWARD_TERMS = ("track_lin", "track_yaw", "track_d", "alive", "tilt", "effort", "action_rate")
+RESET_OPTIONS = ("command", "d", "pitch", "yaw")
+
+_S = layout.OBS_SLICES
+_OBS_OFFSETS = np.array([_S[name].start for name in ("command", "tilt", "gyro", "accel", "wheel_speed", "spacing",
+                                                      "spacing_rate", "prev_action")], dtype=np.int64)
+
+
+@kernel
+def _reward(truth: np.ndarray, cmd: np.ndarray, current: np.ndarray, action: np.ndarray, prev: np.ndarray,
+            w: np.ndarray, inv_imax: np.ndarray, terms: np.ndarray, reward: np.ndarray) -> None:
+    """Reward terms (columns of :data:`REWARD_TERMS`) and their sum for every robot. ``w``: track_lin, track_yaw,
+    track_d, alive, tilt, effort, action_rate, sigma_lin^2, sigma_yaw^2, sigma_d^2."""
+    for r in range(truth.shape[0]):
+        ex = truth[r, 9] - cmd[r, 0]
+        ey = truth[r, 10] - cmd[r, 1]
+        ew = truth[r, 11] - cmd[r, 2]
+        ed = truth[r, 12] - cmd[r, 3]
+        pitch = truth[r, 1]
+        ii = 0.0
+        dd = 0.0
+        for k in range(4):
+            i = current[r, k] * inv_imax[r]
+            ii += i * i
+            da = action[r, k] - prev[r, k]
+            dd += da * da
+        t0 = w[0] * math.exp(-(ex * ex + ey * ey) / w[7])
+        t1 = w[1] * math.exp(-(ew * ew) / w[8])
+        t2 = w[2] * math.exp(-(ed * ed) / w[9])
+        t3 = w[3]
+        t4 = -w[4] * pitch * pitch
+        t5 = -0.25 * w[5] * ii
+        t6 = -0.25 * w[6] * dd
+        terms[r, 0] = t0
+        terms[r, 1] = t1
+        terms[r, 2] = t2
+        terms[r, 3] = t3
+        terms[r, 4] = t4
+        terms[r, 5] = t5
+        terms[r, 6] = t6
+        reward[r] = 0.0 + t0 + t1 + t2 + t3 + t4 + t5 + t6
+
+
+@kernel
+def _observe(cmd: np.ndarray, imu: np.ndarray, wheel: np.ndarray, dw: np.ndarray, prev: np.ndarray,
+             off: np.ndarray, obs: np.ndarray) -> None:
+    """The observation (float32, :mod:`odd_gym.layout`'s order, block starts in ``off``) of every robot."""
+    for r in range(obs.shape[0]):
+        for k in range(4):
+            obs[r, off[0] + k] = cmd[r, k]
+            obs[r, off[4] + k] = wheel[r, k]
+            obs[r, off[7] + k] = prev[r, k]
+        obs[r, off[1]] = imu[r, 0]
+        obs[r, off[1] + 1] = imu[r, 1]
+        for c in range(3):
+            obs[r, off[2] + c] = imu[r, 2 + c]
+            obs[r, off[3] + c] = imu[r, 5 + c]
+        obs[r, off[5]] = dw[r, 0]
+        obs[r, off[6]] = dw[r, 1]
+
+
+@kernel
+def _limit_spacing(cmd: np.ndarray, scripted: np.ndarray, truth: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Zero a random spacing command that drives d into an end stop (``lo``/``hi``: d_min/d_max +- margin)."""
+    for r in range(cmd.shape[0]):
+        if not scripted[r]:
+            d = truth[r, 13]
+            if (cmd[r, 3] < 0 and d < lo[r]) or (cmd[r, 3] > 0 and d > hi[r]):
+                cmd[r, 3] = 0.0
+
+
+def check_actions(actions: Any, n: int) -> np.ndarray:
+    """Validate normalised actions of ``n`` robots: shape ``(n, 4)``, finite. Returns them as float64 clipped to
+    [-1, 1]. Raises :class:`InvalidActionError` on NaN/inf, a non-numeric type or a wrong shape."""
+    try:
+        a = np.array(actions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidActionError(f"actions must be numbers of shape ({n}, {layout.ACTION_SIZE}): {exc}") from None
+    if a.shape != (n, layout.ACTION_SIZE):
+        raise InvalidActionError(f"actions must have shape ({n}, {layout.ACTION_SIZE}), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidActionError(f"action contains NaN or inf: {a.tolist()}")
+    np.minimum(a, 1.0, out=a)
+    np.maximum(a, -1.0, out=a)
+    return a
+
+
+class OddTask:
+    """``ODD-v0`` for N robots on one :class:`Plant`. See the module docstring.
+
+    After :meth:`step` the arrays ``obs`` (float32 ``(N, OBS_SIZE)``), ``reward``, ``terminated``, ``fell``,
+    ``end_stop``, ``reward_terms`` (``(N, 7)``, :data:`REWARD_TERMS`), ``command`` and ``time`` hold every robot's
+    values; ``plant.truth`` the true state (columns ``odd_gym.plant.T_*``).
+    """
+
+    def __init__(self, n: int = 1, params: RobotParams | Sequence[RobotParams] | None = None,
+                 config: EnvConfig | None = None, contact: str = "virtual", action_mode: str = "speed",
+                 sensor_noise: SensorNoise | Sequence[SensorNoise] | None = None, nthread: int = 1) -> None:
+        if action_mode not in layout.ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {layout.ACTION_MODES}, got {action_mode!r}")
+        self.config = config if config is not None else EnvConfig()
+        self.n = int(n)
+        self.contact = contact
+        self.action_mode = action_mode
+        self._speed_mode = action_mode == "speed"
+        policy_dt = self.config.policy_dt
+        timestep = self.config.physics_dt
+        self.plant = Plant(params, self.n, contact=contact, timestep=timestep, noise=sensor_noise,
+                           imu_period=policy_dt, nthread=nthread)
+        self.physics_dt = self.plant.dt
+        frame_skip = policy_dt / self.physics_dt
+        if abs(frame_skip - round(frame_skip)) > 1e-6 or round(frame_skip) < 1:
+            raise ValueError(f"policy_dt ({policy_dt}) must be a whole multiple of the timestep ({self.physics_dt})")
+        self.frame_skip = int(round(frame_skip))
+        self.dt = self.physics_dt * self.frame_skip
+        n = self.n
+        self.rngs: list[np.random.Generator] = [np.random.default_rng(i) for i in range(n)]
+        self.command = np.zeros((n, 4))
+        self.scripted = np.zeros(n, dtype=np.bool_)
+        self.next_command_t = np.zeros(n)
+        self.time = np.zeros(n)
+        self.prev_action = np.zeros((n, 4))
+        self.obs = np.zeros((n, layout.OBS_SIZE), dtype=np.float32)
+        self.reward = np.zeros(n)
+        self.reward_terms = np.zeros((n, len(REWARD_TERMS)))
+        self.terminated = np.zeros(n, dtype=np.bool_)
+        self.fell = np.zeros(n, dtype=np.bool_)
+        self.end_stop = np.zeros(n, dtype=np.bool_)
+        self._imu = np.zeros((n, 8))
+        self._dw = np.zeros((n, 2))
+        self._rows = np.arange(n, dtype=np.int64)
+        self._d_one = np.zeros(1)
+        self._set_derived()
+
+    def _set_derived(self) -> None:
+        """Arrays that follow the robots' parameters and the config."""
+        cfg = self.config
+        w = cfg.reward
+        self._w = np.array([w.track_lin, w.track_yaw, w.track_d, w.alive, w.tilt, w.effort, w.action_rate,
+                            w.sigma_lin**2, w.sigma_yaw**2, w.sigma_d**2])
+        ps = self.plant.params
+        self._inv_imax = np.array([1.0 / p.max_current for p in ps])
+        self._scale = np.array([layout.action_scale(self.action_mode, p.max_current) for p in ps])[:, None]
+        tol, m = cfg.slide_stop_tol, cfg.commands.d_margin
+        self._d_lo = np.array([p.d_min + tol for p in ps])
+        self._d_hi = np.array([p.d_max - tol for p in ps])
+        self._cmd_lo = np.array([p.d_min + m for p in ps])
+        self._cmd_hi = np.array([p.d_max - m for p in ps])
+        self._max_pitch = cfg.max_pitch
+        c = cfg.commands
+        self._cmd_max = np.array([c.xdot_max, c.ydot_max, c.phidot_max, c.ddot_max])
+
+    def set_config(self, config: EnvConfig) -> None:
+        """Use another task config from the next step on (e.g. a command curriculum). The rates must not change."""
+        if config.policy_dt != self.config.policy_dt or config.physics_dt != self.config.physics_dt:
+            raise ValueError("set_config cannot change policy_dt or physics_dt")
+        self.config = config
+        self._set_derived()
+
+    def set_robot(self, robot: int, params: RobotParams | None = None, noise: SensorNoise | None = None) -> None:
+        """Give robot ``robot`` other parameters / sensor noise (domain randomisation), from its next reset on."""
+        self.plant.set_robot(robot, params, noise)
+        self._set_derived()
+
+    # ------------------------------------------------------------------------------------------------
+    # Commands
+    # ------------------------------------------------------------------------------------------------
+    def set_command(self, robot: int, command: Any) -> None:
+        """Robot ``robot`` follows ``command`` = [xdot_B, ydot_B, phidot_B, ddot] until its next reset."""
+        try:
+            cmd = np.asarray(command, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidActionError(f"command must be 4 finite numbers, got {command!r}") from None
+        if cmd.shape != (4,) or not np.all(np.isfinite(cmd)):
+            raise InvalidActionError(f"command must be 4 finite numbers, got {command!r}")
+        self.command[robot] = cmd
+        self.scripted[robot] = True
+
+    def _sample_command(self, r: int) -> None:
+        c = self.config.commands
+        rng = self.rngs[r]
+        if rng.random() < c.p_stand:
+            cmd = np.zeros(4)
+        else:
+            cmd = rng.uniform(-1.0, 1.0, 4) * self._cmd_max
+            cmd[rng.random(4) < c.p_zero] = 0.0
+        self.command[r] = cmd
+        self.next_command_t[r] = self.time[r] + rng.uniform(c.hold_min_s, c.hold_max_s)
+
+    # ------------------------------------------------------------------------------------------------
+    # Episodes
+    # ------------------------------------------------------------------------------------------------
+    def reset(self, robot: int, rng: np.random.Generator, options: dict[str, Any] | None = None) -> float:
+        """Start an episode of robot ``robot`` with generator ``rng`` (kept for its noise and commands).
+
+        ``options`` may set ``command`` (scripted until the next reset), ``d`` (m), ``pitch`` and ``yaw`` (rad) of
+        the initial state; otherwise they are drawn from the config. Fills the robot's row of :attr:`obs`; returns
+        the initial spacing (m)."""
+        r = robot
+        p, cfg = self.plant.params[r], self.config
+        options = dict(options or {})
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
+        self.rngs[r] = rng
+        margin = 2 * cfg.commands.d_margin
+        d0 = rng.uniform(p.d_min + margin, p.d_max - margin) if cfg.init_d_random else p.d_init
+        pitch0 = rng.uniform(-cfg.init_pitch_max, cfg.init_pitch_max)
+        yaw0 = rng.uniform(-math.pi, math.pi)
+        d0 = _finite_option(options, "d", d0)
+        pitch0 = _finite_option(options, "pitch", pitch0)
+        yaw0 = _finite_option(options, "yaw", yaw0)
+        if not p.d_min < d0 < p.d_max:
+            raise ValueError(f"reset option d={d0} outside ({p.d_min}, {p.d_max})")
+        if not abs(pitch0) < cfg.max_pitch:
+            raise ValueError(f"reset option pitch={pitch0} is a fall already (|pitch| >= {cfg.max_pitch})")
+        self.plant.reset(r, rng, d0, pitch0, yaw0)
+        self.time[r] = 0.0
+        self.prev_action[r] = 0.0
+        self.scripted[r] = False
+        if "command" in options:
+            self.set_command(r, options["command"])
+        else:
+            self._sample_command(r)
+            if (self.command[r, 3] < 0 and d0 < self._cmd_lo[r]) or (self.command[r, 3] > 0 and d0 > self._cmd_hi[r]):
+                self.command[r, 3] = 0.0
+        # The first observation: the true spacing is the reset value itself.
+        truth = self.plant.read_truth()
+        rows = self._rows[r:r + 1]
+        self.plant.imu.measure(rows, truth[r:r + 1, T_IMU], self.time[r:r + 1], self._imu[r:r + 1])
+        self._d_one[0] = d0
+        self.plant.draw_wire.measure(rows, self._d_one, self.dt, self._dw[r:r + 1])
+        wheel = self.plant.read_wheel_feedback()
+        _observe(self.command[r:r + 1], self._imu[r:r + 1], wheel[r:r + 1], self._dw[r:r + 1],
+                 self.prev_action[r:r + 1], _OBS_OFFSETS, self.obs[r:r + 1])
+        self.terminated[r] = self.fell[r] = self.end_stop[r] = False
+        return float(d0)
+
+    def push(self, robot: int, impulse: Any, duration: float = 0.01) -> None:
+        """Push robot ``robot`` (N s, world [x, y] or [x, y, z], over ``duration`` s) from the next step on."""
+        try:
+            self.plant.push(robot, impulse, duration)
+        except (TypeError, ValueError) as exc:
+            raise InvalidActionError(str(exc)) from None
+
+    def step(self, actions: Any, skip: np.ndarray | None = None) -> None:
+        """One policy step of every robot with normalised actions ``(N, 4)``; results in the arrays.
+
+        ``skip`` (bool ``(N,)``, optional): robots that are about to be reset (a vector env's autoreset). They step
+        with the others but draw nothing from their random streams (no command resampling, no sensor noise), so
+        their next episode starts from the same stream state as a single env's would; their observation rows are
+        left stale."""
+        a = check_actions(actions, self.n)
+        plant = self.plant
+        np.multiply(a, self._scale, out=plant.target)
+        plant.step(self.frame_skip, self._speed_mode)
+        self.time += self.dt
+        truth = plant.read_truth()
+        due = ~self.scripted & (self.time >= self.next_command_t)
+        if skip is not None:
+            due &= ~skip
+        if due.any():
+            for r in np.flatnonzero(due).tolist():
+                self._sample_command(r)
+        _limit_spacing(self.command, self.scripted, truth, self._cmd_lo, self._cmd_hi)
+        _reward(truth, self.command, plant.current, a, self.prev_action, self._w, self._inv_imax,
+                self.reward_terms, self.reward)
+        self.prev_action[:] = a
+        if skip is None:
+            rows = self._rows
+            plant.imu.measure(rows, truth[:, T_IMU], self.time, self._imu)
+            plant.draw_wire.measure(rows, truth[:, T_D], self.dt, self._dw)
+        else:
+            rows = np.flatnonzero(~skip)
+            self._imu[rows] = plant.imu.measure(rows, truth[rows][:, T_IMU], self.time[rows],
+                                                np.empty((rows.size, 8)))
+            self._dw[rows] = plant.draw_wire.measure(rows, truth[rows, T_D], self.dt, np.empty((rows.size, 2)))
+        wheel = plant.read_wheel_feedback()
+        _observe(self.command, self._imu, wheel, self._dw, self.prev_action, _OBS_OFFSETS, self.obs)
+        d = truth[:, T_D]
+        np.greater(np.abs(truth[:, T_PITCH]), self._max_pitch, out=self.fell)
+        self.fell |= truth[:, T_TOUCH] > 0.0
+        self.end_stop[:] = ~((self._d_lo < d) & (d < self._d_hi))
+        np.logical_or(self.fell, self.end_stop, out=self.terminated)
+
+    # ------------------------------------------------------------------------------------------------
+    def info(self, robot: int) -> dict[str, Any]:
+        """The single env's info dict of robot ``robot`` after the last step or reset."""
+        plant, r = self.plant, robot
+        truth = plant.truth[r]
+        b, left, right = plant.positions(r)
+        return {
+            "time": float(self.time[r]),
+            "command": self.command[r].copy(),
+            "body_velocity": truth[T_VEL:T_VEL + 4].copy(),
+            "d": float(truth[T_D]),
+            "pitch": float(truth[T_PITCH]),
+            "roll": float(truth[T_ROLL]),
+            "wheel_currents": plant.current[r].copy(),
+            "wheel_speeds": truth[T_WHEEL:T_WHEEL + 4].copy(),
+            "position_B": b,
+            "position_L": left,
+            "position_R": right,
+        }
+
+
+def _finite_option(options: dict[str, Any], key: str, default: float) -> float:
+    if key not in options:
+        return float(default)
+    try:
+        v = float(options[key])
+    except (TypeError, ValueError):
+        raise ValueError(f"reset option {key} must be a number, got {options[key]!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"reset option {key} must be finite, got {v}")
+    return v
+
+
+assert N_TRUTH == 19  # the kernels above index the truth columns by number (odd_gym.plant.T_*)
