@@ -201,6 +201,7 @@ class Plant:
         self._push_force = np.zeros((n, 3))
         self._push_left = np.zeros(n, dtype=np.int64)
         self.held = np.zeros(n, dtype=np.bool_)
+        self._any_held = False
         self._held_root = np.zeros((n, 7))
         for r, p in enumerate(plist):
             self._set_plant_rows(r, p)
@@ -263,6 +264,7 @@ class Plant:
         self.target[robot] = 0.0
         self._push_left[robot] = 0
         self.held[robot] = False
+        self._any_held = bool(self.held.any())
         self.imu.reset(robot, rng)
         self.draw_wire.reset(robot, rng)
 
@@ -293,6 +295,7 @@ class Plant:
         rq = self.index.root_qpos
         self._held_root[robot] = self.backend.qpos[robot, rq:rq + 7]
         self.held[robot] = bool(on)
+        self._any_held = bool(self.held.any())
 
     def push(self, robot: int, impulse: np.ndarray, duration: float = 0.01) -> None:
         """Push robot ``robot``: a horizontal impulse (N s, world [x, y] or [x, y, z]) spread as a constant force over
@@ -319,7 +322,7 @@ class Plant:
         if bad >= 0:
             raise FloatingPointError(f"robot {bad}: the simulation diverged (wheel speed is not finite)")
         be.step(1)
-        if self.held.any():
+        if self._any_held:
             _hold(be.qpos, be.qvel, self.held, self._held_root, self.index.root_qpos, self.index.root_qvel)
 
     def step(self, nsub: int, speed_mode: bool = True) -> None:

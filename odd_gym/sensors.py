@@ -181,6 +181,7 @@ class ImuBank:
         self._noise = np.zeros((n, NOISE_BLOCK, 8))
         self._noise_i = np.full(n, NOISE_BLOCK, dtype=np.int64)
         self._rngs: list[np.random.Generator] = [np.random.default_rng(0) for _ in range(n)]
+        self._budget = 0
         self._std = np.zeros((n, 8))
         self._bias_std = np.zeros((n, 8))
         self._delay = np.zeros(n)
@@ -207,15 +208,21 @@ class ImuBank:
         self._count[robot] = 0
         self._last_t[robot] = -np.inf
         self._noise_i[robot] = NOISE_BLOCK  # a fresh block is drawn at the first measurement
+        self._budget = 0
 
     def bias(self, robot: int) -> np.ndarray:
         """Robot ``robot``'s biases this episode: [tilt (2) rad, gyro (3) rad/s, accel (3) m/s^2]."""
         return self._bias[robot].copy()
 
     def _refill(self, rows: np.ndarray) -> None:
+        # _budget: measurements of every robot that are sure to find noise left (skips the check in the hot path)
+        if self._budget > 0 and rows.shape[0] == self.n:
+            self._budget -= 1
+            return
         for r in rows[self._noise_i[rows] >= NOISE_BLOCK].tolist():
             self._noise[r] = self._rngs[r].standard_normal((NOISE_BLOCK, 8)) * self._std[r]
             self._noise_i[r] = 0
+        self._budget = int(NOISE_BLOCK - self._noise_i.max()) - 1 if rows.shape[0] == self.n else 0
 
     def measure(self, rows: np.ndarray, x_true: np.ndarray, t: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Measurements of the robots ``rows`` (int64 array) at their times ``t`` (s, float array like ``rows``)
@@ -511,12 +518,14 @@ class DrawWireBank:
         self._rate = np.zeros(n)
         self._rate_gain = np.ones(n)
         self._dt = -1.0
+        self._budget = 0
         self._rngs: list[np.random.Generator] = [np.random.default_rng(0) for _ in range(n)]
         for r, nz in enumerate(noises):
             self.set_noise(r, nz)
 
     def set_noise(self, robot: int, noise: SensorNoise) -> None:
         """Give robot ``robot`` another noise description (takes effect at its next :meth:`reset`)."""
+        self._budget = 0
         a, s = noise.draw_wire_accuracy, noise.draw_wire_bias_share
         self.noises[robot] = noise
         self._bias_bound[robot] = s * a
@@ -533,6 +542,7 @@ class DrawWireBank:
         self._has_prev[robot] = False
         self._rate[robot] = 0.0
         self._noise_i[robot] = NOISE_BLOCK
+        self._budget = 0
 
     def gain_error(self, robot: int) -> float:
         return float(self._gain[robot])
@@ -544,9 +554,19 @@ class DrawWireBank:
         if dt != self._dt:
             self._rate_gain[:] = [rate_filter_gain(float(tau), dt) for tau in self._tau]
             self._dt = dt
-        for r in rows[(self._noise_i[rows] >= NOISE_BLOCK) & (self._noise_std[rows] > 0.0)].tolist():
-            self._noise[r] = self._rngs[r].standard_normal(NOISE_BLOCK)
-            self._noise_i[r] = 0
+        if self._budget > 0 and rows.shape[0] == self.n:
+            self._budget -= 1  # every robot is sure to find noise left (see ImuBank._refill)
+        else:
+            noisy = self._noise_std > 0.0
+            for r in rows[(self._noise_i[rows] >= NOISE_BLOCK) & noisy[rows]].tolist():
+                self._noise[r] = self._rngs[r].standard_normal(NOISE_BLOCK)
+                self._noise_i[r] = 0
+            if rows.shape[0] != self.n:
+                self._budget = 0
+            elif noisy.any():
+                self._budget = int(NOISE_BLOCK - self._noise_i[noisy].max()) - 1
+            else:
+                self._budget = 1 << 62
         draw_wire_measure_batch(rows, d_true, float(dt), self._gain, self._noise, self._noise_i, self._noise_std,
                                 self._noise_bound, self._prev, self._has_prev, self._rate, self._rate_gain, out)
         return out

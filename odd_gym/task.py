@@ -24,7 +24,7 @@ from odd_gym._jit import kernel
 from odd_gym.config import EnvConfig
 from odd_gym.errors import InvalidActionError
 from odd_gym.params import RobotParams
-from odd_gym.plant import N_TRUTH, T_D, T_IMU, T_PITCH, T_ROLL, T_TOUCH, T_VEL, T_WHEEL, Plant
+from odd_gym.plant import N_TRUTH, T_D, T_IMU, T_PITCH, T_ROLL, T_VEL, T_WHEEL, Plant
 from odd_gym.sensors import SensorNoise
 
 #: Names of the reward terms, in the column order of :attr:`OddTask.reward_terms`.
@@ -99,6 +99,46 @@ def _limit_spacing(cmd: np.ndarray, scripted: np.ndarray, truth: np.ndarray, lo:
                 cmd[r, 3] = 0.0
 
 
+@kernel
+def _prepare(a_in: np.ndarray, scale: np.ndarray, a_out: np.ndarray, target: np.ndarray) -> int:
+    """Clip the normalised actions to [-1, 1] into ``a_out`` and scale them into the plant's inputs ``target``.
+    Returns -1, or the first robot with a NaN or infinite action (nothing written then)."""
+    for r in range(a_in.shape[0]):
+        for k in range(a_in.shape[1]):
+            x = a_in[r, k]
+            if not (x - x == 0.0):  # NaN or inf
+                return r
+    for r in range(a_in.shape[0]):
+        for k in range(a_in.shape[1]):
+            x = min(max(a_in[r, k], -1.0), 1.0)
+            a_out[r, k] = x
+            target[r, k] = x * scale[r, 0]
+    return -1
+
+
+@kernel
+def _advance(time: np.ndarray, dt: float, scripted: np.ndarray, next_t: np.ndarray, due: np.ndarray) -> int:
+    """Advance every robot's episode time by ``dt``; flag (and count) the robots whose random command is due."""
+    count = 0
+    for r in range(time.shape[0]):
+        time[r] += dt
+        due[r] = (not scripted[r]) and time[r] >= next_t[r]
+        if due[r]:
+            count += 1
+    return count
+
+
+@kernel
+def _terminate(truth: np.ndarray, max_pitch: float, d_lo: np.ndarray, d_hi: np.ndarray, fell: np.ndarray,
+               end_stop: np.ndarray, terminated: np.ndarray) -> None:
+    """A fall (|pitch| > max_pitch or a body part on the floor) or a slide at its end stop ends the episode."""
+    for r in range(truth.shape[0]):
+        d = truth[r, 13]
+        fell[r] = abs(truth[r, 1]) > max_pitch or truth[r, 14] > 0.0
+        end_stop[r] = not (d_lo[r] < d < d_hi[r])
+        terminated[r] = fell[r] or end_stop[r]
+
+
 def check_actions(actions: Any, n: int) -> np.ndarray:
     """Validate normalised actions of ``n`` robots: shape ``(n, 4)``, finite. Returns them as float64 clipped to
     [-1, 1]. Raises :class:`InvalidActionError` on NaN/inf, a non-numeric type or a wrong shape."""
@@ -159,6 +199,8 @@ class OddTask:
         self._imu = np.zeros((n, 8))
         self._dw = np.zeros((n, 2))
         self._rows = np.arange(n, dtype=np.int64)
+        self._action = np.zeros((n, 4))
+        self._due = np.zeros(n, dtype=np.bool_)
         self._d_one = np.zeros(1)
         self._set_derived()
 
@@ -280,16 +322,22 @@ class OddTask:
         with the others but draw nothing from their random streams (no command resampling, no sensor noise), so
         their next episode starts from the same stream state as a single env's would; their observation rows are
         left stale."""
-        a = check_actions(actions, self.n)
+        try:
+            a_in = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidActionError(f"actions must be numbers of shape ({self.n}, {layout.ACTION_SIZE}): "
+                                     f"{exc}") from None
+        if a_in.shape != (self.n, layout.ACTION_SIZE):
+            raise InvalidActionError(f"actions must have shape ({self.n}, {layout.ACTION_SIZE}), got {a_in.shape}")
         plant = self.plant
-        np.multiply(a, self._scale, out=plant.target)
+        a = self._action
+        bad = _prepare(a_in, self._scale, a, plant.target)
+        if bad >= 0:
+            raise InvalidActionError(f"action contains NaN or inf: {a_in[bad].tolist()} (robot {bad})")
         plant.step(self.frame_skip, self._speed_mode)
-        self.time += self.dt
         truth = plant.read_truth()
-        due = ~self.scripted & (self.time >= self.next_command_t)
-        if skip is not None:
-            due &= ~skip
-        if due.any():
+        if _advance(self.time, self.dt, self.scripted, self.next_command_t, self._due):
+            due = self._due if skip is None else self._due & ~skip
             for r in np.flatnonzero(due).tolist():
                 self._sample_command(r)
         _limit_spacing(self.command, self.scripted, truth, self._cmd_lo, self._cmd_hi)
@@ -307,11 +355,7 @@ class OddTask:
             self._dw[rows] = plant.draw_wire.measure(rows, truth[rows, T_D], self.dt, np.empty((rows.size, 2)))
         wheel = plant.read_wheel_feedback()
         _observe(self.command, self._imu, wheel, self._dw, self.prev_action, _OBS_OFFSETS, self.obs)
-        d = truth[:, T_D]
-        np.greater(np.abs(truth[:, T_PITCH]), self._max_pitch, out=self.fell)
-        self.fell |= truth[:, T_TOUCH] > 0.0
-        self.end_stop[:] = ~((self._d_lo < d) & (d < self._d_hi))
-        np.logical_or(self.fell, self.end_stop, out=self.terminated)
+        _terminate(truth, self._max_pitch, self._d_lo, self._d_hi, self.fell, self.end_stop, self.terminated)
 
     # ------------------------------------------------------------------------------------------------
     def info(self, robot: int) -> dict[str, Any]:
