@@ -3,8 +3,11 @@
 * :class:`OnnxPolicy` runs the graph with onnxruntime (the robot extra);
 * :class:`NumpyMlpPolicy` runs the same graph's weights in pure numpy (reads them with the ``onnx`` package).
 
-Both implement :class:`policies.base.Policy`. The graph maps the raw observation to the normalised action: the
-observation normalisation, the MLP and the action scaling are all inside it, nothing is unpickled.
+Both implement :class:`policies.base.Policy`. The graph (format ``odd-policy-v2``) maps the raw observation to the
+network's output ``u`` in [-1, 1]: the observation normalisation and the MLP are inside it, nothing is unpickled.
+``u`` becomes the wheel command through :class:`policies.action_map.ActionMap`, rebuilt from the metadata: the same
+code the training env runs. A file of the older format ``odd-policy-v1`` (the map's stateless part inside the
+graph) is refused with the command that upgrades it (``python -m train.export --upgrade FILE``).
 
 Loading checks the metadata against the env/robot it is given (see :func:`check_metadata`): observation version
 and size, control period, action mode, and the digest of the robot parameters. The digest is compared with the
@@ -23,10 +26,13 @@ import numpy as np
 
 from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
+from policies.action_map import ActionMapSpec, NetworkPolicy
 
 #: The policy shipped with the repository (``policies.make("learned", env)``).
 SHIPPED_PATH = Path(__file__).with_name("shipped") / "learned.onnx"
-FORMAT = "odd-policy-v1"
+FORMAT = "odd-policy-v2"
+#: Formats that :func:`check_metadata` refuses with the command that upgrades them.
+OLD_FORMATS = ("odd-policy-v1",)
 
 
 def metadata_path(onnx_path: str | Path) -> Path:
@@ -47,6 +53,9 @@ def check_metadata(meta: dict[str, Any], params: Any, dt: float, action_mode: st
                    allow_param_mismatch: bool = False, source: str = "policy") -> None:
     """Raise :class:`PolicyMismatchError` listing every way ``meta`` does not fit the robot/env."""
     problems = []
+    if meta.get("format") in OLD_FORMATS:
+        raise PolicyMismatchError(f"{source} is an {meta.get('format')} file (the action map inside the graph); "
+                                  f"upgrade it to {FORMAT}: python -m train.export --upgrade {source}")
     if meta.get("format") != FORMAT:
         problems.append(f"format {meta.get('format')!r} is not {FORMAT!r}")
     if meta.get("obs_version") != layout.OBS_VERSION:
@@ -72,6 +81,9 @@ def check_metadata(meta: dict[str, Any], params: Any, dt: float, action_mode: st
 
 
 class _Base:
+    """The graph (``act_batch``: obs [N, OBS_SIZE] -> network output u [N, output_size]) behind the shared
+    :class:`policies.action_map.NetworkPolicy` (decision hold + :class:`policies.action_map.ActionMap`)."""
+
     dt: float
     action_mode: str
     obs_version: str
@@ -88,67 +100,33 @@ class _Base:
         self.decimation = int(self.meta.get("decimation", 1))
         if self.decimation < 1:
             raise PolicyMismatchError(f"{self.path}: decimation {self.decimation} must be >= 1")
-        self._k, self._out = 0, None
-        self.base = self.meta.get("base")
-        self.correction = self.meta.get("correction", "full")
-        self._pid = None
-        if self.base == "pid":
-            self._pid = _make_pid_base(self.meta, params, dt, str(self.path))
-        elif self.base is not None:
-            raise PolicyMismatchError(f"{self.path}: unknown base policy {self.base!r}")
-        if self.correction == "loops":
-            from policies.pid import CORRECTION_NAMES
+        self.action_spec = ActionMapSpec.from_metadata(self.meta, str(self.path))
+        if self.action_spec.base == "pid" and params is None:
+            raise PolicyMismatchError(f"{self.path} has a PID base, which needs the robot parameters")
+        self._policy = NetworkPolicy(self._network, self.action_spec.build(params, dt), self.decimation, self.dt,
+                                     self.action_mode, self.obs_version)
 
-            if self._pid is None or list(self.meta.get("correction_names") or []) != list(CORRECTION_NAMES):
-                raise PolicyMismatchError(f"{self.path}: a loops correction {self.meta.get('correction_names')} "
-                                          f"needs a PID base with the loop inputs {list(CORRECTION_NAMES)}")
-        elif self.correction not in ("full", "forward"):
-            raise PolicyMismatchError(f"{self.path}: unknown correction {self.correction!r}")
+    def _check_output_size(self, n: Any) -> None:
+        """Refuse a graph whose output width is not what the metadata's action map takes."""
+        if n != self.action_spec.output_size:
+            raise PolicyMismatchError(f"{self.path}: the graph has {n} outputs, its metadata's action map takes "
+                                      f"{self.action_spec.output_size}")
+
+    def _network(self, observation: np.ndarray) -> np.ndarray:
+        return self.act_batch(np.asarray(observation, dtype=np.float32).reshape(1, layout.OBS_SIZE))[0]
 
     def reset(self) -> None:
-        """The graph is stateless (the previous action is part of the observation); the decimation counter and a
+        """The graph is stateless (the previous action is part of the observation); the decision count and a
         PID base are reset."""
-        self._k, self._out = 0, None
-        if self._pid is not None:
-            self._pid.reset()
+        self._policy.reset()
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        """The normalised action for one observation (with a PID base: PID action + the graph's correction, or
-        the PID with the graph's output added inside its loops)."""
-        if self._k % self.decimation == 0 or self._out is None:  # a new decision every `decimation` periods
-            obs = np.asarray(observation, dtype=np.float32).reshape(1, layout.OBS_SIZE)
-            self._out = self.act_batch(obs)[0].astype(np.float64)
-        self._k += 1
-        out = self._out
-        if self.correction == "loops":  # [rad, m/s, m/s] into the PID's loops (policies.pid.CORRECTION_NAMES)
-            return self._pid.act(observation, correction=out)
-        if self._pid is not None:
-            return np.clip(self._pid.act(observation) + out, -1.0, 1.0)
-        return out
+        """The normalised action for one observation: the graph's output through the policy's action map."""
+        return self._policy.act(observation)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - overridden
+        """The network output u (in [-1, 1]) for a batch of raw observations, shape [N, output_size]."""
         raise NotImplementedError
-
-
-def _make_pid_base(meta: dict[str, Any], params: Any, dt: float, source: str):
-    """The tuned PID a ``"base": "pid"`` policy was trained on top of; refuses other gains."""
-    import hashlib
-
-    from policies.pid import TUNED_GAINS_PATH, CascadePid
-
-    sha = hashlib.sha256(Path(TUNED_GAINS_PATH).read_bytes()).hexdigest()
-    if meta.get("base_gains_sha256") != sha:
-        old = str(meta.get("base_gains_sha256"))[:12]
-        raise PolicyMismatchError(f"{source} was trained on top of PID gains {old}, policies/pid_gains.yaml is now "
-                                  f"{sha[:12]}: retrain (python -m train.ppo)")
-    if params is None:
-        raise PolicyMismatchError(f"{source} has a PID base, which needs the robot parameters")
-    if meta.get("correction") == "loops":
-        w = meta.get("correction_washout_s")
-        if not isinstance(w, (int, float)) or not w > 0:
-            raise PolicyMismatchError(f"{source}: a loops correction needs correction_washout_s > 0 s, got {w!r}")
-        return CascadePid(params, dt, correction_washout_s=float(w))
-    return CascadePid(params, dt)
 
 
 class OnnxPolicy(_Base):
@@ -164,9 +142,14 @@ class OnnxPolicy(_Base):
         so.inter_op_num_threads = 1
         self._sess = ort.InferenceSession(str(self.path), sess_options=so, providers=["CPUExecutionProvider"])
         self._in = self.meta.get("input", "obs")
+        self._out = [self.meta.get("output", "u")]
+        outs = {o.name: o.shape for o in self._sess.get_outputs()}
+        if self._out[0] not in outs:
+            raise PolicyMismatchError(f"{self.path}: the graph has no output {self._out[0]!r} (has {sorted(outs)})")
+        self._check_output_size(outs[self._out[0]][-1])
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        return self._sess.run(None, {self._in: np.asarray(obs, dtype=np.float32)})[0]
+        return self._sess.run(self._out, {self._in: np.asarray(obs, dtype=np.float32)})[0]
 
 
 class NumpyMlpPolicy(_Base):
@@ -181,6 +164,8 @@ class NumpyMlpPolicy(_Base):
         model = onnx.load(str(self.path))
         self._w = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
         self._nodes = list(model.graph.node)
+        gemms = [n for n in self._nodes if n.op_type == "Gemm"]
+        self._check_output_size(int(self._w[gemms[-1].input[1]].shape[0]) if gemms else None)
         self._act = {"Tanh": np.tanh, "Relu": lambda x: np.maximum(x, 0, dtype=np.float32),
                      "Elu": lambda x: np.where(x > 0, x, np.expm1(x)).astype(np.float32)}
 
@@ -200,8 +185,6 @@ class NumpyMlpPolicy(_Base):
                 y = np.minimum(np.maximum(i[0], i[1]), i[2])
             elif op == "Gemm":  # transB=1 as written by train/export.py
                 y = i[0] @ i[1].T + i[2]
-            elif op == "Slice":
-                y = i[0][:, int(i[1][0]) : int(i[2][0])]
             elif op == "Identity":
                 y = i[0]
             elif op in self._act:
@@ -209,7 +192,7 @@ class NumpyMlpPolicy(_Base):
             else:
                 raise PolicyMismatchError(f"{self.path}: unsupported ONNX op {op} for the numpy runner")
             v[n.output[0]] = np.asarray(y, dtype=np.float32)
-        return v[self.meta.get("output", "action")]
+        return v[self.meta.get("output", "u")]
 
 
 def load(path: str | Path, params: Any, dt: float, action_mode: str = "speed", *,

@@ -21,6 +21,8 @@ from odd_gym import layout  # noqa: E402
 from odd_gym.errors import PolicyMismatchError  # noqa: E402
 from odd_gym.params import RobotParams  # noqa: E402
 from policies import learned  # noqa: E402
+from policies.action_map import ActionMapSpec  # noqa: E402
+from policies.pid import CascadePid  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PREV = layout.OBS_SLICES["prev_action"]
@@ -53,10 +55,11 @@ def exported(tmp_path_factory):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from train.export import export
-    from train.randomization import TrainEnv
+    from train.randomization import EnvSpec, TrainEnv
 
     torch.manual_seed(0)
-    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, residual_scale=0.05)]), norm_reward=False)
+    spec = ActionMapSpec(residual_scale=0.05)
+    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, spec=EnvSpec(action=spec))]), norm_reward=False)
     model = PPO("MlpPolicy", venv, policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]),
                                                       activation_fn=torch.nn.Tanh), device="cpu", seed=0)
     with torch.no_grad():  # larger weights than the init, so the test exercises saturation too
@@ -66,8 +69,7 @@ def exported(tmp_path_factory):
     venv.obs_rms.mean = obs[:1000].mean(0).astype(np.float64)
     venv.obs_rms.var = obs[:1000].var(0).astype(np.float64) + 1e-3
     out = tmp_path_factory.mktemp("export")
-    onnx_path, json_path = export(model, venv, out, dt=0.005, residual_scale=0.05,
-                                  params_digest=RobotParams.default().digest())
+    onnx_path, json_path = export(model, venv, out, dt=0.005, spec=spec, params_digest=RobotParams.default().digest())
     yield SimpleNamespace(model=model, venv=venv, onnx=onnx_path, json=json_path, obs=obs)
     venv.close()
 
@@ -78,19 +80,18 @@ def exported_pid(exported, tmp_path_factory):
     from train.export import export
 
     out = tmp_path_factory.mktemp("export_pid")
-    onnx_path, json_path = export(exported.model, exported.venv, out, dt=0.005, residual_scale=0.2,
-                                  params_digest=RobotParams.default().digest(), base="pid")
+    onnx_path, json_path = export(exported.model, exported.venv, out, dt=0.005,
+                                  spec=ActionMapSpec(base="pid", residual_scale=0.2),
+                                  params_digest=RobotParams.default().digest())
     return SimpleNamespace(onnx=onnx_path, json=json_path)
 
 
 def test_pid_base_parity_and_composition(exported, exported_pid):
-    from policies.pid import CascadePid
-
     params = RobotParams.default()
     pol = learned.load(exported_pid.onnx, params, 0.005)
     u, _ = exported.model.predict(exported.venv.normalize_obs(exported.obs), deterministic=True)
     corr = 0.2 * np.clip(u, -1, 1)
-    assert np.max(np.abs(pol.act_batch(exported.obs) - corr)) <= 1e-5
+    assert np.max(np.abs(pol.act_batch(exported.obs) - np.clip(u, -1, 1))) <= 1e-5  # the graph: the network only
     ref_pid = CascadePid(params, 0.005)
     pol.reset()
     for i in range(0, 1000, 7):  # consecutive env observations: the PID's state evolves the same in both
@@ -105,25 +106,29 @@ def test_forward_correction_parity(exported, tmp_path):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from train.export import export
-    from train.randomization import TrainEnv
+    from train.randomization import EnvSpec, TrainEnv
 
     torch.manual_seed(1)
-    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, base="pid", residual_scale=0.2,
-                                                      correction="forward")]), norm_reward=False)
+    spec = ActionMapSpec(base="pid", residual_scale=0.2, correction="forward")
+    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, spec=EnvSpec(action=spec))]), norm_reward=False)
     venv.obs_rms = exported.venv.obs_rms
     model = PPO("MlpPolicy", venv, policy_kwargs=dict(net_arch=dict(pi=[32, 32], vf=[32, 32])), device="cpu")
     with torch.no_grad():
         for p in model.policy.parameters():
             p.mul_(3.0)
-    onnx_path, json_path = export(model, venv, tmp_path, dt=0.005, residual_scale=0.2,
-                                  params_digest=RobotParams.default().digest(), base="pid")
+    onnx_path, json_path = export(model, venv, tmp_path, dt=0.005, spec=spec,
+                                  params_digest=RobotParams.default().digest())
     assert json.loads(json_path.read_text())["correction"] == "forward"
-    pol = learned.load(onnx_path, RobotParams.default(), 0.005, runtime="numpy")
     u, _ = model.predict(venv.normalize_obs(exported.obs), deterministic=True)
-    want = np.repeat(0.2 * np.clip(u, -1, 1), 4, axis=1)
+    u = np.clip(u, -1, 1)
     for runtime in ("onnxruntime", "numpy"):
         pol = learned.load(onnx_path, RobotParams.default(), 0.005, runtime=runtime)
-        assert np.max(np.abs(pol.act_batch(exported.obs) - want)) <= 1e-5
+        assert np.max(np.abs(pol.act_batch(exported.obs) - u)) <= 1e-5
+        ref_pid = CascadePid(RobotParams.default(), 0.005)
+        pol.reset()
+        for i in range(0, 1000, 7):  # the map spreads s * u over the four wheels, on top of the PID
+            want = np.clip(ref_pid.act(exported.obs[i]) + 0.2 * u[i, 0], -1, 1)
+            assert np.max(np.abs(pol.act(exported.obs[i]) - want)) <= 1e-5
     venv.close()
 
 
@@ -135,10 +140,11 @@ def exported_loops(exported, tmp_path_factory):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from train.export import export
-    from train.randomization import TrainEnv
+    from train.randomization import EnvSpec, TrainEnv
 
     torch.manual_seed(2)
-    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, base="pid", correction="loops")]), norm_reward=False)
+    spec = ActionMapSpec(base="pid", correction="loops", loop_scale=(0.15, 0.3, 0.3))
+    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, spec=EnvSpec(action=spec))]), norm_reward=False)
     venv.obs_rms = exported.venv.obs_rms
     model = PPO("MlpPolicy", venv, policy_kwargs=dict(net_arch=dict(pi=[32, 32], vf=[32, 32])), device="cpu")
     with torch.no_grad():
@@ -146,16 +152,15 @@ def exported_loops(exported, tmp_path_factory):
             p.mul_(3.0)
     out = tmp_path_factory.mktemp("export_loops")
     onnx_path, json_path = export(model, venv, out, dt=0.005, params_digest=RobotParams.default().digest(),
-                                  base="pid", correction="loops", loop_scale=(0.15, 0.3, 0.3))
+                                  spec=spec)
     yield SimpleNamespace(model=model, venv=venv, onnx=onnx_path, json=json_path)
     venv.close()
 
 
 def test_loops_correction_parity_and_composition(exported, exported_loops):
-    """The graph outputs loop_scale * clip(u) ([rad, m/s, m/s]); the loader passes it into the PID's loops, the
-    same as the training env's ActionMap."""
-    from policies.pid import CascadePid
-    from train.randomization import ActionMap
+    """The graph outputs clip(u); the loader's map passes loop_scale * u ([rad, m/s, m/s]) into the PID's loops,
+    the same as the training env's map."""
+    from train.randomization import EnvSpec, TrainEnv
 
     params = RobotParams.default()
     meta = json.loads(exported_loops.json.read_text())
@@ -164,8 +169,9 @@ def test_loops_correction_parity_and_composition(exported, exported_loops):
     want = np.array([0.15, 0.3, 0.3]) * np.clip(u, -1, 1)
     for runtime in ("onnxruntime", "numpy"):
         pol = learned.load(exported_loops.onnx, params, 0.005, runtime=runtime)
-        assert np.max(np.abs(pol.act_batch(exported.obs) - want)) <= 1e-5
-    ref_pid, amap = CascadePid(params, 0.005), ActionMap(params, 0.005, "pid", "loops")
+        assert np.max(np.abs(pol.act_batch(exported.obs) - np.clip(u, -1, 1))) <= 1e-5
+    env = TrainEnv(seed=0, spec=EnvSpec(action=ActionMapSpec(base="pid", correction="loops")))
+    ref_pid, amap = CascadePid(params, 0.005), env.amap  # the training env's own map
     pol.reset()
     for i in range(0, 1000, 7):  # consecutive env observations: the PID's state evolves the same in all three
         a = pol.act(exported.obs[i])
@@ -192,19 +198,19 @@ def test_pid_base_refuses_other_gains(exported_pid, tmp_path):
         policies.make(str(dst), SimpleNamespace(params=RobotParams.default(), dt=0.005))
 
 
-def _sb3_action(model, venv, obs: np.ndarray, residual_scale: float) -> np.ndarray:
+def _sb3_action(model, venv, obs: np.ndarray, residual_scale: float) -> tuple[np.ndarray, np.ndarray]:
     u, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
     u = np.clip(u, -1, 1)
-    return np.clip(obs[:, PREV] + residual_scale * u, -1, 1)
+    return u, np.clip(obs[:, PREV] + residual_scale * u, -1, 1)
 
 
 @pytest.mark.parametrize("runtime", ["onnxruntime", "numpy"])
 def test_parity_with_sb3(exported, runtime):
     pol = learned.load(exported.onnx, RobotParams.default(), 0.005, runtime=runtime)
-    ref = _sb3_action(exported.model, exported.venv, exported.obs, 0.05)
+    u, ref = _sb3_action(exported.model, exported.venv, exported.obs, 0.05)
     got = pol.act_batch(exported.obs)
     assert got.shape == ref.shape == (len(exported.obs), 4)
-    assert np.max(np.abs(got - ref)) <= 1e-5
+    assert np.max(np.abs(got - u)) <= 1e-5
     # the single-observation path of the Policy protocol too
     for i in range(0, len(exported.obs), 397):
         assert np.max(np.abs(pol.act(exported.obs[i]) - ref[i])) <= 1e-5
@@ -269,6 +275,61 @@ def test_loading_imports_no_torch():
 # ---------------------------------------------------------------------------------------------
 # The shipped policy
 # ---------------------------------------------------------------------------------------------
+def test_shipped_policy_gives_the_recorded_actions():
+    """``tests/data/shipped_learned_actions.npz``: 2 closed-loop episodes x 500 steps (a stand and a drive, each
+    with a push at step 150) recorded on 2026-12-15 with the shipped file as it was before the action map got one
+    owner (format odd-policy-v1, the loops tail inside the graph). The upgraded file (v2: the network only, the map
+    in policies/action_map.py) must give the same actions on the same observation sequence, with either runtime."""
+    rec = np.load(ROOT / "tests/data/shipped_learned_actions.npz")
+    pid = CascadePid(RobotParams.default(), 0.005)
+    for runtime in ("onnxruntime", "numpy"):
+        pol = learned.load(learned.SHIPPED_PATH, RobotParams.default(), 0.005, runtime=runtime)
+        got, pid_a = [], []
+        for i, o in enumerate(rec["obs"]):
+            if i == 0 or rec["episode"][i] != rec["episode"][i - 1]:
+                pol.reset()
+                pid.reset()
+            got.append(pol.act(o))
+            pid_a.append(pid.act(o))
+        np.testing.assert_allclose(np.array(got), rec["action"], atol=1e-6, rtol=0)
+    assert np.max(np.abs(np.array(pid_a) - rec["action"])) > 0.1  # the correction matters on this sequence
+
+
+def test_v1_file_is_refused_with_the_upgrade_command_and_upgrades_to_the_same_actions(exported_loops, tmp_path):
+    """A v1 file (the map's stateless tail inside the graph, output "action") is refused with the command that
+    upgrades it; ``train.export.upgrade_v1`` strips the tail and gives the same actions through the shared map."""
+    import onnx
+    from onnx import helper, numpy_helper
+
+    from train.export import upgrade_v1
+
+    meta = json.loads(exported_loops.json.read_text())
+    model = onnx.load(str(exported_loops.onnx))  # make a v1 file: append the v1 builder's loops tail
+    model.graph.initializer.append(numpy_helper.from_array(np.array([[0.15, 0.3, 0.3]], np.float32), "loop_scale"))
+    model.graph.node.append(helper.make_node("Mul", ["u", "loop_scale"], ["action"]))
+    del model.graph.output[:]
+    model.graph.output.append(helper.make_tensor_value_info("action", onnx.TensorProto.FLOAT, ["N", 3]))
+    onnx.save(model, str(tmp_path / "old.onnx"))
+    (tmp_path / "old.json").write_text(json.dumps(dict(meta, format="odd-policy-v1", output="action")))
+    with pytest.raises(PolicyMismatchError, match="python -m train.export --upgrade"):
+        learned.load(tmp_path / "old.onnx", RobotParams.default(), 0.005)
+    onnx_path, _ = upgrade_v1(tmp_path / "old.onnx", tmp_path / "new")
+    new = learned.load(onnx_path, RobotParams.default(), 0.005, runtime="numpy")
+    ref = learned.load(exported_loops.onnx, RobotParams.default(), 0.005, runtime="numpy")
+    obs = _observations(n_random=0)[:200]
+    for o in obs:
+        np.testing.assert_allclose(new.act(o), ref.act(o), atol=1e-7)
+
+
+def test_graph_output_width_must_match_the_map(exported_loops, tmp_path):
+    meta = json.loads(exported_loops.json.read_text())
+    shutil.copy(exported_loops.onnx, tmp_path / "p.onnx")
+    (tmp_path / "p.json").write_text(json.dumps(dict(meta, base=None, correction="full", output_size=4,
+                                                     loop_scale=None, correction_names=None)))
+    with pytest.raises(PolicyMismatchError, match="3 outputs"):
+        learned.load(tmp_path / "p.onnx", RobotParams.default(), 0.005)
+
+
 def test_shipped_metadata_matches_current_env():
     meta = learned.load_metadata(learned.SHIPPED_PATH)
     assert meta["obs_version"] == layout.OBS_VERSION

@@ -1,24 +1,23 @@
 """Export a trained SB3 policy to ONNX + a metadata JSON for :mod:`policies.learned` (which needs no torch).
 
-The ONNX graph is built node by node from the network's weights (no tracing exporter): it maps the *raw*
-observation (float32, ``[N, OBS_SIZE]``) to the normalised action (``[N, 4]``, in [-1, 1]) and contains
+The ONNX graph (format ``odd-policy-v2``) is built node by node from the network's weights (no tracing exporter):
+it maps the *raw* observation (float32, ``[N, OBS_SIZE]``) to the network's output ``u`` (``[N, output_size]``, in
+[-1, 1]) and contains
 
 1. the observation normalisation of VecNormalize: ``clip((obs - mean) / sqrt(var + eps), -clip_obs, clip_obs)``;
-2. the actor MLP (PPO: the deterministic Gaussian mean; SAC: ``tanh`` of the mean);
-3. the action scaling: clip to [-1, 1] and, for the residual parameterisation of :mod:`train.randomization`,
-   ``clip(prev_action + residual_scale * u, -1, 1)`` with ``prev_action`` sliced from the observation; with a PID
-   base (metadata ``"base": "pid"``) the graph outputs the correction ``residual_scale * u`` and the loader adds
-   the tuned PID's action and clips (the PID is stateful, so it runs in numpy beside the graph); with the
-   ``loops`` correction the graph outputs ``loop_scale * u`` ([N, 3]: rad, m/s, m/s, metadata
-   ``correction_names``) and the loader passes it into the PID's loops (:meth:`policies.pid.CascadePid.act`).
+2. the actor MLP (PPO: the deterministic Gaussian mean; SAC: ``tanh`` of the mean), clipped to [-1, 1].
 
-``decimation`` k in the metadata: the graph is evaluated every k-th control period and its output held in
-between (the policy was trained deciding every k * dt; a PID base still acts every period).
+What turns ``u`` into wheel commands (a PID base, the residual step, loop scales) is *not* in the graph: it is
+:class:`policies.action_map.ActionMap`, whose settings (:meth:`policies.action_map.ActionMapSpec.to_metadata`) the
+metadata carries and which the loader rebuilds, the same code the training env ran. ``decimation`` k in the
+metadata: the graph is evaluated every k-th control period and its output held in between.
 
 Beside it, ``<name>.json`` carries the metadata loading checks (observation version, size and names, control
 period, action mode, robot parameter digest) plus provenance (config, seed, git revision, timesteps).
 
-``python -m train.export RUN_DIR [--checkpoint PATH] [--out DIR]`` exports a run's final model (or a checkpoint).
+``python -m train.export RUN_DIR [--checkpoint PATH] [--out DIR]`` exports a run's final model (or a checkpoint);
+``python -m train.export --upgrade OLD.onnx [--out DIR]`` rewrites an ``odd-policy-v1`` file (the map's stateless
+part inside the graph) as v2 from its own weights: the same actions, now through the shared map.
 """
 
 from __future__ import annotations
@@ -26,21 +25,28 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import pickle
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import onnx
+import torch.nn as nn
+from onnx import TensorProto, helper, numpy_helper
+from stable_baselines3 import PPO, SAC
 
 from odd_gym import layout
+from odd_gym.params import RobotParams
+from policies.action_map import ActionMapSpec
+from policies.learned import FORMAT, metadata_path
+from train import config as train_config
 
 ACTIVATIONS = {"Tanh": "Tanh", "ReLU": "Relu", "ELU": "Elu"}
-FORMAT = "odd-policy-v1"
+ALGOS = {"ppo": PPO, "sac": SAC}
 
 
 def actor_layers(model: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, bool]:
     """(list of (W [out, in], b) of the actor, activation op name, squash with tanh) of an SB3 PPO or SAC."""
-    import torch.nn as nn
-
     pol = model.policy
     if hasattr(pol, "mlp_extractor"):  # PPO / A2C
         mods = list(pol.mlp_extractor.policy_net) + [pol.action_net]
@@ -64,12 +70,8 @@ def actor_layers(model: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, 
 
 
 def build_onnx(layers, activation: str, squash: bool, obs_mean: np.ndarray, obs_var: np.ndarray, epsilon: float,
-               clip_obs: float, residual_scale: float, base: str | None = None, correction: str = "full",
-               loop_scale: tuple[float, ...] | None = None):
-    """The ONNX ModelProto (see the module docstring)."""
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
-
+               clip_obs: float) -> onnx.ModelProto:
+    """The ONNX ModelProto: obs -> normalisation -> MLP (-> tanh) -> clip to [-1, 1] = ``u``."""
     f32 = np.float32
     inits = [
         numpy_helper.from_array(obs_mean.astype(f32), "obs_mean"),
@@ -96,36 +98,14 @@ def build_onnx(layers, activation: str, squash: bool, obs_mean: np.ndarray, obs_
         nodes.append(helper.make_node("Tanh", [x], ["u_sq"]))
         x = "u_sq"
     nodes.append(helper.make_node("Clip", [x, "one_lo", "one_hi"], ["u"]))
-    n_out = layout.ACTION_SIZE
-    if base == "pid" and correction == "loops":
-        n_out = len(loop_scale)
-        inits.append(numpy_helper.from_array(np.asarray(loop_scale, f32).reshape(1, -1), "loop_scale"))
-        nodes.append(helper.make_node("Mul", ["u", "loop_scale"], ["action"]))
-    elif base == "pid":
-        if layers[-1][0].shape[0] == 1:  # forward correction: the same on all four wheels
-            inits.append(numpy_helper.from_array(np.full((1, layout.ACTION_SIZE), residual_scale, f32), "fwd"))
-            nodes.append(helper.make_node("Mul", ["u", "fwd"], ["action"]))
-        else:
-            inits.append(numpy_helper.from_array(np.array(residual_scale, f32), "residual_scale"))
-            nodes.append(helper.make_node("Mul", ["u", "residual_scale"], ["action"]))
-    elif residual_scale > 0:
-        s = layout.OBS_SLICES["prev_action"]
-        inits += [numpy_helper.from_array(np.array([s.start], np.int64), "prev_start"),
-                  numpy_helper.from_array(np.array([s.stop], np.int64), "prev_stop"),
-                  numpy_helper.from_array(np.array([1], np.int64), "prev_axis"),
-                  numpy_helper.from_array(np.array(residual_scale, f32), "residual_scale")]
-        nodes += [
-            helper.make_node("Slice", ["obs", "prev_start", "prev_stop", "prev_axis"], ["prev"]),
-            helper.make_node("Mul", ["u", "residual_scale"], ["du"]),
-            helper.make_node("Add", ["prev", "du"], ["a_raw"]),
-            helper.make_node("Clip", ["a_raw", "one_lo", "one_hi"], ["action"]),
-        ]
-    else:
-        nodes.append(helper.make_node("Identity", ["u"], ["action"]))
+    return _model(nodes, inits, int(layers[-1][0].shape[0]))
+
+
+def _model(nodes: list, inits: list, n_out: int) -> onnx.ModelProto:
     graph = helper.make_graph(
         nodes, "odd_policy",
         [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", layout.OBS_SIZE])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", n_out])],
+        [helper.make_tensor_value_info("u", TensorProto.FLOAT, ["N", n_out])],
         initializer=inits,
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], producer_name="odd_gym.train")
@@ -134,32 +114,33 @@ def build_onnx(layers, activation: str, squash: bool, obs_mean: np.ndarray, obs_
     return model
 
 
-def export(model: Any, vecnorm: Any, out_dir: str | Path, *, name: str = "learned", dt: float = 0.005,
-           residual_scale: float = 0.0, params_digest: str, action_mode: str = "speed",
-           provenance: dict | None = None, base: str | None = None, correction: str | None = None,
-           loop_scale: tuple[float, ...] | None = None, decimation: int = 1,
-           washout_s: float | None = None) -> tuple[Path, Path]:
+def _write(proto: onnx.ModelProto, meta: dict[str, Any], out: Path, name: str) -> tuple[Path, Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    onnx_path = out / f"{name}.onnx"
+    onnx.save(proto, str(onnx_path))
+    meta = dict(meta, onnx_sha256=hashlib.sha256(onnx_path.read_bytes()).hexdigest())
+    json_path = metadata_path(onnx_path)
+    json_path.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return onnx_path, json_path
+
+
+def export(model: Any, vecnorm: Any, out_dir: str | Path, *, spec: ActionMapSpec, name: str = "learned",
+           dt: float = 0.005, params_digest: str, action_mode: str = "speed", provenance: dict | None = None,
+           decimation: int = 1) -> tuple[Path, Path]:
     """Write ``out_dir/<name>.onnx`` and ``out_dir/<name>.json``; return their paths.
 
-    ``vecnorm``: the VecNormalize whose ``obs_rms`` normalised training observations (None: identity)."""
-    import onnx
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    ``vecnorm``: the VecNormalize whose ``obs_rms`` normalised training observations (None: identity);
+    ``spec``: the action map the network was trained with (its output width must match)."""
     layers, act, squash = actor_layers(model)
+    n_out = int(layers[-1][0].shape[0])
+    if n_out != spec.output_size:
+        raise ValueError(f"the network has {n_out} outputs, the action map {spec} takes {spec.output_size}")
     if vecnorm is not None and getattr(vecnorm, "norm_obs", False):
         mean, var = np.asarray(vecnorm.obs_rms.mean), np.asarray(vecnorm.obs_rms.var)
         eps, clip = float(vecnorm.epsilon), float(vecnorm.clip_obs)
     else:
         mean, var, eps, clip = np.zeros(layout.OBS_SIZE), np.ones(layout.OBS_SIZE), 0.0, 1e9
-    if correction is None:
-        correction = "forward" if layers[-1][0].shape[0] == 1 else "full"
-    if correction == "loops" and (loop_scale is None or len(loop_scale) != layers[-1][0].shape[0]):
-        raise ValueError(f"the loops correction needs one loop_scale per network output, got {loop_scale!r}")
-    proto = build_onnx(layers, act, squash, mean, var, eps, clip, residual_scale, base, correction, loop_scale)
-    onnx_path = out / f"{name}.onnx"
-    onnx.save(proto, str(onnx_path))
-    blob = onnx_path.read_bytes()
+    proto = build_onnx(layers, act, squash, mean, var, eps, clip)
     meta = {
         "format": FORMAT,
         "obs_version": layout.OBS_VERSION,
@@ -170,84 +151,81 @@ def export(model: Any, vecnorm: Any, out_dir: str | Path, *, name: str = "learne
         "dt": float(dt),
         "decimation": int(decimation),
         "params_digest": params_digest,
-        "residual_scale": float(residual_scale),
-        "base": base,
-        "correction": correction,
-        "output_size": int(layers[-1][0].shape[0]) if correction != "full" else layout.ACTION_SIZE,
-        "loop_scale": [float(v) for v in loop_scale] if correction == "loops" else None,
-        "correction_names": list(_correction_names()) if correction == "loops" else None,
-        "correction_washout_s": _washout(washout_s) if correction == "loops" else None,
-        "base_gains_sha256": _pid_gains_sha() if base == "pid" else None,
+        **spec.to_metadata(),
         "activation": act,
         "hidden": [int(w.shape[0]) for w, _ in layers[:-1]],
-        "onnx_sha256": hashlib.sha256(blob).hexdigest(),
-        "input": "obs", "output": "action",
+        "input": "obs", "output": "u",
         "provenance": provenance or {},
     }
-    json_path = out / f"{name}.json"
-    json_path.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    return onnx_path, json_path
+    return _write(proto, meta, Path(out_dir), name)
 
 
-def _washout(washout_s: float | None) -> float:
-    from policies.pid import CORRECTION_WASHOUT_S
-
-    return float(CORRECTION_WASHOUT_S if washout_s is None else washout_s)
-
-
-def _correction_names() -> tuple[str, ...]:
-    from policies.pid import CORRECTION_NAMES
-
-    return CORRECTION_NAMES
-
-
-def _pid_gains_sha() -> str:
-    from policies.pid import TUNED_GAINS_PATH
-
-    return hashlib.sha256(Path(TUNED_GAINS_PATH).read_bytes()).hexdigest()
+def upgrade_v1(onnx_path: str | Path, out_dir: str | Path | None = None) -> tuple[Path, Path]:
+    """Rewrite an ``odd-policy-v1`` file (graph output ``action``: the network's ``u`` followed by the map's
+    stateless tail) as ``odd-policy-v2``: the graph up to ``u``, the same weights, the metadata's map fields kept
+    (they describe the map the loader now applies). ``out_dir`` None: in place."""
+    src = Path(onnx_path)
+    meta = json.loads(metadata_path(src).read_text())
+    if meta.get("format") != "odd-policy-v1":
+        raise ValueError(f"{src}: format {meta.get('format')!r}, expected odd-policy-v1")
+    old = onnx.load(str(src))
+    nodes, keep = [], False
+    for node in old.graph.node:  # v1 graphs: ... -> Clip(x, -1, 1) -> "u" -> tail -> "action"
+        nodes.append(node)
+        if "u" in node.output:
+            keep = True
+            break
+    if not keep:
+        raise ValueError(f"{src}: no tensor 'u' in the graph; not a train/export.py v1 file")
+    used = {i for n in nodes for i in n.input}
+    inits = [t for t in old.graph.initializer if t.name in used]
+    gemms = [n for n in nodes if n.op_type == "Gemm"]
+    n_out = int(next(numpy_helper.to_array(t) for t in inits if t.name == gemms[-1].input[1]).shape[0])
+    spec = ActionMapSpec.from_metadata(meta, str(src))  # refuses what the map cannot rebuild
+    meta = dict(meta, format=FORMAT, output="u", **spec.to_metadata())
+    meta["upgraded_from"] = {"format": "odd-policy-v1", "onnx_sha256": meta.pop("onnx_sha256", None)}
+    if n_out != spec.output_size:
+        raise ValueError(f"{src}: the network has {n_out} outputs, its map takes {spec.output_size}")
+    return _write(_model(nodes, inits, n_out), meta, Path(out_dir) if out_dir else src.parent, src.stem)
 
 
 def export_run(run_dir: str | Path, checkpoint: str | Path | None = None, out: str | Path | None = None,
                name: str = "learned") -> tuple[Path, Path]:
     """Export the final model of a ``train.ppo`` run (or one of its checkpoints)."""
-    import yaml
-    from stable_baselines3 import PPO, SAC
-
-    from odd_gym.params import RobotParams
-    from train.randomization import EnvSpec
-
     run = Path(run_dir)
-    cfg = yaml.safe_load((run / "config.yaml").read_text())
-    spec = EnvSpec.from_config(cfg["env"])
+    cfg = train_config.load_run(run)
     meta = json.loads((run / "meta.json").read_text())
     zip_path = Path(checkpoint) if checkpoint else run / "final" / "model.zip"
-    algo = {"ppo": PPO, "sac": SAC}[cfg.get("algo", "ppo")]
-    model = algo.load(zip_path, device="cpu")
+    model = ALGOS[cfg.algo].load(zip_path, device="cpu")
     vn_path = zip_path.with_name(zip_path.name.replace("model", "vecnormalize").replace(".zip", ".pkl"))
     vecnorm = None
     if vn_path.exists():  # a training artefact on the training machine, never on the robot
         with open(vn_path, "rb") as f:
-            import pickle
-
             vecnorm = pickle.load(f)
-    prov = {"run": run.name, "seed": cfg.get("seed"), "git": meta.get("git"), "config": cfg,
+    prov = {"run": run.name, "seed": cfg.seed, "git": meta.get("git"), "config": train_config.to_dict(cfg),
             "timesteps": int(model.num_timesteps), "model": str(zip_path.relative_to(run)),
             "train_wall_s": meta.get("train_wall_s")}
-    return export(model, vecnorm, out or run / "export", name=name, dt=float(cfg.get("dt", 0.005)),
-                  residual_scale=spec.residual_scale,
-                  params_digest=RobotParams.default().digest(), provenance=prov, base=spec.base,
-                  correction=spec.correction, loop_scale=spec.loop_scale, decimation=spec.decimation,
-                  washout_s=spec.washout_s)
+    return export(model, vecnorm, out or run / "export", spec=cfg.env.action, name=name, dt=cfg.dt,
+                  params_digest=RobotParams.default().digest(), provenance=prov, decimation=cfg.env.decimation)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("run_dir", type=Path, nargs="?", help="a train.ppo run folder")
     ap.add_argument("--checkpoint", type=Path, default=None, help="a checkpoints/model_<steps>.zip of the run")
-    ap.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/export)")
+    ap.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/export; --upgrade: "
+                                                           "in place)")
     ap.add_argument("--name", default="learned")
+    ap.add_argument("--upgrade", type=Path, default=None, metavar="OLD.onnx",
+                    help="rewrite an odd-policy-v1 file as v2 (same weights, same actions)")
     args = ap.parse_args(argv)
-    paths = export_run(args.run_dir, args.checkpoint, args.out, args.name)
+    if (args.upgrade is None) == (args.run_dir is None):
+        ap.error("give a run folder or --upgrade FILE")
+    try:
+        paths = upgrade_v1(args.upgrade, args.out) if args.upgrade else export_run(args.run_dir, args.checkpoint,
+                                                                                    args.out, args.name)
+    except (ValueError, OSError) as exc:
+        ap.exit(2, f"train.export: {exc}\n")
     print("wrote", *paths)
     return 0
 

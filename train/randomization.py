@@ -9,24 +9,11 @@ around their centre). On top of the benchmark ranges: motor friction (x 0.7 .. 1
 an action latency of 0 or 1 policy step (5 ms) drawn per robot. Rebuilding the MuJoCo model costs ~25 ms, so
 consecutive episodes share one robot for ``resample_steps`` steps (the sensor-noise streams still differ per episode).
 
-PID base (``base: pid``): the network's output is a correction on top of the tuned cascade PID
-(:class:`policies.pid.CascadePid`, built for the nominal robot as the benchmark builds it),
-``a = clip(pid(obs) + residual_scale * u, -1, 1)``; the PID runs beside the exported graph on the robot too
-(:mod:`policies.learned`), so the policy starts from the PID's performance and learns what the PID misses.
-With ``correction: forward`` the network has one output, a common-mode wheel-speed correction (the same on all
-four wheels: forward speed, the balancing axis; the mean of the four wheel rates carries no lateral, yaw or
-spacing motion for mirror-symmetric rollers), and leaves ydot, phidot and ddot to the PID.
-With ``correction: loops`` the network has three outputs, scaled by ``loop_scale`` to [rad, m/s, m/s] and added
-*inside* the PID (:data:`policies.pid.CORRECTION_NAMES`): to the balance loop's pitch reference, to ydot_B and to
-the spacing rate before the kinematic mix. The PID's pitch PD stays in the loop, so the network reshapes how hard
-the robot leans (the speed transients) and how the groups react to a squeeze, while the PID keeps it upright and
-its integrators remove steady offsets.
+What the network's output does (direct wheel-speed targets, a residual step, a correction of the tuned cascade PID
+in full / forward / loops form) is :class:`policies.action_map.ActionMap`, the one definition the exported policy
+uses on the robot too; ``decimation`` k holds each decision for k env steps (the map still acts every step).
 
-Residual action (``residual_scale`` > 0, no base): the network's output ``u`` in [-1, 1] is a *change* of the normalised
-wheel-speed target, ``a = clip(a_prev + residual_scale * u, -1, 1)``, where ``a_prev`` is the previous action the
-observation carries (``layout.OBS_SLICES["prev_action"]``). The wheel speed loop then acts like an acceleration
-command, which is what balancing needs. The exported policy (``train/export.py``) bakes the same formula into the
-ONNX graph, so on the robot the policy is still obs -> normalised wheel-speed targets.
+The env section of the training config is :class:`EnvSpec` (typed, read by :mod:`train.config`).
 """
 
 from __future__ import annotations
@@ -42,48 +29,12 @@ import numpy as np
 
 from odd_gym import layout
 from odd_gym.config import EnvConfig
+from odd_gym.env import OddEnv
 from odd_gym.params import RobotParams
 from odd_gym.randomization import Randomization, sample
-from policies.pid import CORRECTION_WASHOUT_S
+from policies.action_map import ActionMapSpec
 
 PREV = layout.OBS_SLICES["prev_action"]
-CORRECTIONS = ("full", "forward", "loops")
-#: default scales of the ``loops`` correction's outputs: rad of pitch reference, m/s of ydot_B, m/s of ddot.
-LOOP_SCALE = (0.15, 0.3, 0.3)
-
-
-class ActionMap:
-    """Network output ``u`` (in [-1, 1]^n) -> normalised ODD-v0 action; one object for the training env and the
-    training-curve metric, and the formula the exported graph + :mod:`policies.learned` reproduce on the robot."""
-
-    def __init__(self, params: RobotParams, dt: float, base: str | None = None, correction: str = "full",
-                 residual_scale: float = 0.0, loop_scale: tuple[float, ...] = LOOP_SCALE,
-                 washout_s: float = CORRECTION_WASHOUT_S) -> None:
-        if base not in (None, "pid"):
-            raise ValueError(f"base must be None or 'pid', got {base!r}")
-        if correction not in CORRECTIONS or (correction != "full" and base != "pid"):
-            raise ValueError(f"correction must be one of {CORRECTIONS} ('forward' and 'loops' need base: pid)")
-        self.base, self.correction = base, correction
-        self.residual_scale = float(residual_scale)
-        self.loop_scale = np.asarray(loop_scale, dtype=np.float64)
-        if correction == "loops" and self.loop_scale.shape != (3,):
-            raise ValueError(f"loop_scale needs 3 values (rad, m/s, m/s), got {loop_scale!r}")
-        self.size = {"full": layout.ACTION_SIZE, "forward": 1, "loops": 3}[correction]
-        self.pid = None
-        if base == "pid":
-            from policies.pid import CascadePid
-
-            self.pid = CascadePid(params, dt, correction_washout_s=washout_s)
-
-    def reset(self) -> None:
-        if self.pid is not None:
-            self.pid.reset()
-
-    def __call__(self, u: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        u = np.clip(np.asarray(u, dtype=np.float64), -1.0, 1.0)
-        if self.correction == "loops":
-            return self.pid.act(obs, correction=self.loop_scale * u)
-        return compose(u, obs[PREV], self.residual_scale, self.pid.act(obs) if self.pid is not None else None)
 
 
 @dataclass(frozen=True)
@@ -167,27 +118,15 @@ class TrainEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, seed: int = 0, config: EnvConfig | None = None,
-                 randomization: TrainRandomization | None = None, pushes: Pushes | None = None,
-                 curriculum: Curriculum | None = None, residual_scale: float = 0.0, max_episode_steps: int = 2000,
-                 contact: str = "virtual", extra_reward: ExtraReward | None = None, base: str | None = None,
-                 correction: str = "full", loop_scale: tuple[float, ...] = LOOP_SCALE, decimation: int = 1,
-                 washout_s: float = CORRECTION_WASHOUT_S) -> None:
+    def __init__(self, seed: int = 0, spec: EnvSpec | None = None, contact: str = "virtual") -> None:
         os.environ.setdefault("MUJOCO_GL", "osmesa")
-        self.base_config = config if config is not None else EnvConfig()
-        self.rand = randomization if randomization is not None else TrainRandomization()
-        self.pushes = pushes if pushes is not None else Pushes()
-        self.curriculum = curriculum if curriculum is not None else Curriculum()
-        self.residual_scale = float(residual_scale)
-        self.extra = extra_reward if extra_reward is not None else ExtraReward()
-        self.base, self.correction, self.loop_scale, self.washout_s = base, correction, tuple(loop_scale), washout_s
-        n_act = ActionMap(RobotParams.default(), 0.005, base, correction, residual_scale, loop_scale,
-                          washout_s).size  # also validates the combination before any model is built
-        self.max_episode_steps = int(max_episode_steps)
+        self.spec = spec = spec if spec is not None else EnvSpec()
+        self.base_config, self.rand, self.pushes = spec.config, spec.randomization, spec.pushes
+        self.curriculum, self.extra, self.action = spec.curriculum, spec.extra_reward, spec.action
+        n_act = spec.action.output_size
+        self.max_episode_steps = spec.max_episode_steps
         """env steps (policy_dt each), not decisions."""
-        if int(decimation) < 1:
-            raise ValueError(f"decimation must be >= 1, got {decimation!r}")
-        self.decimation = int(decimation)
+        self.decimation = spec.decimation
         self.contact = contact
         self.nominal = RobotParams.default()
         self.ranges = widen_ranges(Randomization(), self.rand.widen)
@@ -212,8 +151,6 @@ class TrainEnv(gym.Env):
         return self.base_config.replace(commands=cmds)
 
     def _build(self) -> None:
-        from odd_gym.env import OddEnv
-
         r = self.rand
         if r.enabled and self.rng.random() >= r.nominal_p:
             params, noise, _ = sample(int(self.rng.integers(2**31)) + 1_000_000, self.ranges, self.nominal)
@@ -231,8 +168,7 @@ class TrainEnv(gym.Env):
         self._robot_steps = 0
         self.env = OddEnv(params=params, config=self._config(), contact=self.contact, sensor_noise=noise)
         # the PID base is built for the nominal robot, as the benchmark and the robot build it
-        self.amap = ActionMap(self.nominal, self.env.dt, self.base, self.correction, self.residual_scale,
-                              self.loop_scale, self.washout_s)
+        self.amap = self.action.build(self.nominal, self.env.dt)
 
     # -- Gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -296,67 +232,34 @@ class TrainEnv(gym.Env):
             self.env.close()
 
 
-def compose(u: np.ndarray, prev_action: np.ndarray, residual_scale: float, base_action: np.ndarray | None = None):
-    """Network output ``u`` -> normalised wheel-speed target: ``clip(base + s u)`` with a base policy,
-    ``clip(prev + s u)`` for the residual parameterisation (s > 0), else ``clip(u)``."""
-    u = np.clip(np.asarray(u, dtype=np.float64), -1.0, 1.0)
-    if u.shape == (1,):  # a forward (common-mode) correction
-        u = np.repeat(u, 4)
-    if base_action is not None:
-        return np.clip(base_action + residual_scale * u, -1.0, 1.0)
-    if residual_scale > 0:
-        return np.clip(prev_action + residual_scale * u, -1.0, 1.0)
-    return u
-
-
 @dataclass(frozen=True)
 class EnvSpec:
-    """Everything :func:`make_env_fn` needs; built from the YAML config's ``env`` section."""
+    """The ``env`` section of the training config: everything :class:`TrainEnv` needs."""
 
-    config: dict = field(default_factory=dict)
-    randomization: dict = field(default_factory=dict)
-    pushes: dict = field(default_factory=dict)
-    curriculum: dict = field(default_factory=dict)
-    residual_scale: float = 0.0
+    config: EnvConfig = field(default_factory=EnvConfig)
+    """the task (:class:`odd_gym.config.EnvConfig`): rates, command ranges, reward weights, limits."""
+    randomization: TrainRandomization = field(default_factory=TrainRandomization)
+    pushes: Pushes = field(default_factory=Pushes)
+    curriculum: Curriculum = field(default_factory=Curriculum)
+    extra_reward: ExtraReward = field(default_factory=ExtraReward)
+    action: ActionMapSpec = field(default_factory=ActionMapSpec)
+    """network output -> wheel command (:mod:`policies.action_map`), exported with the policy."""
     max_episode_steps: int = 2000
-    extra_reward: dict = field(default_factory=dict)
-    base: str | None = None
-    correction: str = "full"
-    loop_scale: tuple[float, ...] = LOOP_SCALE
+    """env steps (policy_dt each): 10 s."""
     decimation: int = 1
-    washout_s: float = CORRECTION_WASHOUT_S
+    """k: the network decides every k env steps and its output is held (the action map acts every step)."""
 
-    @classmethod
-    def from_config(cls, env: dict[str, Any]) -> EnvSpec:
-        """From the YAML config's ``env`` section; a missing key takes the field's default (one place for them)."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(env) - names
-        if unknown:
-            raise ValueError(f"unknown env config keys {sorted(unknown)}; known: {sorted(names)}")
-        kw = dict(env)
-        if "loop_scale" in kw:
-            kw["loop_scale"] = tuple(kw["loop_scale"])
-        return cls(**kw)
-
-    def action_map(self, params: RobotParams, dt: float) -> ActionMap:
-        """The network-output -> action map these settings train with."""
-        return ActionMap(params, dt, self.base, self.correction, self.residual_scale, self.loop_scale,
-                         self.washout_s)
+    def __post_init__(self) -> None:
+        if self.decimation < 1:
+            raise ValueError(f"decimation must be >= 1, got {self.decimation!r}")
+        if self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {self.max_episode_steps!r}")
 
 
 def make_env_fn(spec: EnvSpec, seed: int):
-    """A picklable factory for a (Subproc|Dummy)VecEnv."""
+    """A picklable factory of one :class:`TrainEnv` (for a vectorised env)."""
 
-    def _thunk():
-        def tup(d):
-            return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-        return TrainEnv(seed=seed, config=EnvConfig.from_dict(spec.config),
-                        randomization=TrainRandomization(**tup(spec.randomization)),
-                        pushes=Pushes(**spec.pushes), curriculum=Curriculum(**spec.curriculum),
-                        residual_scale=spec.residual_scale, max_episode_steps=spec.max_episode_steps,
-                        extra_reward=ExtraReward(**spec.extra_reward), base=spec.base,
-                        correction=spec.correction, loop_scale=tuple(spec.loop_scale), decimation=spec.decimation,
-                        washout_s=spec.washout_s)
+    def _thunk() -> TrainEnv:
+        return TrainEnv(seed=seed, spec=spec)
 
     return _thunk

@@ -1,4 +1,14 @@
-"""A vectorised env for few cores: ``n_workers`` processes, each stepping a *block* of envs in turn.
+"""The training vector env: :func:`make_vec_env` (the one place it is built) and :class:`BlockSubprocVecEnv`.
+
+Everything the training script needs from the vector env goes through two functions here: :func:`make_vec_env`
+(an SB3 ``VecEnv`` of ``cfg.n_envs`` training envs, episode statistics recorded by ``VecMonitor``) and
+:func:`set_progress` (the curriculum's hook). Swapping in another vector env -- e.g. a batched plant behind
+``gym.make_vec("ODD-v0", num_envs=N, vectorization_mode="vector_entry_point")`` and an SB3 ``VecEnv`` adapter --
+is a change of these two functions. The worker processes ignore SIGINT: a Ctrl-C reaches the training process,
+which stops and saves (``train/ppo.py``), while its workers keep serving it until it closes them.
+
+``BlockSubprocVecEnv``: a vectorised env for few cores: ``n_workers`` processes, each stepping a *block* of envs in
+turn.
 
 SB3's SubprocVecEnv runs one env per process (16 envs on 2 cores: 16 processes and 16 pipe round trips per
 step); DummyVecEnv runs them all in the main process (one core for the envs). Here 2 workers x 8 envs step in
@@ -9,14 +19,51 @@ Same auto-reset semantics as SB3 (``terminal_observation`` in the info of a fini
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv
+
+from train.randomization import make_env_fn
+
+if TYPE_CHECKING:
+    from train.config import TrainConfig
+
+
+def make_vec_env(cfg: TrainConfig, seed: int) -> VecEnv:
+    """``cfg.n_envs`` training envs (:class:`train.randomization.TrainEnv`, env ``i`` seeded ``seed * 1000 + i``)
+    vectorised as ``cfg.vec_env`` says, wrapped in ``VecMonitor``."""
+    fns = [make_env_fn(cfg.env, seed * 1000 + i) for i in range(cfg.n_envs)]
+    if cfg.vec_env == "blocks":
+        venv: VecEnv = BlockSubprocVecEnv(fns, n_workers=cfg.n_workers)
+    elif cfg.vec_env == "subproc":
+        venv = SubprocVecEnv([_IgnoreSigint(fn) for fn in fns], start_method="fork")
+    else:
+        venv = DummyVecEnv(fns)
+    return VecMonitor(venv)
+
+
+def set_progress(venv: VecEnv, progress: float) -> None:
+    """Tell every env the training progress in [0, 1] (the curriculum scales command ranges and pushes by it)."""
+    venv.env_method("set_progress", float(progress))
+
+
+class _IgnoreSigint:
+    """An env factory that, called in a worker process, makes the worker ignore SIGINT first."""
+
+    def __init__(self, fn: Callable[[], Any]) -> None:
+        self.fn = fn
+
+    def __call__(self) -> Any:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self.fn()
 
 
 def _worker(remote, parent_remote, fns_wrapper) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the training process handles Ctrl-C and closes us
     parent_remote.close()
     envs = [fn() for fn in fns_wrapper.var]
     try:
@@ -106,9 +153,14 @@ class BlockSubprocVecEnv(VecEnv):
         if self.closed:
             return
         for r in self.remotes:
-            r.send(("close", None))
+            try:
+                r.send(("close", None))
+            except (BrokenPipeError, EOFError, OSError):  # a worker that died already
+                pass
         for p in self.processes:
             p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
         self.closed = True
 
     def _targets(self, indices):

@@ -1,9 +1,8 @@
-# PPO on ODD-v0 (train/ppo.py). Every key is read by train/ppo.py or train/randomization.py; docs/training.md
-# explains the choices. Overrides on the command line: --set key.sub=value.
+# PPO on ODD-v0 (train/ppo.py). The keys and their defaults are train/config.py's typed sections (an unknown key
+# is refused); docs/training.md explains the choices. Overrides on the command line: --set key.sub=value.
 algo: ppo
 seed: 1
-total_timesteps: 3000000    # decisions (SB3 timesteps) = env steps x decimation
-dt: 0.005                  # the env's policy period (200 Hz); recorded in the exported metadata
+total_timesteps: 3000000    # decisions (SB3 timesteps) = env steps / decimation
 torch_threads: 1           # see docs/training.md: the envs and the network share the 2 cores
 vec_env: blocks            # blocks: 2 worker processes x 32 envs each (train/vec_env.py); dummy; subproc
 n_workers: 2
@@ -18,13 +17,11 @@ normalize:
   reward: true             # VecNormalize return scaling; its statistics are saved with every checkpoint
   clip_obs: 10.0
 
-policy:
+policy:                    # the actor (what the export writes into the ONNX graph); SAC's critics use the same
   hidden: [128, 128]
-  vf_hidden: [128, 128]
   activation: tanh
-  log_std_init: -1.5       # std 0.22 of the [-1, 1] outputs: exploration noise the PD loops ride out
 
-algo_kwargs:               # stable_baselines3.PPO
+ppo:                       # stable_baselines3.PPO (train/config.py:PpoSettings)
   n_steps: 128             # x 64 envs = 8192 decisions per update
   batch_size: 2048
   n_epochs: 5
@@ -36,26 +33,20 @@ algo_kwargs:               # stable_baselines3.PPO
   vf_coef: 0.5
   max_grad_norm: 0.5
   target_kl: 0.03
-
-sac_kwargs:                # stable_baselines3.SAC (algo: sac)
-  buffer_size: 1000000
-  batch_size: 512
-  learning_rate: 3.0e-4
-  gamma: 0.99
-  train_freq: 16
-  gradient_steps: 4
-  learning_starts: 20000
+  vf_hidden: [128, 128]    # the critic
+  log_std_init: -1.5       # std 0.22 of the [-1, 1] outputs: exploration noise the PD loops ride out
 
 env:
-  base: pid                # the network corrects the tuned cascade PID (train/randomization.py); null: pure network
-  correction: loops        # three outputs added inside the PID: pitch reference, ydot_B, ddot (policies/pid.py);
-                           # forward: one common-mode wheel-speed correction; full: one per wheel (docs/training.md)
-  loop_scale: [0.0, 0.0, 1.0]    # rad, m/s, m/s: what an output of +-1 adds (loops). The shipped run uses the
-                                 # spacing-rate channel only: the pitch and ydot channels cost tracking (see docs)
-  washout_s: 1.5           # s: the loops correction is high-passed, so it shapes transients but holds no
-                           # steady offset (without it PPO learned a constant lean that made the robot drift)
-  residual_scale: 0.2      # forward/full: correction range, normalised wheel speed (x 50 rad/s); without a base
-                           # and > 0 the network commands a *change* of the wheel-speed target instead
+  action:                  # network output -> wheel command (policies/action_map.py), exported with the policy
+    base: pid                # the network corrects the tuned cascade PID (train/randomization.py); null: pure network
+    correction: loops        # three outputs added inside the PID: pitch reference, ydot_B, ddot (policies/pid.py);
+                             # forward: one common-mode wheel-speed correction; full: one per wheel (docs/training.md)
+    loop_scale: [0.0, 0.0, 1.0]    # rad, m/s, m/s: what an output of +-1 adds (loops). The shipped run uses the
+                                   # spacing-rate channel only: the pitch and ydot channels cost tracking (see docs)
+    washout_s: 1.5           # s: the loops correction is high-passed, so it shapes transients but holds no
+                             # steady offset (without it PPO learned a constant lean that made the robot drift)
+    residual_scale: 0.2      # forward/full: correction range, normalised wheel speed (x 50 rad/s); without a base
+                             # and > 0 the network commands a *change* of the wheel-speed target instead
   decimation: 1            # k: the network decides every k env steps and its output is held (the PID runs at
                            # 200 Hz); 4 and 2 were tried for the three-channel correction (docs/training.md), but a
                            # squeeze of the slides after a lateral push lasts ~40 ms: the reaction needs 200 Hz
@@ -69,7 +60,7 @@ env:
     du_sq: 1.0             # the network output's step-to-step change (against a 100 Hz limit cycle)
   randomization:
     enabled: true
-    widen: 1.0             # the benchmark's ranges (eval/robustness.py), plus the extras below
+    widen: 1.0             # the benchmark's ranges (odd_gym/randomization.py), plus the extras below
     resample_steps: 8000    # steps on one randomised robot before the next is drawn (rebuild ~25 ms)
     motor_friction_scale: [0.7, 1.3]
     slide_friction_scale: [0.5, 1.5]

@@ -1,9 +1,9 @@
 # SAC on ODD-v0 (train/ppo.py, algo: sac): the config of the shipped policy (policies/shipped/learned.*, run
-# sac_effort). The same keys as ppo.yaml; what differs from it is marked "sac:". docs/training.md explains the choices.
+# sac_effort). The keys of ppo.yaml (train/config.py), the sac section instead of the ppo one; what differs is marked
+# "sac:". docs/training.md explains the choices.
 algo: sac                  # sac: off-policy; its replay buffer replays the rare 40 ms slide squeezes
 seed: 1
-total_timesteps: 1000000    # sac: decisions (SB3 timesteps) = env steps x decimation
-dt: 0.005                  # the env's policy period (200 Hz); recorded in the exported metadata
+total_timesteps: 1000000    # sac: decisions (SB3 timesteps) = env steps / decimation
 torch_threads: 1           # see docs/training.md: the envs and the network share the 2 cores
 vec_env: blocks            # blocks: 2 worker processes x 32 envs each (train/vec_env.py); dummy; subproc
 n_workers: 2
@@ -18,44 +18,31 @@ normalize:
   reward: true             # VecNormalize return scaling; its statistics are saved with every checkpoint
   clip_obs: 10.0
 
-policy:
+policy:                    # the actor (what the export writes into the ONNX graph); SAC's critics use the same
   hidden: [128, 128]
-  vf_hidden: [128, 128]
   activation: tanh
-  log_std_init: -1.5       # std 0.22 of the [-1, 1] outputs: exploration noise the PD loops ride out
 
-algo_kwargs:               # stable_baselines3.PPO (unused with algo: sac)
-  n_steps: 128             # x 64 envs = 8192 decisions per update
-  batch_size: 2048
-  n_epochs: 5
-  learning_rate: 3.0e-4
-  gamma: 0.995             # per decision (5 ms): a 1 s horizon (0.98 with decimation 4)
-  gae_lambda: 0.95
-  clip_range: 0.2
-  ent_coef: 0.0
-  vf_coef: 0.5
-  max_grad_norm: 0.5
-  target_kl: 0.03
-
-sac_kwargs:                # stable_baselines3.SAC (algo: sac)
+sac:                       # stable_baselines3.SAC (train/config.py:SacSettings)
   buffer_size: 1000000
   batch_size: 512
   learning_rate: 3.0e-4
-  gamma: 0.99
+  gamma: 0.99              # also discounts VecNormalize's return estimate (the shipped run, before the typed
+                           # config, used the PPO section's 0.995 there)
   train_freq: 16
   gradient_steps: 24       # sac: per train_freq (16) vectorised steps of 64 envs: 1 per ~43 samples
   learning_starts: 20000
 
 env:
-  base: pid                # the network corrects the tuned cascade PID (train/randomization.py); null: pure network
-  correction: loops        # three outputs added inside the PID: pitch reference, ydot_B, ddot (policies/pid.py);
-                           # forward: one common-mode wheel-speed correction; full: one per wheel (docs/training.md)
-  loop_scale: [0.0, 0.0, 1.0]    # rad, m/s, m/s: what an output of +-1 adds (loops). The shipped run uses the
-                                 # spacing-rate channel only: the pitch and ydot channels cost tracking (see docs)
-  washout_s: 1.5           # s: the loops correction is high-passed, so it shapes transients but holds no
-                           # steady offset (without it PPO learned a constant lean that made the robot drift)
-  residual_scale: 0.2      # forward/full: correction range, normalised wheel speed (x 50 rad/s); without a base
-                           # and > 0 the network commands a *change* of the wheel-speed target instead
+  action:                  # network output -> wheel command (policies/action_map.py), exported with the policy
+    base: pid                # the network corrects the tuned cascade PID (train/randomization.py); null: pure network
+    correction: loops        # three outputs added inside the PID: pitch reference, ydot_B, ddot (policies/pid.py);
+                             # forward: one common-mode wheel-speed correction; full: one per wheel (docs/training.md)
+    loop_scale: [0.0, 0.0, 1.0]    # rad, m/s, m/s: what an output of +-1 adds (loops). The shipped run uses the
+                                   # spacing-rate channel only: the pitch and ydot channels cost tracking (see docs)
+    washout_s: 1.5           # s: the loops correction is high-passed, so it shapes transients but holds no
+                             # steady offset (without it PPO learned a constant lean that made the robot drift)
+    residual_scale: 0.2      # forward/full: correction range, normalised wheel speed (x 50 rad/s); without a base
+                             # and > 0 the network commands a *change* of the wheel-speed target instead
   decimation: 1            # k: the network decides every k env steps and its output is held (the PID runs at
                            # 200 Hz); 4 and 2 were tried for the three-channel correction (docs/training.md), but a
                            # squeeze of the slides after a lateral push lasts ~40 ms: the reaction needs 200 Hz
@@ -69,7 +56,7 @@ env:
     du_sq: 1.0             # the network output's step-to-step change (against a 100 Hz limit cycle)
   randomization:
     enabled: true
-    widen: 1.0             # the benchmark's ranges (eval/robustness.py), plus the extras below
+    widen: 1.0             # the benchmark's ranges (odd_gym/randomization.py), plus the extras below
     resample_steps: 8000    # steps on one randomised robot before the next is drawn (rebuild ~25 ms)
     motor_friction_scale: [0.7, 1.3]
     slide_friction_scale: [0.5, 1.5]

@@ -1,0 +1,397 @@
+"""The training config, typed: one dataclass per section, defaults in one place, unknown keys refused at every level.
+
+    cfg = load("train/configs/sac.yaml", ["seed=2", "sac.gradient_steps=16"])   # YAML + --set overrides
+    dump(cfg, run / "config.yaml")                                              # the resolved config, re-loadable
+
+Sections: the run (:class:`TrainConfig`: algorithm, seed, budget, vectorisation, checkpoints, curve), ``normalize``
+(:class:`Normalize`), ``policy`` (:class:`PolicyNet`, the actor's layers as the export reads them), one section per
+algorithm (``ppo``: :class:`PpoSettings`, ``sac``: :class:`SacSettings`; only the running one is used and written
+back), ``env`` (:class:`train.randomization.EnvSpec`: the task config overrides, randomisation, pushes, curriculum,
+extra reward, the action map :class:`policies.action_map.ActionMapSpec`) and ``final_eval`` (:class:`FinalEval`).
+
+A key that is not a field of its section is refused with its path and the nearest known key
+(:class:`TrainConfigError`, one line); a value of the wrong type likewise (an int where a float goes is taken; a
+float where an int goes only if integral). Configs written before the sections were typed (``algo_kwargs``,
+``sac_kwargs``, ``policy.vf_hidden``/``log_std_init``, the action keys directly under ``env``) are read with a
+one-line note per moved key (:data:`LEGACY_MOVES`), so old run folders still resume.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import sys
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from odd_gym.errors import OddGymError
+from train.randomization import EnvSpec
+
+
+class TrainConfigError(OddGymError, ValueError):
+    """A training config with an unknown key, a value of the wrong type or an inconsistent setting."""
+
+
+@dataclass(frozen=True)
+class Normalize:
+    """VecNormalize: running observation statistics (always) and return scaling (``reward``)."""
+
+    reward: bool = True
+    """scale rewards by a running estimate of the return's std (discounted with the running algorithm's gamma)."""
+    clip_obs: float = 10.0
+    """normalised observations are clipped to +-clip_obs."""
+
+
+@dataclass(frozen=True)
+class PolicyNet:
+    """The actor network (what ``train/export.py`` writes into the ONNX graph)."""
+
+    hidden: tuple[int, ...] = (128, 128)
+    """units per hidden layer (the critics of SAC use the same)."""
+    activation: Literal["tanh", "relu", "elu"] = "tanh"
+
+
+@dataclass(frozen=True)
+class PpoSettings:
+    """``stable_baselines3.PPO`` (``algo: ppo``); per decision = SB3 timestep."""
+
+    n_steps: int = 128
+    """steps per env per update (x n_envs samples)."""
+    batch_size: int = 2048
+    n_epochs: int = 5
+    learning_rate: float = 3.0e-4
+    gamma: float = 0.995
+    """per decision (5 ms at decimation 1): a 1 s horizon."""
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = 0.03
+    vf_hidden: tuple[int, ...] | None = None
+    """the critic's hidden layers (None: ``policy.hidden``)."""
+    log_std_init: float = 0.0
+    """initial log std of the Gaussian policy (of outputs in [-1, 1])."""
+
+    def algo_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of ``PPO(...)`` (the network keys go to ``policy_kwargs``)."""
+        d = dataclasses.asdict(self)
+        for k in ("vf_hidden", "log_std_init"):
+            d.pop(k)
+        return d
+
+
+@dataclass(frozen=True)
+class SacSettings:
+    """``stable_baselines3.SAC`` (``algo: sac``)."""
+
+    buffer_size: int = 1_000_000
+    """samples in the replay buffer (saved beside every checkpoint: ~190 MB at 1 M samples, 64 envs)."""
+    batch_size: int = 512
+    learning_rate: float = 3.0e-4
+    gamma: float = 0.99
+    train_freq: int = 16
+    """vectorised steps between updates."""
+    gradient_steps: int = 4
+    """gradient steps per update."""
+    learning_starts: int = 20_000
+    tau: float = 0.005
+    ent_coef: str | float = "auto"
+
+    def algo_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of ``SAC(...)``."""
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class FinalEval:
+    """The eval summary after training (``eval_summary.json``; ``--no-final-eval`` skips it)."""
+
+    scenarios: tuple[str, ...] | None = None
+    """paper scenarios to run (None: all but ``stand``)."""
+    seeds: int = 3
+    """randomised robots per scenario (0: nominal robot only)."""
+    workers: int = 2
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (``python -m train.ppo``)."""
+
+    algo: Literal["ppo", "sac"] = "ppo"
+    seed: int = 1
+    total_timesteps: int = 3_000_000
+    """decisions (SB3 timesteps) = env steps / decimation."""
+    torch_threads: int = 1
+    vec_env: Literal["blocks", "dummy", "subproc"] = "blocks"
+    """blocks: ``n_workers`` processes x a block of envs each (train/vec_env.py); dummy: in-process; subproc: SB3."""
+    n_workers: int = 2
+    n_envs: int = 64
+    checkpoint_every: int = 250_000
+    """decisions between checkpoints; a kill loses at most this many."""
+    keep_checkpoints: int = 3
+    """newest checkpoints kept (model + normalisation)."""
+    keep_replay_buffers: int = 1
+    """SAC: newest checkpoints that keep their replay buffer too (each is large)."""
+    eval_every: int = 250_000
+    """decisions between points of the training curve (``curve.csv``; 0: none)."""
+    eval_scenarios: tuple[str, ...] = ("a_square",)
+    progress: bool = True
+    """the tqdm bar on stderr."""
+    normalize: Normalize = field(default_factory=Normalize)
+    policy: PolicyNet = field(default_factory=PolicyNet)
+    ppo: PpoSettings = field(default_factory=PpoSettings)
+    sac: SacSettings = field(default_factory=SacSettings)
+    env: EnvSpec = field(default_factory=EnvSpec)
+    final_eval: FinalEval = field(default_factory=FinalEval)
+
+    def __post_init__(self) -> None:
+        for name in ("total_timesteps", "n_envs", "n_workers", "checkpoint_every", "keep_checkpoints",
+                     "torch_threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.eval_every < 0 or self.keep_replay_buffers < 0:
+            raise ValueError("eval_every and keep_replay_buffers must be >= 0")
+
+    @property
+    def dt(self) -> float:
+        """s: the policy period (``env.config.policy_dt``), recorded in the exported metadata."""
+        return self.env.config.policy_dt
+
+    @property
+    def algo_settings(self) -> PpoSettings | SacSettings:
+        """The running algorithm's section (its gamma discounts VecNormalize's return estimate too)."""
+        return self.ppo if self.algo == "ppo" else self.sac
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+
+# =============================================================================================
+# Typed reading of nested dicts
+# =============================================================================================
+def _fail(where: str, msg: str) -> TrainConfigError:
+    return TrainConfigError(f"{where}: {msg}" if where else msg)
+
+
+def _unknown(where: str, key: str, names: list[str]) -> TrainConfigError:
+    near = difflib.get_close_matches(key, names, n=1, cutoff=0.6)
+    hint = f"did you mean {near[0]!r}?" if near else f"known: {', '.join(sorted(names))}"
+    return _fail(_join(where, key), f"unknown key; {hint}")
+
+
+def _join(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _is_union(tp: Any) -> bool:
+    return typing.get_origin(tp) is typing.Union or isinstance(tp, types.UnionType)
+
+
+def build(cls: type, data: Any, where: str = "") -> Any:
+    """An instance of dataclass ``cls`` from a nested mapping, every value checked against its field's type."""
+    if data is None:
+        data = {}
+    if dataclasses.is_dataclass(data) and isinstance(data, cls):
+        return data
+    if not isinstance(data, dict):
+        raise _fail(where, f"expected a mapping, got {type(data).__name__} {data!r}")
+    hints = _hints(cls)
+    names = [f.name for f in dataclasses.fields(cls) if f.init]
+    for key in data:
+        if key not in names:
+            raise _unknown(where, str(key), names)
+    kw = {k: _convert(v, hints[k], _join(where, k)) for k, v in data.items()}
+    try:
+        return cls(**kw)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, TrainConfigError):
+            raise
+        raise _fail(where, str(exc)) from exc
+
+
+def _convert(value: Any, tp: Any, where: str) -> Any:
+    if tp is Any:
+        return value
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, where)
+    if _is_union(tp):
+        args = typing.get_args(tp)
+        if value is None:
+            if type(None) in args:
+                return None
+            raise _fail(where, "must not be null")
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _convert(value, a, where)
+            except TrainConfigError as exc:
+                errors.append(str(exc))
+        raise TrainConfigError(errors[-1] if len(errors) == 1 else f"{where}: expected {_name(tp)}, got {value!r}")
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        allowed = typing.get_args(tp)
+        if value not in allowed:
+            near = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1, cutoff=0.6)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise _fail(where, f"must be one of {list(allowed)}, got {value!r}{hint}")
+        return value
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise _fail(where, f"expected a list, got {type(value).__name__} {value!r}")
+        args = typing.get_args(tp)
+        if origin is list or (len(args) == 2 and args[1] is Ellipsis):
+            items = [_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value)]
+        else:
+            if len(value) != len(args):
+                raise _fail(where, f"expected {len(args)} values, got {len(value)}")
+            items = [_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))]
+        return tuple(items) if origin is tuple else items
+    if value is None:
+        raise _fail(where, f"must not be null (expected {_name(tp)})")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _fail(where, f"expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _fail(where, f"expected an integer, got {type(value).__name__} {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _fail(where, f"expected a number, got {type(value).__name__} {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise _fail(where, f"expected a string, got {type(value).__name__} {value!r}")
+        return value
+    raise _fail(where, f"unsupported field type {tp!r}")  # pragma: no cover - a new field type needs a case here
+
+
+def _name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def to_dict(obj: Any) -> Any:
+    """Plain YAML-able data (tuples as lists); a :class:`TrainConfig` without the unused algorithm's section."""
+    if isinstance(obj, TrainConfig):
+        d = {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        d.pop("sac" if obj.algo == "ppo" else "ppo")
+        return d
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+# =============================================================================================
+# Overrides, legacy layouts, files
+# =============================================================================================
+def _field_type(cls: type, parts: list[str], item: str) -> None:
+    """Check that the dotted path ``parts`` names a field (refuse a typo before anything is built)."""
+    tp: Any = cls
+    where = ""
+    for p in parts:
+        while _is_union(tp):  # X | None: the non-null alternative
+            tp = next(a for a in typing.get_args(tp) if a is not type(None))
+        if not dataclasses.is_dataclass(tp):
+            raise _fail(f"--set {item}", f"{where} is a value, not a section")
+        names = [f.name for f in dataclasses.fields(tp) if f.init]
+        if p not in names:
+            raise TrainConfigError(f"--set {item}: {_unknown(where, p, names)}")
+        tp = _hints(tp)[p]
+        where = _join(where, p)
+
+
+def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """``key.sub=value`` items (values parsed as YAML) applied to the raw config; unknown paths refused."""
+    for item in overrides:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise TrainConfigError(f"--set {item}: expected KEY=VALUE, e.g. seed=3 or sac.gamma=0.98")
+        parts = key.split(".")
+        _field_type(TrainConfig, parts, item)
+        node = raw
+        for p in parts[:-1]:
+            nxt = node.get(p)
+            if not isinstance(nxt, dict):
+                nxt = node[p] = {}
+            node = nxt
+        node[parts[-1]] = yaml.safe_load(value)
+    return raw
+
+
+#: (old path, new path) of keys moved when the config became typed.
+LEGACY_MOVES = (
+    ("dt", "env.config.policy_dt"),
+    ("algo_kwargs", "ppo"),
+    ("sac_kwargs", "sac"),
+    ("policy.vf_hidden", "ppo.vf_hidden"),
+    ("policy.log_std_init", "ppo.log_std_init"),
+    *((f"env.{k}", f"env.action.{k}") for k in ("base", "correction", "residual_scale", "loop_scale", "washout_s")),
+)
+
+
+def migrate_legacy(raw: dict[str, Any], notes: list[str] | None = None) -> dict[str, Any]:
+    """Move the keys of :data:`LEGACY_MOVES` to their typed place (a note per key moved)."""
+    for old, new in LEGACY_MOVES:
+        *opath, okey = old.split(".")
+        node = raw
+        for p in opath:
+            node = node.get(p) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or okey not in node:
+            continue
+        value = node.pop(okey)
+        *npath, nkey = new.split(".")
+        dst = raw
+        for p in npath:
+            dst = dst.setdefault(p, {})
+        if nkey in dst:
+            raise TrainConfigError(f"{old} (old layout) and {new} are both set; keep {new}")
+        dst[nkey] = value
+        if notes is not None:
+            notes.append(f"{old} -> {new}")
+    return raw
+
+
+def from_dict(raw: dict[str, Any], overrides: list[str] | None = None, source: str = "config") -> TrainConfig:
+    """A :class:`TrainConfig` from the raw mapping (old layouts moved, overrides applied, everything checked)."""
+    notes: list[str] = []
+    raw = migrate_legacy(copy.deepcopy(dict(raw or {})), notes)
+    if notes:
+        print(f"note: {source} uses the old config layout, read as: {', '.join(notes)}", file=sys.stderr)
+    raw = apply_overrides(raw, list(overrides or []))
+    return build(TrainConfig, raw)
+
+
+def load(path: str | Path, overrides: list[str] | None = None) -> TrainConfig:
+    """The YAML config at ``path`` with ``--set`` overrides."""
+    raw = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(raw, dict):
+        raise TrainConfigError(f"{path}: expected a mapping at the top, got {type(raw).__name__}")
+    return from_dict(raw, overrides, str(path))
+
+
+def load_run(run: str | Path) -> TrainConfig:
+    """The resolved config a run folder was started with."""
+    return load(Path(run) / "config.yaml")
+
+
+def dump(cfg: TrainConfig, path: str | Path) -> None:
+    """Write ``cfg`` as YAML (every value, defaults included; :func:`load` reads it back to the same config)."""
+    Path(path).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
