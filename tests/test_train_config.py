@@ -1,0 +1,80 @@
+"""train/config.py: the typed training config -- unknown keys refused at every level with a did-you-mean, values
+type-checked, defaults in the dataclasses, written back and read again to the same config, old layouts read."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from policies.action_map import ActionMapSpec
+from policies.learned import SHIPPED_PATH, metadata_path
+from train import config as C
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = sorted((ROOT / "train/configs").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_committed_configs_load_and_round_trip(path, tmp_path):
+    cfg = C.load(path)
+    C.dump(cfg, tmp_path / "config.yaml")
+    assert C.load(tmp_path / "config.yaml") == cfg
+    written = yaml.safe_load((tmp_path / "config.yaml").read_text())
+    assert ("sac" in written) == (cfg.algo == "sac") and ("ppo" in written) == (cfg.algo == "ppo")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("total_timestep=20000", "total_timestep: unknown key; did you mean 'total_timesteps'?"),
+    ("sac.gama=0.9", "--set sac.gama=0.9: sac.gama: unknown key; did you mean 'gamma'?"),
+    ("env.pushes.rat=1", "--set env.pushes.rat=1: env.pushes.rat: unknown key; did you mean 'rate'?"),
+    ("env.config.reward.efort=1", "env.config.reward.efort: unknown key; did you mean 'effort'?"),
+    ("seed.x=1", "--set seed.x=1: seed is a value, not a section"),
+    ("seed", "expected KEY=VALUE"),
+    ("seed=abc", "seed: expected an integer, got str 'abc'"),
+    ("total_timesteps=1.5", "total_timesteps: expected an integer, got float 1.5"),
+    ("progress=3", "progress: expected true or false, got 3"),
+    ("vec_env=block", "vec_env: must be one of ['blocks', 'dummy', 'subproc'], got 'block' (did you mean 'blocks'?)"),
+    ("policy.hidden=64", "policy.hidden: expected a list"),
+    ("policy.hidden=[64,x]", "policy.hidden[1]: expected an integer"),
+    ("env.randomization.motor_friction_scale=[1]", "expected 2 values, got 1"),
+    ("env.action.base=lqr", "env.action: base must be one of (None, 'pid'), got 'lqr'"),
+    ("n_envs=0", "n_envs must be >= 1"),
+    ("env.config.policy_dt=-1", "env.config: policy_dt must be > 0"),
+])
+def test_bad_overrides_are_refused_with_one_line(override, message):
+    with pytest.raises(C.TrainConfigError) as exc:
+        C.load(ROOT / "train/configs/sac.yaml", [override])
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_unknown_keys_in_the_file_are_refused_at_every_level(tmp_path):
+    for raw, where in [({"total_timestep": 1}, "total_timestep"), ({"sac": {"gama": 0.9}}, "sac.gama"),
+                       ({"env": {"action": {"bse": "pid"}}}, "env.action.bse"),
+                       ({"env": {"config": {"commands": {"xdot_mx": 1}}}}, "env.config.commands.xdot_mx")]:
+        (tmp_path / "c.yaml").write_text(yaml.safe_dump(raw))
+        with pytest.raises(C.TrainConfigError, match=f"^{where}: unknown key; did you mean"):
+            C.load(tmp_path / "c.yaml")
+
+
+def test_defaults_live_in_the_dataclasses_and_overrides_are_typed():
+    cfg = C.from_dict({}, ["algo=sac", "sac.gamma=0.98", "env.action.base=pid", "env.action.correction=loops",
+                           "policy.hidden=[64, 64]", "sac.ent_coef=0.1"])
+    assert cfg.sac.gamma == 0.98 and cfg.algo_settings is cfg.sac and cfg.sac.ent_coef == 0.1
+    assert cfg.env.action == ActionMapSpec(base="pid", correction="loops") and cfg.policy.hidden == (64, 64)
+    assert cfg.ppo == C.PpoSettings() and cfg.dt == 0.005
+    assert C.from_dict({"sac": {"learning_starts": 1000.0}}).sac.learning_starts == 1000  # an integral float
+
+
+def test_the_shipped_policys_config_in_the_old_layout_reads_as_the_committed_sac_config(capsys):
+    """The provenance in policies/shipped/learned.json was written before the config was typed (algo_kwargs,
+    sac_kwargs, the action keys directly under env, dt at the top)."""
+    old = json.loads(metadata_path(SHIPPED_PATH).read_text())["provenance"]["config"]
+    # equal in everything a SAC run uses (the unused PPO section of the old file differs from the defaults)
+    assert C.to_dict(C.from_dict(old, source="shipped")) == C.to_dict(C.load(ROOT / "train/configs/sac.yaml"))
+    note = capsys.readouterr().err
+    assert note.count("\n") == 1 and "algo_kwargs -> ppo" in note and "env.base -> env.action.base" in note
+    with pytest.raises(C.TrainConfigError, match="both set"):
+        C.from_dict({"sac_kwargs": {"gamma": 0.9}, "sac": {"gamma": 0.9}})
