@@ -34,15 +34,15 @@ sac:                       # stable_baselines3.SAC (train/config.py:SacSettings)
 
 env:
   action:                  # network output -> wheel command (policies/action_map.py), exported with the policy
-    base: pid                # the network corrects the tuned cascade PID (train/randomization.py); null: pure network
-    correction: loops        # three outputs added inside the PID: pitch reference, ydot_B, ddot (policies/pid.py);
-                             # forward: one common-mode wheel-speed correction; full: one per wheel (docs/training.md)
-    loop_scale: [0.0, 0.0, 1.0]    # rad, m/s, m/s: what an output of +-1 adds (loops). The shipped run uses the
-                                   # spacing-rate channel only: the pitch and ydot channels cost tracking (see docs)
-    washout_s: 1.5           # s: the loops correction is high-passed, so it shapes transients but holds no
-                             # steady offset (without it PPO learned a constant lean that made the robot drift)
-    residual_scale: 0.2      # forward/full: correction range, normalised wheel speed (x 50 rad/s); without a base
-                             # and > 0 the network commands a *change* of the wheel-speed target instead
+    base: pid              # the network corrects the tuned cascade PID (policies/action_map.py); null: pure network
+    correction: loops      # three outputs added inside the PID: pitch reference, ydot_B, ddot (policies/pid.py);
+                           # forward: one common-mode wheel-speed correction; full: one per wheel (docs/training.md)
+    loop_scale: [0.0, 0.0, 1.0]  # rad, m/s, m/s: what an output of +-1 adds (loops). The shipped run uses the
+                                 # spacing-rate channel only: the pitch and ydot channels cost tracking (see docs)
+    washout_s: 1.5         # s: the loops correction is high-passed, so it shapes transients but holds no
+                           # steady offset (without it PPO learned a constant lean that made the robot drift)
+    residual_scale: 0.2    # forward/full: correction range, normalised wheel speed (x 50 rad/s); without a base
+                           # and > 0 the network commands a *change* of the wheel-speed target instead
   decimation: 1            # k: the network decides every k env steps and its output is held (the PID runs at
                            # 200 Hz); 4 and 2 were tried for the three-channel correction (docs/training.md), but a
                            # squeeze of the slides after a lateral push lasts ~40 ms: the reaction needs 200 Hz
