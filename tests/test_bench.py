@@ -1,24 +1,32 @@
-"""The speed benchmark runs and reports sane figures (a smoke test: it asserts no speed)."""
+"""The speed benchmark runs and reports its rows (a smoke test: it asserts no speed)."""
 
 from __future__ import annotations
 
-import os
+import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-
-import odd_gym  # noqa: F401
-from eval.speed import main, measure
+from eval.speed import breakdown, main, record_pid, vector_steps_per_second
+from odd_gym.vector_env import OddVectorEnv
 
 
-def test_measure_reports_consistent_fields():
-    r = measure("ODD-v0", 50, contact="virtual")
-    assert r["frame_skip"] == 2 and abs(r["sim_seconds_per_step"] - 0.005) < 1e-12
-    assert r["env_steps_per_s"] > 0 and r["raw_mj_steps_per_s"] > 0
-    assert r["overhead"] > 1.0  # an env step costs more than the mj_steps it makes
+def test_breakdown_parts_add_up():
+    b = breakdown(1, 200)
+    assert b["physics (mj_step)"] > 0 and b["total"] > b["physics (mj_step)"]
+    parts = sum(v for k, v in b.items() if k != "total")
+    assert abs(parts - b["total"]) < 1e-6
+
+
+def test_replayed_pid_actions_keep_the_vector_env_balancing():
+    """Robot i replays the PID actions recorded on a single env seeded i: it follows the same trajectory."""
+    acts = np.stack([record_pid(60, seed=s) for s in range(2)], axis=1)
+    v = OddVectorEnv(2)
+    assert vector_steps_per_second(v, acts, seed=0, options={"command": [0, 0, 0, 0], "pitch": 0.0}) > 0
+    assert not v.task.fell.any()
 
 
 def test_main_prints_the_table(capsys):
-    main(["--steps", "40", "--rollers-steps", "10"])
+    main(["--steps", "40", "--rollers-steps", "10", "--envs", "2", "--vec-steps", "20", "--rounds", "1",
+          "--ppo-updates", "0"])
     out = capsys.readouterr().out
-    for label in ("Hopper-v5, random", "ODD-v0 virtual, random", "ODD-v0 virtual, balancing", "x Hopper"):
+    for label in ("Hopper-v5, random", "ODD-v0 one env, random", "ODD-v0 one env, balancing", "x Hopper",
+                  "physics limit", "vector env 2 robots, balancing", "breakdown, one env"):
         assert label in out
