@@ -3,6 +3,8 @@
 ``policies.make(name_or_path, env)`` returns a ready :class:`Policy`:
 
 * ``"pid"`` -- the paper's parallel cascade PID with the tuned gains (:mod:`policies.pid`);
+* ``"lqr"`` -- a gain-scheduled LQR designed from the robot parameters alone (:mod:`policies.lqr`; the shipped
+  gains for the default robot, a fresh design, which needs MuJoCo, for another);
 * ``"learned"`` -- the shipped learned policy (``policies/shipped/learned.onnx``, :mod:`policies.learned`);
 * a path of an exported policy file (``*.onnx`` with its ``*.json`` metadata beside it, ``train/export.py``).
 
@@ -23,7 +25,7 @@ from policies.base import Policy
 __all__ = ["Policy", "make", "NAMES"]
 
 #: Names :func:`make` understands besides file paths.
-NAMES = ("pid", "learned")
+NAMES = ("pid", "lqr", "learned")
 
 
 def _robot_of(env: Any) -> tuple[Any, float]:
@@ -43,6 +45,10 @@ def make(name_or_path: str, env: Any, *, allow_param_mismatch: bool = False) -> 
         from policies.pid import CascadePid
 
         return CascadePid(params, dt)
+    if name_or_path == "lqr":
+        from policies import lqr
+
+        return lqr.make(params, dt)
     if name_or_path == "learned" or str(name_or_path).endswith(".onnx"):
         from policies import learned
 

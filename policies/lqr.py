@@ -1,0 +1,307 @@
+"""The LQR baseline at run time: a gain-scheduled LQR with integral action and a steady-state Kalman filter.
+
+Pure numpy (the robot runtime imports it). The gains come from :mod:`policies.lqr_design` (MuJoCo + SciPy, off the
+robot), made from :class:`~odd_gym.params.RobotParams` alone and shipped for the default robot in
+``policies/shipped/lqr.json`` with the parameters' digest; :func:`load` refuses a file made for another robot.
+:func:`make` (what ``policies.make("lqr", env)`` calls) loads the shipped file when the digest matches and designs
+otherwise (needs MuJoCo; ~1 s, cached per process).
+
+One step of :meth:`LqrPolicy.act`, every matrix interpolated linearly in the measured spacing d between the
+design's grid points (:meth:`LqrGains.runtime_at`):
+
+1. measurement ``y`` (:data:`MEAS_NAMES`) = IMU pitch and roll, the gyro, the four ESC wheel speeds;
+2. estimate ``x = x_prior + L (y - Ce x_prior)``, ``x = [z; the IMU states one step old]`` with ``z`` the reduced
+   state :data:`STATE_NAMES` (the IMU reports 5 ms late: the filter predicts through the delay);
+3. ``u = Nu c - Kz (z - Nz c) - Kxi xi`` (wheel-speed targets, rad/s) for the command ``c`` with the integral states
+   ``xi = [int(xdot_c - xdot), int(ydot_c - ydot), int(phidot_c - phidot), d_ref - d]`` (``d_ref`` integrates the
+   commanded spacing rate and stays 15 mm inside the end stops, like the PID's; ``d`` is the draw-wire reading; a
+   spacing rate that pushes ``d_ref`` against its limit is dropped from ``c``);
+4. the action ``u / WHEEL_SPEED_SCALE`` clipped to [-1, 1]; the velocity integrals integrate only while no target
+   is clipped (anti-windup) and stay within :data:`INTEGRAL_LIMITS`;
+5. ``x_prior = Ae x + Be u_applied``.
+
+State lives in the object only between :meth:`LqrPolicy.reset` calls; the same observations give the same actions.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from odd_gym import layout
+from odd_gym.errors import PolicyMismatchError
+from odd_gym.kinematics import body_velocity
+from odd_gym.params import RobotParams
+from policies.pid import D_REF_MARGIN
+
+#: The schedule shipped for the default robot.
+SHIPPED_PATH = Path(__file__).with_name("shipped") / "lqr.json"
+FORMAT = "odd-lqr-v1"
+#: Bump when the design changes what the gains mean (the shipped file records it; loading checks it).
+DESIGN_VERSION = 1
+
+#: The reduced state z of the design: rad, rad/s, m/s, m/s, rad/s, m/s, then the speed loops' integrators (A).
+STATE_NAMES = ("pitch", "pitch_rate", "xdot", "ydot", "phidot", "ddot", "roll", "roll_rate", "w1", "w2", "w3", "w4",
+               "I1", "I2", "I3", "I4", "wind1", "wind2", "wind3", "wind4")
+#: The integral states xi: m, m, rad, m.
+INTEGRAL_NAMES = ("x_int", "y_int", "yaw_int", "d_err")
+#: The estimator's measurements (rad, rad/s, rad/s, wheel rad/s relative to the body).
+MEAS_NAMES = ("tilt_pitch", "tilt_roll", "gyro_x", "gyro_y", "gyro_z", "wheel1", "wheel2", "wheel3", "wheel4")
+#: Bounds of the three velocity integrals (m, m, rad): anti-windup.
+INTEGRAL_LIMITS = np.array([0.3, 0.3, 0.6])
+
+_IDX = {name: i for i, name in enumerate(STATE_NAMES)}
+_VEL = np.array([_IDX[k] for k in ("xdot", "ydot", "phidot", "ddot")])
+#: The reduced states the IMU reports, in the order of its measurements (MEAS_NAMES[:5]).
+_IMU = np.array([_IDX[k] for k in ("pitch", "roll", "roll_rate", "pitch_rate", "phidot")])
+_NZ = len(STATE_NAMES)
+_CMD = layout.OBS_SLICES["command"]
+_TILT = layout.OBS_SLICES["tilt"]
+_GYRO = layout.OBS_SLICES["gyro"]
+_WHEEL = layout.OBS_SLICES["wheel_speed"]
+_SPACING = layout.OBS_SLICES["spacing"].start
+
+
+@dataclass(frozen=True)
+class LqrGains:
+    """A gain schedule over the spacing d. Arrays have a leading axis over :attr:`d_grid` (n grid points).
+
+    K (n, 4, nz + 4): ``u = -K [z; xi]``; Nz (n, nz, 4), Nu (n, 4, 4): the steady state of a command; Ae (n, ne, ne),
+    Be (n, ne, 4), Ce (n, 9, ne), L (n, ne, 9): the Kalman filter (``nz = len(STATE_NAMES)``,
+    ``ne = nz + 5 * imu_delay_samples``)."""
+
+    d_grid: np.ndarray
+    K: np.ndarray
+    Nz: np.ndarray
+    Nu: np.ndarray
+    Ae: np.ndarray
+    Be: np.ndarray
+    Ce: np.ndarray
+    L: np.ndarray
+    dt: float
+    params_digest: str
+    design_version: int
+    d_limits: tuple[float, float]
+    wheel_radius: float
+    wheel_spacing: float
+    roller_angles: tuple[float, ...]
+    settings: dict[str, Any] = field(default_factory=dict)
+    design_s: float = 0.0
+
+    _ARRAYS = ("d_grid", "K", "Nz", "Nu", "Ae", "Be", "Ce", "L")
+
+    def __post_init__(self) -> None:
+        n = len(self.d_grid)
+        ne = self.Ae.shape[-1]
+        shapes = {"K": (n, 4, len(STATE_NAMES) + 4), "Nz": (n, len(STATE_NAMES), 4), "Nu": (n, 4, 4),
+                  "Ae": (n, ne, ne), "Be": (n, ne, 4), "Ce": (n, len(MEAS_NAMES), ne), "L": (n, ne, len(MEAS_NAMES))}
+        bad = [f"{k} {getattr(self, k).shape} != {v}" for k, v in shapes.items() if getattr(self, k).shape != v]
+        if n < 2 or np.any(np.diff(self.d_grid) <= 0):
+            bad.append(f"d_grid must have >= 2 increasing spacings, got {self.d_grid}")
+        if any(not np.all(np.isfinite(getattr(self, k))) for k in self._ARRAYS):
+            bad.append("non-finite values")
+        if bad:
+            raise PolicyMismatchError("invalid LQR gains: " + "; ".join(bad))
+
+    @property
+    def n_estimator(self) -> int:
+        return int(self.Ae.shape[-1])
+
+    def runtime_grid(self) -> dict[str, np.ndarray]:
+        """The matrices :meth:`LqrPolicy.act` applies, per grid point (leading axis): ``Mx = [I - L Ce, L]``
+        (posterior from ``[prior; y]``), ``Kz``, ``Kxi`` (the state and integral parts of K), ``Fc = Nu + Kz Nz``
+        (the command's feedforward), ``Ae``, ``Be``."""
+        ne = self.n_estimator
+        kz, kxi = self.K[:, :, :_NZ], self.K[:, :, _NZ:]
+        mx = np.concatenate([np.eye(ne)[None] - self.L @ self.Ce, self.L], axis=2)
+        return {"Mx": mx, "Kz": kz, "Kxi": kxi, "Fc": self.Nu + kz @ self.Nz, "Ae": self.Ae, "Be": self.Be}
+
+    def runtime_at(self, d: float) -> dict[str, np.ndarray]:
+        """:meth:`runtime_grid` interpolated at spacing ``d`` (m), held constant outside the grid (fresh arrays)."""
+        return {k: v.copy() for k, v in _Schedule(self.d_grid, self.runtime_grid()).at(d).items()}
+
+    # ------------------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"format": FORMAT, "design_version": self.design_version,
+                               "obs_version": layout.OBS_VERSION, "action_mode": "speed", "dt": self.dt,
+                               "params_digest": self.params_digest, "d_limits": list(self.d_limits),
+                               "wheel_radius": self.wheel_radius, "wheel_spacing": self.wheel_spacing,
+                               "roller_angles": list(self.roller_angles), "state_names": list(STATE_NAMES),
+                               "integral_names": list(INTEGRAL_NAMES), "meas_names": list(MEAS_NAMES),
+                               "settings": self.settings, "design_s": round(self.design_s, 3)}
+        for k in self._ARRAYS:
+            out[k] = np.asarray(getattr(self, k)).tolist()
+        return out
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), separators=(",", ":")) + "\n")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "LQR gains") -> LqrGains:
+        problems = []
+        if data.get("format") != FORMAT:
+            problems.append(f"format {data.get('format')!r} is not {FORMAT!r}")
+        if data.get("design_version") != DESIGN_VERSION:
+            problems.append(f"design version {data.get('design_version')} != {DESIGN_VERSION} (python -m "
+                            "policies.lqr_design --write regenerates the shipped gains)")
+        if data.get("obs_version") != layout.OBS_VERSION:
+            problems.append(f"observation version {data.get('obs_version')!r} != {layout.OBS_VERSION!r}")
+        for key, names in (("state_names", STATE_NAMES), ("meas_names", MEAS_NAMES)):
+            if data.get(key) != list(names):
+                problems.append(f"{key} {data.get(key)} != {list(names)}")
+        missing = [k for k in cls._ARRAYS if k not in data]
+        if missing:
+            problems.append(f"missing arrays {missing}")
+        if problems:
+            raise PolicyMismatchError(f"{source}: " + "; ".join(problems))
+        return cls(**{k: np.asarray(data[k], dtype=float) for k in cls._ARRAYS}, dt=float(data["dt"]),
+                   params_digest=str(data["params_digest"]), design_version=int(data["design_version"]),
+                   d_limits=tuple(data["d_limits"]), wheel_radius=float(data["wheel_radius"]),
+                   wheel_spacing=float(data["wheel_spacing"]), roller_angles=tuple(data["roller_angles"]),
+                   settings=dict(data.get("settings", {})), design_s=float(data.get("design_s", 0.0)))
+
+    @classmethod
+    def load(cls, path: str | Path) -> LqrGains:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"LQR gains not found: {p}")
+        return cls.from_dict(json.loads(p.read_text()), source=str(p))
+
+
+class _Schedule:
+    """Linear interpolation in d of a set of matrices, into one preallocated buffer (two numpy calls per step)."""
+
+    def __init__(self, grid: np.ndarray, mats: dict[str, np.ndarray]) -> None:
+        n = len(grid)
+        flat = np.concatenate([m.reshape(n, -1) for m in mats.values()], axis=1)
+        self._p = flat
+        self._dp = np.diff(flat, axis=0)
+        self._grid = [float(x) for x in grid]
+        self._buf = np.empty(flat.shape[1])
+        self.views: dict[str, np.ndarray] = {}
+        start = 0
+        for name, m in mats.items():
+            size = int(np.prod(m.shape[1:]))
+            self.views[name] = self._buf[start : start + size].reshape(m.shape[1:])
+            start += size
+
+    def at(self, d: float) -> dict[str, np.ndarray]:
+        """The matrices at ``d`` (views into the buffer: valid until the next call)."""
+        g = self._grid
+        j = min(max(bisect.bisect_right(g, d) - 1, 0), len(g) - 2)
+        t = min(max((d - g[j]) / (g[j + 1] - g[j]), 0.0), 1.0)
+        np.multiply(self._dp[j], t, out=self._buf)
+        self._buf += self._p[j]
+        return self.views
+
+
+def check(gains: LqrGains, params: RobotParams, dt: float, *, allow_param_mismatch: bool = False,
+          source: str = "LQR gains") -> None:
+    """Raise :class:`PolicyMismatchError` when ``gains`` were not designed for ``params`` at period ``dt`` (s)."""
+    if abs(gains.dt - float(dt)) > 1e-9:
+        raise PolicyMismatchError(f"{source}: designed for a control period of {gains.dt} s, the env's is {dt} s")
+    if gains.params_digest != params.digest() and not allow_param_mismatch:
+        raise PolicyMismatchError(f"{source} were designed for robot parameters {gains.params_digest}, this robot "
+                                  f"is {params.digest()} (odd_gym.RobotParams.digest); design them for it "
+                                  "(policies.lqr_design.design) or pass allow_param_mismatch=True")
+
+
+class LqrPolicy:
+    """The LQR baseline as a :class:`policies.base.Policy` (action mode "speed"). See the module docstring."""
+
+    action_mode = "speed"
+    obs_version = layout.OBS_VERSION
+
+    def __init__(self, gains: LqrGains, params: RobotParams | None = None, *,
+                 allow_param_mismatch: bool = False) -> None:
+        if params is not None:
+            check(gains, params, gains.dt, allow_param_mismatch=allow_param_mismatch)
+        self.gains = gains
+        self.dt = float(gains.dt)
+        self._alpha = np.asarray(gains.roller_angles, dtype=float)
+        self._d_lo = gains.d_limits[0] + D_REF_MARGIN
+        self._d_hi = gains.d_limits[1] - D_REF_MARGIN
+        self._delay = (gains.n_estimator - _NZ) // len(_IMU)
+        self._sched = _Schedule(gains.d_grid, gains.runtime_grid())
+        self._v = np.empty(gains.n_estimator + len(MEAS_NAMES))  # [prior; y]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate, the integrals and the spacing reference (the next call starts from its measurement)."""
+        self._x: np.ndarray | None = None
+        self._xi = np.zeros(4)  # the three velocity integrals and d_ref - d
+        self._d_ref = 0.0
+
+    def _initial_estimate(self, y: np.ndarray, d: float) -> np.ndarray:
+        """The estimator's first prior: the IMU as measured, velocities from the wheel speeds, the wheel states as
+        measured, the speed loops' integrators and the wind-up at 0 (as after a reset or at arming)."""
+        g = self.gains
+        x = np.zeros(g.n_estimator)
+        x[_IMU] = y[:5]
+        x[_VEL] = body_velocity(y[5:9] + y[3], d, g.wheel_radius, g.wheel_spacing, self._alpha)
+        x[_IMU[-1]] = y[4]  # the gyro's yaw rate rather than the wheels'
+        x[_IDX["w1"] : _IDX["w4"] + 1] = y[5:9]
+        for k in range(self._delay):
+            x[_NZ + 5 * k : _NZ + 5 * (k + 1)] = y[:5]
+        return x
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        """Normalised wheel-speed targets for one observation (see the module docstring)."""
+        o = np.asarray(observation, dtype=float)
+        if o.shape != (layout.OBS_SIZE,):
+            raise ValueError(f"observation must have shape ({layout.OBS_SIZE},), got {o.shape}")
+        d = float(o[_SPACING])
+        m = self._sched.at(d)
+        ne = self.gains.n_estimator
+        v = self._v
+        v[ne : ne + 2] = o[_TILT]
+        v[ne + 2 : ne + 5] = o[_GYRO]
+        v[ne + 5 :] = o[_WHEEL]
+        if self._x is None:
+            self._x = self._initial_estimate(v[ne:], d)
+            self._d_ref = min(max(d, self._d_lo), self._d_hi)
+        v[:ne] = self._x
+        x = m["Mx"] @ v
+        z = x[:_NZ]
+        cmd = o[_CMD]
+        c3 = float(cmd[3])
+        if (c3 > 0.0 and self._d_ref >= self._d_hi) or (c3 < 0.0 and self._d_ref <= self._d_lo):
+            cmd = cmd.copy()
+            cmd[3] = c3 = 0.0
+        xi = self._xi
+        xi[3] = self._d_ref - d
+        u = m["Fc"] @ cmd - m["Kz"] @ z - m["Kxi"] @ xi
+        a = u * (1.0 / layout.WHEEL_SPEED_SCALE)
+        if float(np.max(np.abs(a))) <= 1.0:  # anti-windup: integrate only while no target is clipped
+            np.clip(xi[:3] + self.dt * (cmd[:3] - z[_VEL[:3]]), -INTEGRAL_LIMITS, INTEGRAL_LIMITS, out=xi[:3])
+        else:
+            a = np.clip(a, -1.0, 1.0)
+        self._d_ref = min(max(self._d_ref + self.dt * c3, self._d_lo), self._d_hi)
+        self._x = m["Ae"] @ x + m["Be"] @ (a * layout.WHEEL_SPEED_SCALE)
+        return a
+
+def load(params: RobotParams, dt: float, path: str | Path = SHIPPED_PATH, *,
+         allow_param_mismatch: bool = False) -> LqrPolicy:
+    """The policy from a gains file, checked against ``params`` and ``dt``."""
+    gains = LqrGains.load(path)
+    check(gains, params, dt, allow_param_mismatch=allow_param_mismatch, source=str(path))
+    return LqrPolicy(gains)
+
+
+def make(params: RobotParams, dt: float) -> LqrPolicy:
+    """The shipped gains when they were made for ``params`` at ``dt``; otherwise a fresh design (needs MuJoCo)."""
+    if SHIPPED_PATH.is_file():
+        gains = LqrGains.load(SHIPPED_PATH)
+        if gains.params_digest == params.digest() and abs(gains.dt - dt) < 1e-9:
+            return LqrPolicy(gains, params)
+    try:
+        from policies import lqr_design  # MuJoCo and SciPy: only when no shipped gains fit
+    except ImportError as exc:
+        raise PolicyMismatchError(f"no LQR gains for robot {params.digest()} at dt {dt} s, and the design needs "
+                                  f"MuJoCo and SciPy ({exc}); design them off the robot and load the file") from exc
+    return LqrPolicy(lqr_design.cached_design(params, float(dt)), params)

@@ -1,0 +1,591 @@
+"""Design of the LQR baseline from :class:`~odd_gym.params.RobotParams` alone (MuJoCo + SciPy; off the robot).
+
+Pipeline, per spacing ``d`` of a grid over ``[d_min, d_max]`` (:func:`design_point`, docs/lqr.md):
+
+1. **Linearise** the MuJoCo model (:func:`odd_gym.model.build_model`, virtual contacts, the env's physics step)
+   about upright standing at spacing ``d`` with :func:`mujoco.mjd_transitionFD` (centred differences): the
+   40-dimensional tangent state (positions, velocities) and the four wheel torques. The Coulomb frictions
+   (slides' ``frictionloss``, the gearboxes' ``motor_coulomb_friction``) have no slope at rest that means
+   anything (stuck or infinitely steep), so the design model leaves them out; they are what the integral action
+   and the estimator's process noise are for (the tests check the closed loop with the gearbox friction's slope
+   at rest, 2.6 N m s/rad, put back).
+2. **Close the inner loops the policy commands through**: the env's wheel-speed PI
+   (:class:`odd_gym.actuators.SpeedLoop`, one step per physics step) and the C620 current lag
+   (:class:`odd_gym.actuators.MotorModel`, exact for a held command) become 8 more states; the policy's action (the
+   four wheel-speed targets, rad/s) is held over the ``policy_dt / physics_dt`` physics steps of one policy step.
+   This gives the **full model** ``X+ = Phi X + Gamma u`` at the policy rate (48 states).
+3. **Reduce** to the 10 states the controller needs (:data:`STATE_NAMES`): pitch, pitch rate, the body velocities
+   ``[xdot_B, ydot_B, phidot_B, ddot]`` and the four speed-loop integrators. The other 38 (suspension, roll,
+   contact and constraint transients, currents, positions nothing depends on) are replaced by their
+   minimum-variance estimate given the kept ones, ``X = Pi z`` with ``Pi = P C' (C P C')^-1``, ``P`` the
+   covariance the inputs and disturbances build up over :attr:`DesignSettings.reduction_horizon_s`; so
+   ``z+ = (C Phi Pi) z + (C Gamma) u`` (exact for the kept states' own rows, approximate for the rest).
+4. **LQR with integral action** on the reduced model plus four integral states (the integrals of the commanded
+   minus the estimated ``xdot_B``, ``ydot_B``, ``phidot_B``, and ``d_ref - d`` for the spacing rate), with Bryson
+   weights (:class:`DesignSettings`: the deviation each quantity may reach, and the motor current, penalised
+   through ``i = kp (u - w) + I``) solved by :func:`scipy.linalg.solve_discrete_are`; the steady state of a
+   command gives the feedforward (``z_ss = Nz c``, ``u_ss = Nu c``).
+5. **Steady-state Kalman filter** on the reduced model with the IMU's one-sample delay as three more states
+   (pitch, pitch rate and yaw rate as the policy sees them), measurements IMU pitch, gyro y and z, the four ESC
+   wheel speeds; noise from :class:`odd_gym.sensors.SensorNoise` (white noise plus the episode bias, as noise)
+   and the encoders' rpm quantum; process noise from the gearbox friction and a horizontal force on the body.
+
+The schedule (:class:`policies.lqr.LqrGains`) interpolates every matrix linearly in ``d``. ``python -m
+policies.lqr_design`` prints the design's timing and closed-loop figures; ``--write`` regenerates the shipped
+gains of the default robot (``policies/shipped/lqr.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import math
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import scipy.linalg as sla
+
+from odd_gym.actuators import SpeedLoopGains
+from odd_gym.config import EnvConfig
+from odd_gym.model import DEFAULT_TIMESTEP, ModelIndex, build_model
+from odd_gym.params import RobotParams
+from odd_gym.sensors import SensorNoise
+from policies.lqr import (
+    DESIGN_VERSION,
+    INTEGRAL_NAMES,
+    MEAS_NAMES,
+    SHIPPED_PATH,
+    STATE_NAMES,
+    LqrGains,
+    LqrPolicy,
+)
+from policies.pid import D_REF_MARGIN
+
+#: Index of each kept state in the reduced state vector z.
+Z = {name: i for i, name in enumerate(STATE_NAMES)}
+N_Z = len(STATE_NAMES)
+#: Reduced-state indices of the tracked velocities [xdot_B, ydot_B, phidot_B, ddot].
+VEL = [Z["xdot"], Z["ydot"], Z["phidot"], Z["ddot"]]
+#: Reduced-state indices the IMU reports (delayed), in the order of MEAS_NAMES: tilt pitch, roll, gyro x, y, z.
+IMU_STATES = [Z["pitch"], Z["roll"], Z["roll_rate"], Z["pitch_rate"], Z["phidot"]]
+N_IMU = len(IMU_STATES)
+#: N m s/rad: friction_eps of MotorModel is 0.05 rad/s; the tanh's slope at rest is T_c / eps.
+FRICTION_EPS = 0.05
+
+
+@dataclass(frozen=True)
+class DesignSettings:
+    """What the design is asked for. Bryson's rule: each weight is 1 / (the deviation that may be reached)^2.
+
+    The values are chosen for the robot's physics, not for benchmark scenarios (docs/lqr.md)."""
+
+    pitch: float = 0.05
+    """rad: the lean the controller may use (0.05 rad = 3 deg accelerates at g tan(pitch) = 0.5 m/s^2)."""
+    pitch_rate: float = 0.5
+    """rad/s: the pitch rate of such a lean taken within 0.1 s."""
+    xdot: float = 0.2
+    """m/s: forward speed error, a quarter of the task's command range (CommandRanges.xdot_max = 0.8)."""
+    ydot: float = 0.125
+    """m/s: lateral speed error, a quarter of ydot_max = 0.5."""
+    phidot: float = 0.375
+    """rad/s: yaw-rate error, a quarter of phidot_max = 1.5."""
+    ddot: float = 0.03
+    """m/s: spacing-rate error, a quarter of ddot_max = 0.12."""
+    x_int: float = 0.1
+    """m: integral of the forward speed error (a position error)."""
+    y_int: float = 0.1
+    """m: integral of the lateral speed error."""
+    yaw_int: float = 0.2
+    """rad: integral of the yaw-rate error (a heading error)."""
+    d_err: float = 0.01
+    """m: spacing error d_ref - d (the reference stays 15 mm inside the slides' end stops)."""
+    current: float = 10.0
+    """A: motor current of each wheel (half the C620's 20 A: the rest is headroom for pushes)."""
+    speed_target: float = 50.0
+    """rad/s: a small direct weight on the wheel-speed target (the action's full scale), for regularity."""
+    n_grid: int = 7
+    """spacings in the schedule, evenly over [d_min, d_max] less D_REF_MARGIN at each end (15 mm)."""
+    reduction_horizon_s: float = 0.25
+    """s: the covariance P of the reduction is the one white inputs build up over this time (about 1.5 of the
+    pendulum's 0.17 s time constant: long enough to excite the balance mode, short of its blow-up)."""
+    wheel_torque_noise: float | None = None
+    """N m: process noise per wheel and policy step; None: the gearbox's Coulomb friction (motor_coulomb_friction),
+    which the design model leaves out."""
+    body_force_noise: float | None = None
+    """N: process noise, horizontal force on the platform per policy step; None: the two slides' Coulomb friction
+    (2 slide_friction), which the design model leaves out."""
+    encoder_noise: float | None = None
+    """rad/s: wheel-speed measurement noise; None: derived from the robot (:func:`encoder_noise`): the rpm quantum
+    and the wheel speed the design model cannot predict because it leaves the gearbox's Coulomb friction out."""
+    imu_delay_samples: int | None = None
+    """policy steps of IMU delay the estimator models; None: SensorNoise().imu_delay in whole policy steps (5 ms:
+    1 step at 200 Hz)."""
+
+    def process_noise(self, params: RobotParams) -> np.ndarray:
+        """Std of the disturbances [4 wheel torques (N m), body force x, y (N)] per policy step."""
+        t = self.wheel_torque_noise if self.wheel_torque_noise is not None else params.motor_coulomb_friction
+        f = self.body_force_noise if self.body_force_noise is not None else 2.0 * params.slide_friction
+        return np.array([t] * 4 + [f] * 2)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------------------------------------
+# 1-2. The full linear model at the policy rate
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FullModel:
+    """``X+ = Phi X + Gamma u + Gw w`` at the policy rate; X = [MuJoCo tangent state (2 nv, the contact bodies'
+    angles as wind-up; B's floor position and heading and the wheel angles dropped: 33), speed-loop integrators I
+    (4, A), motor currents i (4, A)]; u: wheel-speed targets (rad/s); w: disturbances [4 wheel torques (N m), body
+    force x, y (N)], held over the policy step."""
+
+    d: float
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    Gw: np.ndarray
+    Cz: np.ndarray
+    """(10, N): the kept states (STATE_NAMES) as functions of X."""
+    Cw: np.ndarray
+    """(4, N): the encoders' wheel speeds (relative to the body, rad/s)."""
+    Ci: np.ndarray
+    """(4, N): the motor currents (A)."""
+    Cd: np.ndarray
+    """(1, N): the spacing d - d_lin (m)."""
+    physics_steps: int
+
+
+def _settled_data(model: mujoco.MjModel, index: ModelIndex, d: float) -> mujoco.MjData:
+    """Upright at spacing ``d``, suspension and contacts settled (velocities zeroed every step), at rest."""
+    data = mujoco.MjData(model)
+    index.set_pose(model, data, d, 0.0, 0.0)
+    for _ in range(int(round(1.0 / model.opt.timestep))):
+        data.ctrl[:] = 0.0
+        mujoco.mj_step(model, data)
+        data.qvel[:] = 0.0
+    index.set_pose(model, data, d, 0.0, 0.0)  # exact upright again (keeps the settled height and suspension)
+    data.qvel[:] = 0.0
+    data.ctrl[:] = 0.0
+    mujoco.mj_forward(model, data)
+    return data
+
+
+def _rolling_data(model: mujoco.MjModel, index: ModelIndex, params: RobotParams, d: float,
+                  speed: float) -> mujoco.MjData:
+    """:func:`_settled_data`, then rolling forward at ``speed`` (m/s): body, wheels and contact bodies moving as
+    ideal rolling needs, the constraint forces settled over a few physics steps at zero torque."""
+    data = _settled_data(model, index, d)
+    if speed == 0.0:
+        return data
+    w = speed / params.wheel_radius
+    data.qvel[index.root_qvel] = speed
+    for k in range(4):
+        data.qvel[index.wheel_qvel[k]] = w
+        eq = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"roll{k + 1}")
+        data.qvel[model.jnt_dofadr[model.eq_obj1id[eq]]] = model.eq_data[eq][1] * w
+    for _ in range(4):
+        mujoco.mj_step(model, data)
+        data.qvel[index.root_qvel + 3 : index.root_qvel + 6] = 0.0  # no pitching or turning from the settling
+    data.qpos[index.root_qpos : index.root_qpos + 3] = 0.0
+    mujoco.mj_forward(model, data)
+    return data
+
+
+def _force_jacobian(model: mujoco.MjModel, data: mujoco.MjData, body: int, eps: float = 1e-3) -> np.ndarray:
+    """(2 nv, 2) d(next tangent state)/d(horizontal force on ``body``'s CoM, world x, y) over one physics step."""
+    nv = model.nv
+    out = np.zeros((2 * nv, 2))
+    base = mujoco.MjData(model)
+    for k in range(2):
+        states = []
+        for sgn in (1.0, -1.0):
+            mujoco.mj_copyData(base, model, data)
+            base.xfrc_applied[body, k] = sgn * eps
+            mujoco.mj_step(model, base)
+            states.append((base.qpos.copy(), base.qvel.copy()))
+        dq = np.zeros(nv)
+        mujoco.mj_differentiatePos(model, dq, 1.0, states[1][0], states[0][0])
+        out[:nv, k] = dq / (2 * eps)
+        out[nv:, k] = (states[0][1] - states[1][1]) / (2 * eps)
+    return out
+
+
+def linearise(params: RobotParams, d: float, policy_dt: float = EnvConfig().policy_dt,
+              physics_dt: float | None = None, speed_gains: SpeedLoopGains | None = None,
+              friction_slope: float = 0.0, slide_friction: bool = False, rolling: float = 0.0, fd_eps: float = 1e-6,
+              loaded_equalities: bool = True) -> FullModel:
+    """The full linear model (see :class:`FullModel`) of ``params``'s robot at spacing ``d`` (m).
+
+    ``friction_slope`` (N m s/rad): extra linear damping of each gearbox (0 in the design; the tanh's slope at
+    rest, ``motor_coulomb_friction / 0.05``, in the robustness checks); ``slide_friction``: keep the slides'
+    Coulomb friction (linearised at rest: stuck slides)."""
+    h = float(physics_dt if physics_dt is not None else DEFAULT_TIMESTEP["virtual"])
+    steps = policy_dt / h
+    if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+        raise ValueError(f"policy_dt {policy_dt} must be a whole multiple of the physics step {h}")
+    steps = int(round(steps))
+    model = build_model(params, contact="virtual", timestep=h)
+    index = ModelIndex.from_model(model)
+    if not slide_friction:
+        model.dof_frictionloss[:] = 0.0
+    if loaded_equalities:
+        model.eq_solimp[:, 0] = model.eq_solimp[:, 1]
+    data = _rolling_data(model, index, params, d, rolling)
+    nv = model.nv
+    n = 2 * nv
+    A = np.zeros((n, n))
+    B = np.zeros((n, model.nu))
+    mujoco.mjd_transitionFD(model, data, fd_eps, True, A, B, None, None)
+    Bf = _force_jacobian(model, data, index.platform_body)
+    motor_cols = np.asarray(index.motor_actuators)
+    B = B[:, motor_cols]
+
+    g = speed_gains if speed_gains is not None else SpeedLoopGains()
+    a = math.exp(-h / params.current_loop_tau)
+    kt = params.torque_constant
+    b = params.motor_viscous_friction + friction_slope
+    N = n + 8
+    Wsel = np.zeros((4, n))
+    Wsel[np.arange(4), nv + np.asarray(index.wheel_qvel)] = 1.0
+    # One physics step as a map of [x (n), I (4), i (4), u (4), w (6)] (the env's order: read w, speed PI,
+    # current lag, torque = kt i - b w, mj_step).
+    cols = N + 4 + 6
+    e = np.zeros((4, cols))
+    e[:, :n] = -Wsel
+    e[:, N : N + 4] = np.eye(4)
+    i_new = np.zeros((4, cols))
+    i_new[:, n : n + 4] = np.eye(4)
+    i_new += g.ki * h * e
+    cmd = g.kp * e + i_new
+    cur = np.zeros((4, cols))
+    cur[:, n + 4 : n + 8] = a * np.eye(4)
+    cur += (1.0 - a) * cmd
+    tau = kt * cur
+    tau[:, :n] -= b * Wsel
+    tau[:, N + 4 : N + 8] += np.eye(4)  # torque disturbances at the wheels
+    x_new = np.zeros((n, cols))
+    x_new[:, :n] = A
+    x_new += B @ tau
+    x_new[:, N + 8 :] += Bf
+    step = np.vstack([x_new, i_new, cur])
+    As, Bs, Ws = step[:, :N], step[:, N : N + 4], step[:, N + 4 :]
+    Phi, Gamma, Gw = np.eye(N), np.zeros((N, 4)), np.zeros((N, 6))
+    for _ in range(steps):  # targets and disturbances held over the policy step
+        Phi, Gamma, Gw = As @ Phi, As @ Gamma + Bs, As @ Gw + Ws
+
+    # Coordinates nothing depends on: the position and heading of B on the floor and, once each contact body's
+    # angle is written as the wind-up (its angle over the coupling ratio c minus the wheel's: how far the ground
+    # contact lags the wheel, MuJoCo equality roll<i>: vroll = c * wheel, soft), the wheel angles. They are dropped
+    # (checked: their columns of Phi are unit vectors), so every mode left is one the controller has to care about.
+    r = index.root_qvel
+    T = np.eye(N)
+    wind = []
+    for k in range(4):
+        eq = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"roll{k + 1}")
+        vroll = int(model.jnt_dofadr[model.eq_obj1id[eq]])
+        T[vroll, :] = 0.0
+        T[vroll, vroll] = 1.0 / model.eq_data[eq][1]
+        T[vroll, index.wheel_qvel[k]] = -1.0
+        wind.append(vroll)
+    Tinv = np.linalg.inv(T)
+    Phi, Gamma, Gw = T @ Phi @ Tinv, T @ Gamma, T @ Gw
+    drop = [r + 0, r + 1, r + 5, *index.wheel_qvel]
+    off = max(float(np.max(np.abs(Phi[:, j] - np.eye(N)[:, j]))) for j in drop)
+    if off > 1e-6:
+        raise RuntimeError(f"linearise: a dropped coordinate influences the dynamics ({off:.2e}): model changed?")
+    keep = np.array([j for j in range(N) if j not in set(drop)])
+    pos = {j: i for i, j in enumerate(keep)}  # old tangent index -> kept index
+
+    def sel(rows: list[tuple[int, list[int], list[float]]]) -> np.ndarray:
+        C = np.zeros((len(rows), len(keep)))
+        for i, cols, vals in rows:
+            for c, v in zip(cols, vals, strict=True):
+                C[i, pos[c]] = v
+        return C
+
+    z_rows = [
+        # free-joint tangent: rotations about the platform's own axes (= B at the upright pose): x roll, y pitch
+        (Z["pitch"], [r + 4], [1.0]), (Z["pitch_rate"], [nv + r + 4], [1.0]),
+        (Z["roll"], [r + 3], [1.0]), (Z["roll_rate"], [nv + r + 3], [1.0]),
+        (Z["xdot"], [nv + r + 0], [1.0]), (Z["ydot"], [nv + r + 1], [1.0]), (Z["phidot"], [nv + r + 5], [1.0]),
+        (Z["ddot"], [nv + index.slide_left_qvel, nv + index.slide_right_qvel], [1.0, 1.0]),
+    ]
+    for k in range(4):
+        z_rows += [(Z[f"w{k + 1}"], [nv + index.wheel_qvel[k]], [1.0]), (Z[f"I{k + 1}"], [n + k], [1.0]),
+                   (Z[f"wind{k + 1}"], [wind[k]], [1.0])]
+    Cz = sel(z_rows)
+    Cw = sel([(k, [nv + index.wheel_qvel[k]], [1.0]) for k in range(4)])
+    Ci = sel([(k, [n + 4 + k], [1.0]) for k in range(4)])
+    Cd = sel([(0, [index.slide_left_qvel, index.slide_right_qvel], [1.0, 1.0])])  # a slide's tangent = its dof
+    Phi, Gamma, Gw = Phi[np.ix_(keep, keep)], Gamma[keep], Gw[keep]
+    return FullModel(d=float(d), Phi=Phi, Gamma=Gamma, Gw=Gw, Cz=Cz, Cw=Cw, Ci=Ci, Cd=Cd, physics_steps=steps)
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Reduction
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ReducedModel:
+    """``z+ = A z + B u + G w`` on :data:`STATE_NAMES`; ``Cw``, ``Cd`` the wheel speeds and d in z."""
+
+    A: np.ndarray
+    B: np.ndarray
+    G: np.ndarray
+    Cw: np.ndarray
+    Pi: np.ndarray
+    """(N, 10): the full state's minimum-variance reconstruction from z."""
+
+
+def reduce(full: FullModel, settings: DesignSettings, policy_dt: float, sw: np.ndarray) -> ReducedModel:
+    """The reduced model (module docstring, step 3); ``sw``: the disturbances' std (DesignSettings.process_noise)."""
+    s = settings
+    excite = (full.Gamma * (s.speed_target * 0.1) ** 2) @ full.Gamma.T  # white targets, 5 rad/s
+    excite = excite + (full.Gw * sw**2) @ full.Gw.T
+    P = np.zeros_like(full.Phi)
+    Ak = np.eye(full.Phi.shape[0])
+    for _ in range(max(1, int(round(s.reduction_horizon_s / policy_dt)))):
+        P += Ak @ excite @ Ak.T
+        Ak = full.Phi @ Ak
+    C = full.Cz
+    Pi = P @ C.T @ np.linalg.inv(C @ P @ C.T)
+    return ReducedModel(A=C @ full.Phi @ Pi, B=C @ full.Gamma, G=C @ full.Gw, Cw=full.Cw @ Pi, Pi=Pi)
+
+
+# ---------------------------------------------------------------------------------------------
+# 4-5. Regulator and estimator at one spacing
+# ---------------------------------------------------------------------------------------------
+def _augmented(red: ReducedModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The design model [z; xi] with xi+ = xi - dt * (velocities in z)."""
+    n = N_Z + 4
+    A = np.zeros((n, n))
+    A[:N_Z, :N_Z] = red.A
+    A[N_Z:, N_Z:] = np.eye(4)
+    A[N_Z + np.arange(4), VEL] = -dt
+    B = np.zeros((n, 4))
+    B[:N_Z] = red.B
+    return A, B
+
+
+def _lqr(red: ReducedModel, settings: DesignSettings, dt: float) -> np.ndarray:
+    """Gain K (4, 14) with u = -K [z; xi] (deviations from the command's steady state)."""
+    s = settings
+    A, B = _augmented(red, dt)
+    n = A.shape[0]
+    Q = np.zeros((n, n))
+    for name, lim in (("pitch", s.pitch), ("pitch_rate", s.pitch_rate), ("xdot", s.xdot), ("ydot", s.ydot),
+                      ("phidot", s.phidot), ("ddot", s.ddot)):
+        Q[Z[name], Z[name]] = 1.0 / lim**2
+    for k, lim in enumerate((s.x_int, s.y_int, s.yaw_int, s.d_err)):
+        Q[N_Z + k, N_Z + k] = 1.0 / lim**2
+    # The current each wheel's speed loop asks for during the step: i = kp (u - w) + I, w = Cw z.
+    kp = SpeedLoopGains().kp
+    Mz = np.zeros((4, n))
+    Mz[:, :N_Z] = -kp * red.Cw
+    Mz[:, [Z[f"I{k + 1}"] for k in range(4)]] += np.eye(4)
+    Mu = kp * np.eye(4)
+    wi = 1.0 / s.current**2
+    Q = Q + wi * Mz.T @ Mz
+    R = wi * Mu.T @ Mu + np.eye(4) / s.speed_target**2
+    S = wi * Mz.T @ Mu
+    P = sla.solve_discrete_are(A, B, Q, R, s=S)
+    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + S.T)
+
+
+def _feedforward(red: ReducedModel) -> tuple[np.ndarray, np.ndarray]:
+    """(Nz (10, 4), Nu (4, 4)): the steady state z = Nz c, u = Nu c of a command c = [xdot, ydot, phidot, ddot]."""
+    M = np.zeros((N_Z + 4, N_Z + 4))
+    M[:N_Z, :N_Z] = red.A - np.eye(N_Z)
+    M[:N_Z, N_Z:] = red.B
+    M[N_Z + np.arange(4), VEL] = 1.0
+    rhs = np.zeros((N_Z + 4, 4))
+    rhs[N_Z:] = np.eye(4)
+    sol = np.linalg.lstsq(M, rhs, rcond=None)[0]
+    return sol[:N_Z], sol[N_Z:]
+
+
+def _estimator_model(red: ReducedModel, delay: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, G, C) of the estimator state [z; the IMU states 1..delay steps old] and its measurements."""
+    n = N_Z + N_IMU * delay
+    A = np.zeros((n, n))
+    A[:N_Z, :N_Z] = red.A
+    src = IMU_STATES
+    for k in range(delay):  # block k holds the IMU states k + 1 steps old
+        rows = N_Z + N_IMU * k + np.arange(N_IMU)
+        A[rows, src] = 1.0
+        src = list(rows)
+    B = np.zeros((n, 4))
+    B[:N_Z] = red.B
+    G = np.zeros((n, red.G.shape[1]))
+    G[:N_Z] = red.G
+    C = np.zeros((len(MEAS_NAMES), n))
+    C[np.arange(N_IMU), src] = 1.0
+    C[N_IMU:, :N_Z] = red.Cw
+    return A, B, G, C
+
+
+def encoder_noise(params: RobotParams, policy_dt: float) -> float:
+    """rad/s: the wheel-speed error the estimator must allow for: the ESC's rpm quantum (uniform, ``q / sqrt(12)``)
+    and the gearbox's Coulomb friction ``T_c``, which the linear model leaves out: over one policy step it changes
+    the wheel's speed by up to ``T_c dt / J`` (``J`` the wheel's own and its rotor's inertia), taken as uniform in
+    that range (``/ sqrt(3)``). 0.046 rad/s for the default robot: the wheels are trusted to 0.6 mm/s of rim speed."""
+    q = 2.0 * math.pi / 60.0 / params.gear_ratio
+    j = params.wheel_armature + params.wheel_inertia
+    return math.sqrt(q * q / 12.0 + (params.motor_coulomb_friction * policy_dt / j) ** 2 / 3.0)
+
+
+def _kalman(red: ReducedModel, noise: SensorNoise, sw: np.ndarray, enc: float, delay: int) -> tuple[np.ndarray, ...]:
+    """(A, B, C, L) of the steady-state Kalman filter (current-estimate form: x += L (y - C x))."""
+    A, B, G, C = _estimator_model(red, delay)
+    Qn = (G * sw**2) @ G.T + 1e-12 * np.eye(A.shape[0])
+    tilt = math.hypot(noise.tilt_std, noise.tilt_bias_std)
+    gyro = math.hypot(noise.gyro_std, noise.gyro_bias_std)
+    Rn = np.diag([tilt**2] * 2 + [gyro**2] * 3 + [enc**2] * 4)
+    P = sla.solve_discrete_are(A.T, C.T, Qn, Rn)
+    L = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
+    return A, B, C, L
+
+
+@dataclass(frozen=True)
+class PointDesign:
+    """The design at one spacing (arrays as in :class:`policies.lqr.LqrGains`, one grid point)."""
+
+    d: float
+    K: np.ndarray
+    Nz: np.ndarray
+    Nu: np.ndarray
+    Ae: np.ndarray
+    Be: np.ndarray
+    Ce: np.ndarray
+    L: np.ndarray
+    full: FullModel
+    reduced: ReducedModel
+
+
+def design_point(params: RobotParams, d: float, settings: DesignSettings | None = None,
+                 policy_dt: float = EnvConfig().policy_dt, noise: SensorNoise | None = None) -> PointDesign:
+    """Regulator, feedforward and estimator of ``params``'s robot at spacing ``d`` (m)."""
+    s = settings if settings is not None else DesignSettings()
+    full = linearise(params, d, policy_dt)
+    sw = s.process_noise(params)
+    red = reduce(full, s, policy_dt, sw)
+    K = _lqr(red, s, policy_dt)
+    Nz, Nu = _feedforward(red)
+    noise = noise if noise is not None else SensorNoise()
+    enc = s.encoder_noise if s.encoder_noise is not None else encoder_noise(params, policy_dt)
+    delay = s.imu_delay_samples if s.imu_delay_samples is not None else math.ceil(noise.imu_delay / policy_dt - 1e-9)
+    Ae, Be, Ce, L = _kalman(red, noise, sw, enc, delay)
+    return PointDesign(d=float(d), K=K, Nz=Nz, Nu=Nu, Ae=Ae, Be=Be, Ce=Ce, L=L, full=full, reduced=red)
+
+
+def design(params: RobotParams, policy_dt: float = EnvConfig().policy_dt,
+           settings: DesignSettings | None = None) -> LqrGains:
+    """The gain schedule of ``params``'s robot over ``[d_min, d_max]`` (module docstring)."""
+    s = settings if settings is not None else DesignSettings()
+    t0 = time.perf_counter()
+    # The spacing reference stays D_REF_MARGIN inside the end stops; at an end stop itself the linearisation would
+    # see the slide's limit constraint (stuck slides).
+    ds = np.linspace(params.d_min + D_REF_MARGIN, params.d_max - D_REF_MARGIN, s.n_grid)
+    pts = [design_point(params, float(d), s, policy_dt) for d in ds]
+    return LqrGains(
+        d_grid=ds, K=np.stack([p.K for p in pts]), Nz=np.stack([p.Nz for p in pts]),
+        Nu=np.stack([p.Nu for p in pts]), Ae=np.stack([p.Ae for p in pts]), Be=np.stack([p.Be for p in pts]),
+        Ce=np.stack([p.Ce for p in pts]), L=np.stack([p.L for p in pts]),
+        dt=float(policy_dt), params_digest=params.digest(), design_version=DESIGN_VERSION,
+        settings=s.to_dict(), design_s=time.perf_counter() - t0,
+        d_limits=(params.d_min, params.d_max), wheel_radius=params.wheel_radius,
+        wheel_spacing=params.wheel_spacing, roller_angles=tuple(params.roller_angles),
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def cached_design(params: RobotParams, policy_dt: float) -> LqrGains:
+    """:func:`design` with the default settings, cached per process (keyed by the parameters and the period)."""
+    return design(params, policy_dt)
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed-loop analysis on the full model (tests, docs)
+# ---------------------------------------------------------------------------------------------
+def closed_loop(full: FullModel, gains: LqrGains, imu_delay_samples: int = 1) -> np.ndarray:
+    """The closed-loop matrix of the full model with :class:`policies.lqr.LqrPolicy`'s linear part at ``full.d``.
+
+    State: [X (N), the IMU delay line (5 per sample of delay), estimator prior (ne), velocity integrals (3)];
+    command zero. The policy's step: y from X and the delay line, posterior x = prior + L (y - Ce prior),
+    u = -Kz x_z - Kxi [xi; -d] (d from the draw-wire, i.e. X), xi += -dt v(x_z), prior+ = Ae x + Be u. Clipping and the
+    integrals' limits are not in it: it is the loop for small deviations."""
+    m = gains.runtime_at(full.d)
+    N = full.Phi.shape[0]
+    ne = gains.n_estimator
+    nd = N_IMU * imu_delay_samples
+    o_e, o_i = N + nd, N + nd + ne
+    n = o_i + 3
+    imu_rows = full.Cz[IMU_STATES]
+    My = np.zeros((len(MEAS_NAMES), n))
+    if imu_delay_samples == 0:
+        My[:N_IMU, :N] = imu_rows
+    else:
+        My[:N_IMU, o_e - N_IMU : o_e] = np.eye(N_IMU)
+    My[N_IMU:, :N] = full.Cw
+    prior = np.zeros((ne, n))
+    prior[:, o_e:o_i] = np.eye(ne)
+    post = m["Mx"] @ np.vstack([prior, My])
+    xi = np.zeros((4, n))
+    xi[:3, o_i:] = np.eye(3)
+    xi[3, :N] = -full.Cd[0]
+    u = -m["Kz"] @ post[:N_Z] - m["Kxi"] @ xi
+    F = np.zeros((n, n))
+    F[:N] = full.Phi @ np.eye(N, n) + full.Gamma @ u
+    for k in range(imu_delay_samples):
+        rows = slice(N + N_IMU * k, N + N_IMU * (k + 1))
+        if k == 0:
+            F[rows, :N] = imu_rows
+        else:
+            F[rows, N + N_IMU * (k - 1) : N + N_IMU * k] = np.eye(N_IMU)
+    F[o_e:o_i] = m["Ae"] @ post + m["Be"] @ u
+    F[o_i:] = xi[:3] - gains.dt * post[VEL[:3]]
+    return F
+
+
+def _loop_figures(F: np.ndarray, dt: float) -> tuple[float, float]:
+    """(spectral radius, smallest damping ratio of the modes slower than 100 rad/s) of a discrete closed loop."""
+    ev = np.linalg.eigvals(F)
+    rho = float(np.max(np.abs(ev)))
+    s = np.log(ev[np.abs(ev) > 1e-9].astype(complex)) / dt
+    slow = s[(np.abs(s) < 100.0) & (np.abs(s) > 1e-6)]
+    zeta = float(np.min(-slow.real / np.abs(slow))) if slow.size else 1.0
+    return rho, zeta
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", action="store_true", help=f"write the default robot's gains to {SHIPPED_PATH}")
+    args = ap.parse_args(argv)
+    p = RobotParams.default()
+    gains = design(p)
+    print(f"design of the default robot ({p.digest()}): {gains.design_s:.2f} s for {len(gains.d_grid)} spacings")
+    print("| d (m) | delay 0 | delay 1 (nominal) | delay 2 | gearbox friction slope | stuck slides |")
+    print("|---|---|---|---|---|---|")
+    for d in gains.d_grid:
+        cells = []
+        for kw, delay in (({}, 0), ({}, 1), ({}, 2), ({"friction_slope": p.motor_coulomb_friction / FRICTION_EPS}, 1),
+                          ({"slide_friction": True}, 1)):
+            full = linearise(p, float(d), gains.dt, **kw)
+            rho, zeta = _loop_figures(closed_loop(full, gains, delay), gains.dt)
+            cells.append(f"{rho:.4f} / {zeta:.2f}")
+        print(f"| {d:.3f} | " + " | ".join(cells) + " |")
+    print("(spectral radius of the full closed loop / smallest damping ratio of its modes below 100 rad/s)")
+    if args.write:
+        gains.save(SHIPPED_PATH)
+        print(f"wrote {SHIPPED_PATH}")
+    return 0
+
+
+__all__ = ["DesignSettings", "FullModel", "ReducedModel", "PointDesign", "linearise", "reduce", "design_point",
+           "design", "cached_design", "closed_loop", "main", "LqrPolicy", "INTEGRAL_NAMES"]
+
+if __name__ == "__main__":
+    raise SystemExit(main())
