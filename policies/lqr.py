@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import bisect
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,10 @@ STATE_NAMES = ("pitch", "pitch_rate", "xdot", "ydot", "phidot", "ddot", "roll", 
 INTEGRAL_NAMES = ("x_int", "y_int", "yaw_int", "d_err")
 #: The estimator's measurements (rad, rad/s, rad/s, wheel rad/s relative to the body).
 MEAS_NAMES = ("tilt_pitch", "tilt_roll", "gyro_x", "gyro_y", "gyro_z", "wheel1", "wheel2", "wheel3", "wheel4")
+#: rad: the lean up to which the linear model holds (sin and cos within 1.2 % of their linearisation).
+LEAN_LIMIT = 0.15
+#: m/s^2: the acceleration that lean sustains, g tan(LEAN_LIMIT).
+MAX_ACCEL = 9.81 * math.tan(LEAN_LIMIT)
 #: Bounds of the three velocity integrals (m, m, rad): anti-windup.
 INTEGRAL_LIMITS = np.array([0.3, 0.3, 0.6])
 
@@ -90,6 +95,8 @@ class LqrGains:
     wheel_radius: float
     wheel_spacing: float
     roller_angles: tuple[float, ...]
+    xdot_step_lean: float
+    """rad per m/s: the largest |pitch| of the linear closed loop's response to a step of the forward command."""
     settings: dict[str, Any] = field(default_factory=dict)
     design_s: float = 0.0
 
@@ -101,6 +108,8 @@ class LqrGains:
         shapes = {"K": (n, 4, len(STATE_NAMES) + 4), "Nz": (n, len(STATE_NAMES), 4), "Nu": (n, 4, 4),
                   "Ae": (n, ne, ne), "Be": (n, ne, 4), "Ce": (n, len(MEAS_NAMES), ne), "L": (n, ne, len(MEAS_NAMES))}
         bad = [f"{k} {getattr(self, k).shape} != {v}" for k, v in shapes.items() if getattr(self, k).shape != v]
+        if not (math.isfinite(self.xdot_step_lean) and self.xdot_step_lean > 0):
+            bad.append(f"xdot_step_lean must be > 0, got {self.xdot_step_lean}")
         if n < 2 or np.any(np.diff(self.d_grid) <= 0):
             bad.append(f"d_grid must have >= 2 increasing spacings, got {self.d_grid}")
         if any(not np.all(np.isfinite(getattr(self, k))) for k in self._ARRAYS):
@@ -131,7 +140,8 @@ class LqrGains:
                                "obs_version": layout.OBS_VERSION, "action_mode": "speed", "dt": self.dt,
                                "params_digest": self.params_digest, "d_limits": list(self.d_limits),
                                "wheel_radius": self.wheel_radius, "wheel_spacing": self.wheel_spacing,
-                               "roller_angles": list(self.roller_angles), "state_names": list(STATE_NAMES),
+                               "roller_angles": list(self.roller_angles), "xdot_step_lean": self.xdot_step_lean,
+                               "state_names": list(STATE_NAMES),
                                "integral_names": list(INTEGRAL_NAMES), "meas_names": list(MEAS_NAMES),
                                "settings": self.settings, "design_s": round(self.design_s, 3)}
         for k in self._ARRAYS:
@@ -163,6 +173,7 @@ class LqrGains:
                    params_digest=str(data["params_digest"]), design_version=int(data["design_version"]),
                    d_limits=tuple(data["d_limits"]), wheel_radius=float(data["wheel_radius"]),
                    wheel_spacing=float(data["wheel_spacing"]), roller_angles=tuple(data["roller_angles"]),
+                   xdot_step_lean=float(data["xdot_step_lean"]),
                    settings=dict(data.get("settings", {})), design_s=float(data.get("design_s", 0.0)))
 
     @classmethod
@@ -217,8 +228,17 @@ class LqrPolicy:
     action_mode = "speed"
     obs_version = layout.OBS_VERSION
 
-    def __init__(self, gains: LqrGains, params: RobotParams | None = None, *,
+    def __init__(self, gains: LqrGains, params: RobotParams | None = None, *, lean_limit: float = LEAN_LIMIT,
                  allow_param_mismatch: bool = False) -> None:
+        """``lean_limit`` (rad): the forward command's reference governor (:meth:`_shape_xdot`) keeps the lean
+        a command step asks for below this."""
+        if not 0 < lean_limit < 0.6:
+            raise ValueError(f"lean_limit must lie in (0, 0.6) rad, got {lean_limit!r}")
+        self.lean_limit = float(lean_limit)
+        #: m/s: the largest forward command step passed at once (the linear loop leans gains.xdot_step_lean per m/s).
+        self.max_step = self.lean_limit / gains.xdot_step_lean
+        #: m/s^2: the slope of the rest of a larger step.
+        self.max_accel = 9.81 * math.tan(self.lean_limit)
         if params is not None:
             check(gains, params, gains.dt, allow_param_mismatch=allow_param_mismatch)
         self.gains = gains
@@ -236,6 +256,8 @@ class LqrPolicy:
         self._x: np.ndarray | None = None
         self._xi = np.zeros(4)  # the three velocity integrals and d_ref - d
         self._d_ref = 0.0
+        self._xdot_ref = 0.0
+        self._step_budget = 0.0
 
     def _initial_estimate(self, y: np.ndarray, d: float) -> np.ndarray:
         """The estimator's first prior: the IMU as measured, velocities from the wheel speeds, the wheel states as
@@ -249,6 +271,16 @@ class LqrPolicy:
         for k in range(self._delay):
             x[_NZ + 5 * k : _NZ + 5 * (k + 1)] = y[:5]
         return x
+
+    def _shape_xdot(self, xdot_cmd: float) -> float:
+        """The forward speed reference (m/s) for the commanded one: a step of up to :attr:`max_step` passes at once,
+        the rest follows at :attr:`max_accel` (a budget of step that refills at max_accel). Small steps are tracked
+        as the LQR would; a large one does not lean the robot past :attr:`lean_limit`."""
+        allowed = self._step_budget + self.max_accel * self.dt
+        move = min(max(xdot_cmd - self._xdot_ref, -allowed), allowed)
+        self._xdot_ref += move
+        self._step_budget = min(self.max_step, allowed - abs(move))
+        return self._xdot_ref
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         """Normalised wheel-speed targets for one observation (see the module docstring)."""
@@ -265,13 +297,15 @@ class LqrPolicy:
         if self._x is None:
             self._x = self._initial_estimate(v[ne:], d)
             self._d_ref = min(max(d, self._d_lo), self._d_hi)
+            self._xdot_ref = float(self._x[_VEL[0]])
+            self._step_budget = self.max_step
         v[:ne] = self._x
         x = m["Mx"] @ v
         z = x[:_NZ]
-        cmd = o[_CMD]
+        cmd = o[_CMD].copy()
+        cmd[0] = self._shape_xdot(float(cmd[0]))
         c3 = float(cmd[3])
         if (c3 > 0.0 and self._d_ref >= self._d_hi) or (c3 < 0.0 and self._d_ref <= self._d_lo):
-            cmd = cmd.copy()
             cmd[3] = c3 = 0.0
         xi = self._xi
         xi[3] = self._d_ref - d

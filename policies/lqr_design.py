@@ -7,8 +7,12 @@ Pipeline, per spacing ``d`` of a grid over ``[d_min, d_max]`` (:func:`design_poi
    40-dimensional tangent state (positions, velocities) and the four wheel torques. The Coulomb frictions
    (slides' ``frictionloss``, the gearboxes' ``motor_coulomb_friction``) have no slope at rest that means
    anything (stuck or infinitely steep), so the design model leaves them out; they are what the integral action
-   and the estimator's process noise are for (the tests check the closed loop with the gearbox friction's slope
-   at rest, 2.6 N m s/rad, put back).
+   and the estimator's noise are for (the tests check the closed loop with the gearbox friction's slope at rest,
+   2.6 N m s/rad, and with stuck slides). The virtual contact couples each wheel to its contact body by a soft
+   joint equality whose impedance (``solimp``) rises from 0.95 at zero deflection to 0.99 past 1 mrad: at rest,
+   finite differences see the softest coupling, which the robot leaves as soon as a wheel carries torque (the
+   env's step responses match the 0.99 linearisation and not the 0.95 one, and the tuned PID itself is unstable
+   on the latter), so the design model holds the equalities at their loaded impedance (``solimp[1]``).
 2. **Close the inner loops the policy commands through**: the env's wheel-speed PI
    (:class:`odd_gym.actuators.SpeedLoop`, one step per physics step) and the C620 current lag
    (:class:`odd_gym.actuators.MotorModel`, exact for a held command) become 8 more states; the policy's action (the
@@ -50,17 +54,17 @@ import scipy.linalg as sla
 
 from odd_gym.actuators import SpeedLoopGains
 from odd_gym.config import EnvConfig
+from odd_gym.conventions import yaw_pitch_roll
+from odd_gym.kinematics import wheel_rates
 from odd_gym.model import DEFAULT_TIMESTEP, ModelIndex, build_model
 from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
 from policies.lqr import (
     DESIGN_VERSION,
-    INTEGRAL_NAMES,
     MEAS_NAMES,
     SHIPPED_PATH,
     STATE_NAMES,
     LqrGains,
-    LqrPolicy,
 )
 from policies.pid import D_REF_MARGIN
 
@@ -102,8 +106,9 @@ class DesignSettings:
     """rad: integral of the yaw-rate error (a heading error)."""
     d_err: float = 0.01
     """m: spacing error d_ref - d (the reference stays 15 mm inside the slides' end stops)."""
-    current: float = 10.0
-    """A: motor current of each wheel (half the C620's 20 A: the rest is headroom for pushes)."""
+    current: float | None = None
+    """A: motor current of each wheel; None: the traction limit :func:`traction_current` (6.1 A for the default
+    robot): past it the wheel slips, and the encoders no longer tell the body's speed."""
     speed_target: float = 50.0
     """rad/s: a small direct weight on the wheel-speed target (the action's full scale), for regularity."""
     n_grid: int = 7
@@ -174,24 +179,28 @@ def _settled_data(model: mujoco.MjModel, index: ModelIndex, d: float) -> mujoco.
     return data
 
 
-def _rolling_data(model: mujoco.MjModel, index: ModelIndex, params: RobotParams, d: float,
-                  speed: float) -> mujoco.MjData:
-    """:func:`_settled_data`, then rolling forward at ``speed`` (m/s): body, wheels and contact bodies moving as
-    ideal rolling needs, the constraint forces settled over a few physics steps at zero torque."""
+def _moving_data(model: mujoco.MjModel, index: ModelIndex, params: RobotParams, d: float,
+                 motion: tuple[float, float, float]) -> mujoco.MjData:
+    """:func:`_settled_data`, then moving at ``motion`` = [xdot_B, ydot_B, phidot_B] (m/s, m/s, rad/s): body,
+    wheels and contact bodies as ideal rolling needs (:func:`odd_gym.kinematics.wheel_rates`), the constraint
+    forces settled over a few physics steps at zero torque, B put back at the origin with yaw 0."""
     data = _settled_data(model, index, d)
-    if speed == 0.0:
+    if not any(motion):
         return data
-    w = speed / params.wheel_radius
-    data.qvel[index.root_qvel] = speed
+    w = wheel_rates([*motion, 0.0], d, params.wheel_radius, params.wheel_spacing, params.roller_angles)
+    r = index.root_qvel
+    data.qvel[r : r + 2] = motion[:2]
+    data.qvel[r + 5] = motion[2]
     for k in range(4):
-        data.qvel[index.wheel_qvel[k]] = w
+        data.qvel[index.wheel_qvel[k]] = w[k]
         eq = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"roll{k + 1}")
-        data.qvel[model.jnt_dofadr[model.eq_obj1id[eq]]] = model.eq_data[eq][1] * w
+        data.qvel[model.jnt_dofadr[model.eq_obj1id[eq]]] = model.eq_data[eq][1] * w[k]
     for _ in range(4):
         mujoco.mj_step(model, data)
-        data.qvel[index.root_qvel + 3 : index.root_qvel + 6] = 0.0  # no pitching or turning from the settling
-    data.qpos[index.root_qpos : index.root_qpos + 3] = 0.0
-    mujoco.mj_forward(model, data)
+        data.qvel[r + 3 : r + 5] = 0.0  # no pitching or rolling from the settling
+        data.qvel[r + 5] = motion[2]
+    data.qpos[index.root_qpos : index.root_qpos + 2] = 0.0
+    index.set_pose(model, data, index.spacing(data), 0.0, 0.0)
     return data
 
 
@@ -215,14 +224,17 @@ def _force_jacobian(model: mujoco.MjModel, data: mujoco.MjData, body: int, eps: 
 
 
 def linearise(params: RobotParams, d: float, policy_dt: float = EnvConfig().policy_dt,
-              physics_dt: float | None = None, speed_gains: SpeedLoopGains | None = None,
-              friction_slope: float = 0.0, slide_friction: bool = False, rolling: float = 0.0, fd_eps: float = 1e-6,
-              loaded_equalities: bool = True) -> FullModel:
+              physics_dt: float | None = None, speed_gains: SpeedLoopGains | None = None, *,
+              friction_slope: float = 0.0, slide_friction: bool = False,
+              motion: tuple[float, float, float] = (0.0, 0.0, 0.0), loaded_equalities: bool = True) -> FullModel:
     """The full linear model (see :class:`FullModel`) of ``params``'s robot at spacing ``d`` (m).
 
-    ``friction_slope`` (N m s/rad): extra linear damping of each gearbox (0 in the design; the tanh's slope at
-    rest, ``motor_coulomb_friction / 0.05``, in the robustness checks); ``slide_friction``: keep the slides'
-    Coulomb friction (linearised at rest: stuck slides)."""
+    The design uses the defaults. The robustness checks vary them: ``friction_slope`` (N m s/rad), extra linear
+    damping of each gearbox (the tanh's slope at rest, ``motor_coulomb_friction / 0.05`` = 2.6, is the worst
+    case); ``slide_friction``: keep the slides' Coulomb friction (linearised at rest: stuck slides); ``motion``:
+    linearise about coasting at [xdot_B, ydot_B, phidot_B] instead of standing (no equilibrium: the rollers' free
+    direction slides, where finite differences straddle the friction cone's kink); ``loaded_equalities=False``:
+    the contact bodies' couplings at the impedance they have with no torque at all (module docstring, step 1)."""
     h = float(physics_dt if physics_dt is not None else DEFAULT_TIMESTEP["virtual"])
     steps = policy_dt / h
     if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
@@ -234,12 +246,12 @@ def linearise(params: RobotParams, d: float, policy_dt: float = EnvConfig().poli
         model.dof_frictionloss[:] = 0.0
     if loaded_equalities:
         model.eq_solimp[:, 0] = model.eq_solimp[:, 1]
-    data = _rolling_data(model, index, params, d, rolling)
+    data = _moving_data(model, index, params, d, motion)
     nv = model.nv
     n = 2 * nv
     A = np.zeros((n, n))
     B = np.zeros((n, model.nu))
-    mujoco.mjd_transitionFD(model, data, fd_eps, True, A, B, None, None)
+    mujoco.mjd_transitionFD(model, data, 1e-6, True, A, B, None, None)
     Bf = _force_jacobian(model, data, index.platform_body)
     motor_cols = np.asarray(index.motor_actuators)
     B = B[:, motor_cols]
@@ -277,10 +289,11 @@ def linearise(params: RobotParams, d: float, policy_dt: float = EnvConfig().poli
     for _ in range(steps):  # targets and disturbances held over the policy step
         Phi, Gamma, Gw = As @ Phi, As @ Gamma + Bs, As @ Gw + Ws
 
-    # Coordinates nothing depends on: the position and heading of B on the floor and, once each contact body's
-    # angle is written as the wind-up (its angle over the coupling ratio c minus the wheel's: how far the ground
-    # contact lags the wheel, MuJoCo equality roll<i>: vroll = c * wheel, soft), the wheel angles. They are dropped
-    # (checked: their columns of Phi are unit vectors), so every mode left is one the controller has to care about.
+    # Coordinates nothing depends on: the position and heading of B on the floor (with B's velocity in its heading
+    # frame) and, once each contact body's angle is written as the wind-up (its angle over the coupling ratio c
+    # minus the wheel's: how far the ground contact lags the wheel; MuJoCo equality roll<i>: vroll = c * wheel,
+    # soft), the wheel angles. They are dropped (checked: their columns of Phi are unit vectors), so every mode left
+    # is one the controller has to care about.
     r = index.root_qvel
     T = np.eye(N)
     wind = []
@@ -291,11 +304,21 @@ def linearise(params: RobotParams, d: float, policy_dt: float = EnvConfig().poli
         T[vroll, vroll] = 1.0 / model.eq_data[eq][1]
         T[vroll, index.wheel_qvel[k]] = -1.0
         wind.append(vroll)
+    # B's velocity in its heading frame instead of the world's (they differ by the heading once B moves).
+    # v_B = R(-psi) v_W: linearised, dv_B = R(-psi0) dv_W + dR(-psi)/dpsi v_W0 dpsi.
+    psi0 = yaw_pitch_roll(data.xquat[index.platform_body])[0]
+    c0, s0 = math.cos(psi0), math.sin(psi0)
+    vx0, vy0 = (float(v) for v in data.qvel[r : r + 2])
+    T[nv + r : nv + r + 2, nv + r : nv + r + 2] = [[c0, s0], [-s0, c0]]
+    T[nv + r + 0, r + 5] = -s0 * vx0 + c0 * vy0
+    T[nv + r + 1, r + 5] = -c0 * vx0 - s0 * vy0
     Tinv = np.linalg.inv(T)
     Phi, Gamma, Gw = T @ Phi @ Tinv, T @ Gamma, T @ Gw
     drop = [r + 0, r + 1, r + 5, *index.wheel_qvel]
     off = max(float(np.max(np.abs(Phi[:, j] - np.eye(N)[:, j]))) for j in drop)
-    if off > 1e-6:
+    # Moving, the reference is no exact equilibrium (it slows down under friction over the step): the heading then
+    # couples at the 1e-3 level.
+    if off > (1e-6 if not any(motion) else 1e-2):
         raise RuntimeError(f"linearise: a dropped coordinate influences the dynamics ({off:.2e}): model changed?")
     keep = np.array([j for j in range(N) if j not in set(drop)])
     pos = {j: i for i, j in enumerate(keep)}  # old tangent index -> kept index
@@ -370,8 +393,15 @@ def _augmented(red: ReducedModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def _lqr(red: ReducedModel, settings: DesignSettings, dt: float) -> np.ndarray:
-    """Gain K (4, 14) with u = -K [z; xi] (deviations from the command's steady state)."""
+def traction_current(params: RobotParams) -> float:
+    """A: the wheel current whose torque the floor's friction just carries when the robot stands on four wheels:
+    ``ground_friction * (total_mass g / 4) * r / torque_constant``."""
+    return params.ground_friction * params.total_mass * 9.81 / 4.0 * params.wheel_radius / params.torque_constant
+
+
+def _lqr(red: ReducedModel, settings: DesignSettings, dt: float, current: float) -> np.ndarray:
+    """Gain K (4, nz + 4) with u = -K [z; xi] (deviations from the command's steady state); ``current`` (A): the
+    Bryson limit of each wheel's current."""
     s = settings
     A, B = _augmented(red, dt)
     n = A.shape[0]
@@ -387,7 +417,7 @@ def _lqr(red: ReducedModel, settings: DesignSettings, dt: float) -> np.ndarray:
     Mz[:, :N_Z] = -kp * red.Cw
     Mz[:, [Z[f"I{k + 1}"] for k in range(4)]] += np.eye(4)
     Mu = kp * np.eye(4)
-    wi = 1.0 / s.current**2
+    wi = 1.0 / current**2
     Q = Q + wi * Mz.T @ Mz
     R = wi * Mu.T @ Mu + np.eye(4) / s.speed_target**2
     S = wi * Mz.T @ Mu
@@ -472,13 +502,29 @@ def design_point(params: RobotParams, d: float, settings: DesignSettings | None 
     full = linearise(params, d, policy_dt)
     sw = s.process_noise(params)
     red = reduce(full, s, policy_dt, sw)
-    K = _lqr(red, s, policy_dt)
+    K = _lqr(red, s, policy_dt, s.current if s.current is not None else traction_current(params))
     Nz, Nu = _feedforward(red)
     noise = noise if noise is not None else SensorNoise()
     enc = s.encoder_noise if s.encoder_noise is not None else encoder_noise(params, policy_dt)
     delay = s.imu_delay_samples if s.imu_delay_samples is not None else math.ceil(noise.imu_delay / policy_dt - 1e-9)
     Ae, Be, Ce, L = _kalman(red, noise, sw, enc, delay)
     return PointDesign(d=float(d), K=K, Nz=Nz, Nu=Nu, Ae=Ae, Be=Be, Ce=Ce, L=L, full=full, reduced=red)
+
+
+def _step_lean(pt: PointDesign, dt: float, seconds: float = 3.0) -> float:
+    """rad per m/s: the largest |pitch| of the reduced model's closed loop (state feedback, the policy's law) after a
+    unit step of the forward command."""
+    red = pt.reduced
+    kz, kxi = pt.K[:, :N_Z], pt.K[:, N_Z:]
+    fc = pt.Nu + kz @ pt.Nz
+    c = np.array([1.0, 0.0, 0.0, 0.0])
+    z, xi, peak = np.zeros(N_Z), np.zeros(4), 0.0
+    for _ in range(int(round(seconds / dt))):
+        u = fc @ c - kz @ z - kxi @ xi
+        xi = xi + dt * (c - z[VEL])
+        z = red.A @ z + red.B @ u
+        peak = max(peak, abs(float(z[Z["pitch"]])))
+    return peak
 
 
 def design(params: RobotParams, policy_dt: float = EnvConfig().policy_dt,
@@ -498,6 +544,7 @@ def design(params: RobotParams, policy_dt: float = EnvConfig().policy_dt,
         settings=s.to_dict(), design_s=time.perf_counter() - t0,
         d_limits=(params.d_min, params.d_max), wheel_radius=params.wheel_radius,
         wheel_spacing=params.wheel_spacing, roller_angles=tuple(params.roller_angles),
+        xdot_step_lean=max(_step_lean(pt, policy_dt) for pt in pts),
     )
 
 
@@ -550,34 +597,73 @@ def closed_loop(full: FullModel, gains: LqrGains, imu_delay_samples: int = 1) ->
     return F
 
 
-def _loop_figures(F: np.ndarray, dt: float) -> tuple[float, float]:
-    """(spectral radius, smallest damping ratio of the modes slower than 100 rad/s) of a discrete closed loop."""
+def loop_figures(F: np.ndarray, dt: float, slow: float = 100.0) -> tuple[float, float]:
+    """(spectral radius, smallest damping ratio of the modes slower than ``slow`` rad/s) of a discrete closed loop
+    ``F`` with period ``dt`` (s). The damping ratio of a mode ``lambda`` is that of ``s = ln(lambda) / dt``."""
     ev = np.linalg.eigvals(F)
     rho = float(np.max(np.abs(ev)))
-    s = np.log(ev[np.abs(ev) > 1e-9].astype(complex)) / dt
-    slow = s[(np.abs(s) < 100.0) & (np.abs(s) > 1e-6)]
-    zeta = float(np.min(-slow.real / np.abs(slow))) if slow.size else 1.0
+    s = np.log(ev[np.abs(ev) > 1e-12].astype(complex)) / dt
+    s = s[np.abs(s) < slow]
+    zeta = float(np.min(-s.real / np.abs(s))) if s.size else 1.0
     return rho, zeta
+
+
+def imu_delay_steps(imu_delay: float, dt: float) -> int:
+    """Policy steps by which the env's IMU model delays its samples (:class:`odd_gym.sensors.Imu`: the newest sample
+    at least ``imu_delay`` old, with 1 us tolerance)."""
+    return max(0, math.ceil((imu_delay - 1e-6) / dt))
+
+
+def randomised_robot_figures(gains: LqrGains, seeds: range, d: float | None = None) -> list[dict]:
+    """Closed-loop figures of ``gains`` (designed for the nominal robot) on the benchmark's randomised robots
+    (:func:`eval.robustness.sample`, seeds as the benchmark uses them), each with its own IMU delay."""
+    from eval.robustness import sample  # noqa: PLC0415 - eval is above policies; only this check needs it
+
+    out = []
+    for seed in seeds:
+        params, noise, drawn = sample(seed)
+        dd = params.d_init if d is None else d
+        delay = imu_delay_steps(noise.imu_delay, gains.dt)
+        rho, zeta = loop_figures(closed_loop(linearise(params, dd, gains.dt), gains, delay), gains.dt)
+        out.append({"seed": seed, "rho": rho, "zeta": zeta, "imu_delay_steps": delay, **drawn})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help=f"write the default robot's gains to {SHIPPED_PATH}")
+    ap.add_argument("--seeds", type=int, default=20, help="randomised robots to check (default 20: the benchmark's)")
     args = ap.parse_args(argv)
     p = RobotParams.default()
     gains = design(p)
+    dt = gains.dt
     print(f"design of the default robot ({p.digest()}): {gains.design_s:.2f} s for {len(gains.d_grid)} spacings")
-    print("| d (m) | delay 0 | delay 1 (nominal) | delay 2 | gearbox friction slope | stuck slides |")
+    print()
+    print("Closed loop of the full linear model (spectral radius / smallest damping ratio below 100 rad/s):")
+    print()
+    print("| d (m) | IMU delay 0 | 1 step (nominal) | 2 steps | gearbox friction at rest | stuck slides |")
     print("|---|---|---|---|---|---|")
     for d in gains.d_grid:
         cells = []
         for kw, delay in (({}, 0), ({}, 1), ({}, 2), ({"friction_slope": p.motor_coulomb_friction / FRICTION_EPS}, 1),
                           ({"slide_friction": True}, 1)):
-            full = linearise(p, float(d), gains.dt, **kw)
-            rho, zeta = _loop_figures(closed_loop(full, gains, delay), gains.dt)
+            rho, zeta = loop_figures(closed_loop(linearise(p, float(d), dt, **kw), gains, delay), dt)
             cells.append(f"{rho:.4f} / {zeta:.2f}")
         print(f"| {d:.3f} | " + " | ".join(cells) + " |")
-    print("(spectral radius of the full closed loop / smallest damping ratio of its modes below 100 rad/s)")
+    print()
+    print(f"Coasting instead of standing (d = {p.d_init} m, the gains designed at rest):")
+    print()
+    print("| linearised about | spectral radius / damping |")
+    print("|---|---|")
+    for motion in ((0.0, 0.0, 0.0), (0.5, 0.0, 0.0), (0.0, 0.3, 0.0), (0.0, 0.0, 1.0), (0.5, 0.0, 1.0)):
+        rho, zeta = loop_figures(closed_loop(linearise(p, p.d_init, dt, motion=motion), gains, 1), dt)
+        print(f"| xdot, ydot, phidot = {motion} | {rho:.4f} / {zeta:.2f} |")
+    if args.seeds > 0:
+        rows = randomised_robot_figures(gains, range(1, args.seeds + 1))
+        worst = max(rows, key=lambda r: r["rho"])
+        print()
+        print(f"{len(rows)} randomised robots (eval.robustness, seeds 1..{args.seeds}, d = {p.d_init} m): spectral "
+              f"radius <= {worst['rho']:.4f} (seed {worst['seed']}), damping >= {min(r['zeta'] for r in rows):.2f}")
     if args.write:
         gains.save(SHIPPED_PATH)
         print(f"wrote {SHIPPED_PATH}")
@@ -585,7 +671,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["DesignSettings", "FullModel", "ReducedModel", "PointDesign", "linearise", "reduce", "design_point",
-           "design", "cached_design", "closed_loop", "main", "LqrPolicy", "INTEGRAL_NAMES"]
+           "design", "cached_design", "closed_loop", "loop_figures", "imu_delay_steps", "randomised_robot_figures",
+           "encoder_noise", "traction_current", "main"]
 
 if __name__ == "__main__":
     raise SystemExit(main())
