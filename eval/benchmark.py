@@ -7,7 +7,7 @@ writes ``report.md``, CSVs and plots into ``--out``. Deterministic given the see
 
 Examples::
 
-    python -m eval.benchmark                                # PID, all scenarios, 20 seeds, push: out/benchmark
+    python -m eval.benchmark                                # PID, LQR, learned, all scenarios, 20 seeds, push
     python -m eval.benchmark --quick --scenarios a_square,c_circle_x
     python -m eval.benchmark --policies pid path/to/policy.onnx --seeds 50 --out out/cmp
 """
@@ -51,10 +51,10 @@ class BenchmarkConfig:
 def _default_policies() -> tuple[str, ...]:
     from policies.learned import SHIPPED_PATH
 
-    return ("pid", "learned") if SHIPPED_PATH.is_file() else ("pid",)
+    return ("pid", "lqr", "learned") if SHIPPED_PATH.is_file() else ("pid", "lqr")
 
 
-#: The PID, and the shipped learned policy when the repository has one.
+#: The PID, the LQR, and the shipped learned policy when the repository has one.
 DEFAULT_POLICIES = _default_policies()
 
 

@@ -10,8 +10,8 @@ One step of :meth:`LqrPolicy.act`, every matrix interpolated linearly in the mea
 design's grid points (:meth:`LqrGains.runtime_at`):
 
 1. measurement ``y`` (:data:`MEAS_NAMES`) = IMU pitch and roll, the gyro, the four ESC wheel speeds;
-2. estimate ``x = x_prior + L (y - Ce x_prior)``, ``x = [z; the IMU states one step old]`` with ``z`` the reduced
-   state :data:`STATE_NAMES` (the IMU reports 5 ms late: the filter predicts through the delay);
+2. estimate ``x = x_prior + L (y - Ce x_prior)``, ``x = [z; the IMU states one step old; the IMU's biases]`` with
+   ``z`` the reduced state :data:`STATE_NAMES` (the IMU reports 5 ms late: the filter predicts through the delay);
 3. ``u = Nu c - Kz (z - Nz c) - Kxi xi`` (wheel-speed targets, rad/s) for the command ``c`` with the integral states
    ``xi = [int(xdot_c - xdot), int(ydot_c - ydot), int(phidot_c - phidot), d_ref - d]`` (``d_ref`` integrates the
    commanded spacing rate and stays 15 mm inside the end stops, like the PID's; ``d`` is the draw-wire reading; a
@@ -28,6 +28,7 @@ from __future__ import annotations
 import bisect
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,7 +79,7 @@ class LqrGains:
 
     K (n, 4, nz + 4): ``u = -K [z; xi]``; Nz (n, nz, 4), Nu (n, 4, 4): the steady state of a command; Ae (n, ne, ne),
     Be (n, ne, 4), Ce (n, 9, ne), L (n, ne, 9): the Kalman filter (``nz = len(STATE_NAMES)``,
-    ``ne = nz + 5 * imu_delay_samples``)."""
+    ``ne = nz + 5 * imu_delay_steps + 5``: the reduced state, the IMU's delay line, the IMU's biases)."""
 
     d_grid: np.ndarray
     K: np.ndarray
@@ -97,8 +98,12 @@ class LqrGains:
     roller_angles: tuple[float, ...]
     xdot_step_lean: float
     """rad per m/s: the largest |pitch| of the linear closed loop's response to a step of the forward command."""
+    imu_delay_steps: int
+    """policy steps of IMU delay the estimator models (its state: z, the delay line, then the IMU's 5 biases)."""
     settings: dict[str, Any] = field(default_factory=dict)
     design_s: float = 0.0
+    provenance: dict[str, Any] = field(default_factory=dict)
+    """what made the file: library versions, date (informative; not checked)."""
 
     _ARRAYS = ("d_grid", "K", "Nz", "Nu", "Ae", "Be", "Ce", "L")
 
@@ -108,6 +113,8 @@ class LqrGains:
         shapes = {"K": (n, 4, len(STATE_NAMES) + 4), "Nz": (n, len(STATE_NAMES), 4), "Nu": (n, 4, 4),
                   "Ae": (n, ne, ne), "Be": (n, ne, 4), "Ce": (n, len(MEAS_NAMES), ne), "L": (n, ne, len(MEAS_NAMES))}
         bad = [f"{k} {getattr(self, k).shape} != {v}" for k, v in shapes.items() if getattr(self, k).shape != v]
+        if ne != _NZ + len(_IMU) * (self.imu_delay_steps + 1):
+            bad.append(f"estimator size {ne} != {_NZ} + 5 x (IMU delay {self.imu_delay_steps} + biases)")
         if not (math.isfinite(self.xdot_step_lean) and self.xdot_step_lean > 0):
             bad.append(f"xdot_step_lean must be > 0, got {self.xdot_step_lean}")
         if n < 2 or np.any(np.diff(self.d_grid) <= 0):
@@ -141,9 +148,11 @@ class LqrGains:
                                "params_digest": self.params_digest, "d_limits": list(self.d_limits),
                                "wheel_radius": self.wheel_radius, "wheel_spacing": self.wheel_spacing,
                                "roller_angles": list(self.roller_angles), "xdot_step_lean": self.xdot_step_lean,
+                               "imu_delay_steps": self.imu_delay_steps,
                                "state_names": list(STATE_NAMES),
                                "integral_names": list(INTEGRAL_NAMES), "meas_names": list(MEAS_NAMES),
-                               "settings": self.settings, "design_s": round(self.design_s, 3)}
+                               "settings": self.settings, "design_s": round(self.design_s, 3),
+                               "provenance": self.provenance}
         for k in self._ARRAYS:
             out[k] = np.asarray(getattr(self, k)).tolist()
         return out
@@ -173,8 +182,9 @@ class LqrGains:
                    params_digest=str(data["params_digest"]), design_version=int(data["design_version"]),
                    d_limits=tuple(data["d_limits"]), wheel_radius=float(data["wheel_radius"]),
                    wheel_spacing=float(data["wheel_spacing"]), roller_angles=tuple(data["roller_angles"]),
-                   xdot_step_lean=float(data["xdot_step_lean"]),
-                   settings=dict(data.get("settings", {})), design_s=float(data.get("design_s", 0.0)))
+                   xdot_step_lean=float(data["xdot_step_lean"]), imu_delay_steps=int(data["imu_delay_steps"]),
+                   settings=dict(data.get("settings", {})), design_s=float(data.get("design_s", 0.0)),
+                   provenance=dict(data.get("provenance", {})))
 
     @classmethod
     def load(cls, path: str | Path) -> LqrGains:
@@ -216,10 +226,13 @@ def check(gains: LqrGains, params: RobotParams, dt: float, *, allow_param_mismat
     """Raise :class:`PolicyMismatchError` when ``gains`` were not designed for ``params`` at period ``dt`` (s)."""
     if abs(gains.dt - float(dt)) > 1e-9:
         raise PolicyMismatchError(f"{source}: designed for a control period of {gains.dt} s, the env's is {dt} s")
-    if gains.params_digest != params.digest() and not allow_param_mismatch:
-        raise PolicyMismatchError(f"{source} were designed for robot parameters {gains.params_digest}, this robot "
-                                  f"is {params.digest()} (odd_gym.RobotParams.digest); design them for it "
-                                  "(policies.lqr_design.design) or pass allow_param_mismatch=True")
+    if gains.params_digest != params.digest():
+        msg = (f"{source} were designed for robot parameters {gains.params_digest}, this robot is {params.digest()} "
+               "(odd_gym.RobotParams.digest)")
+        if not allow_param_mismatch:
+            raise PolicyMismatchError(msg + "; design them for it (policies.lqr_design.design) or pass "
+                                      "allow_param_mismatch=True")
+        warnings.warn(msg + " (allowed: allow_param_mismatch=True)", stacklevel=3)
 
 
 class LqrPolicy:
@@ -246,7 +259,7 @@ class LqrPolicy:
         self._alpha = np.asarray(gains.roller_angles, dtype=float)
         self._d_lo = gains.d_limits[0] + D_REF_MARGIN
         self._d_hi = gains.d_limits[1] - D_REF_MARGIN
-        self._delay = (gains.n_estimator - _NZ) // len(_IMU)
+        self._delay = gains.imu_delay_steps
         self._sched = _Schedule(gains.d_grid, gains.runtime_grid())
         self._v = np.empty(gains.n_estimator + len(MEAS_NAMES))  # [prior; y]
         self.reset()
@@ -265,6 +278,7 @@ class LqrPolicy:
         g = self.gains
         x = np.zeros(g.n_estimator)
         x[_IMU] = y[:5]
+        d = min(max(d, g.d_limits[0]), g.d_limits[1])  # the kinematics only hold on the slides
         x[_VEL] = body_velocity(y[5:9] + y[3], d, g.wheel_radius, g.wheel_spacing, self._alpha)
         x[_IMU[-1]] = y[4]  # the gyro's yaw rate rather than the wheels'
         x[_IDX["w1"] : _IDX["w4"] + 1] = y[5:9]
@@ -287,6 +301,8 @@ class LqrPolicy:
         o = np.asarray(observation, dtype=float)
         if o.shape != (layout.OBS_SIZE,):
             raise ValueError(f"observation must have shape ({layout.OBS_SIZE},), got {o.shape}")
+        if not np.isfinite(o).all():  # a NaN would poison the estimate until reset(): refuse it, keep the state
+            raise ValueError(f"observation contains NaN or inf: {o.tolist()}")
         d = float(o[_SPACING])
         m = self._sched.at(d)
         ne = self.gains.n_estimator

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import datetime
 import functools
 import math
 import time
@@ -50,6 +51,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import scipy
 import scipy.linalg as sla
 
 from odd_gym.actuators import SpeedLoopGains
@@ -98,12 +100,11 @@ class DesignSettings:
     """rad/s: yaw-rate error, a quarter of phidot_max = 1.5."""
     ddot: float = 0.03
     """m/s: spacing-rate error, a quarter of ddot_max = 0.12."""
-    x_int: float = 0.1
-    """m: integral of the forward speed error (a position error)."""
-    y_int: float = 0.1
-    """m: integral of the lateral speed error."""
-    yaw_int: float = 0.2
-    """rad: integral of the yaw-rate error (a heading error)."""
+    integral_time: float = 2.5
+    """s: the integral of a speed error is weighted as that speed error held for this long (the x, y and yaw
+    integrals' limits are xdot * integral_time, ...): the integrals remove offsets (sensor biases, friction) over
+    seconds, about a command's hold time (1.5..4 s), and leave transients to the proportional part. A much shorter
+    time turns the speed loop into a position loop that makes up for the lag after a step by overshooting."""
     d_err: float = 0.01
     """m: spacing error d_ref - d (the reference stays 15 mm inside the slides' end stops)."""
     current: float | None = None
@@ -125,6 +126,9 @@ class DesignSettings:
     encoder_noise: float | None = None
     """rad/s: wheel-speed measurement noise; None: derived from the robot (:func:`encoder_noise`): the rpm quantum
     and the wheel speed the design model cannot predict because it leaves the gearbox's Coulomb friction out."""
+    bias_time: float = 2.0
+    """s: the estimator takes the IMU's biases (tilt, gyro; SensorNoise's bias std, constant per run) as random walks
+    that drift by one std in this time: it learns a bias within about that time and forgets an old one."""
     imu_delay_samples: int | None = None
     """policy steps of IMU delay the estimator models; None: SensorNoise().imu_delay in whole policy steps (5 ms:
     1 step at 200 Hz)."""
@@ -316,9 +320,9 @@ def linearise(params: RobotParams, d: float, policy_dt: float = EnvConfig().poli
     Phi, Gamma, Gw = T @ Phi @ Tinv, T @ Gamma, T @ Gw
     drop = [r + 0, r + 1, r + 5, *index.wheel_qvel]
     off = max(float(np.max(np.abs(Phi[:, j] - np.eye(N)[:, j]))) for j in drop)
-    # Moving, the reference is no exact equilibrium (it slows down under friction over the step): the heading then
-    # couples at the 1e-3 level.
-    if off > (1e-6 if not any(motion) else 1e-2):
+    # At rest the columns are unit vectors to finite-difference noise (1e-8..1e-5); coasting is no exact equilibrium
+    # (it slows down under friction over the step): the heading then couples at the 1e-3 level.
+    if off > (1e-4 if not any(motion) else 1e-2):
         raise RuntimeError(f"linearise: a dropped coordinate influences the dynamics ({off:.2e}): model changed?")
     keep = np.array([j for j in range(N) if j not in set(drop)])
     pos = {j: i for i, j in enumerate(keep)}  # old tangent index -> kept index
@@ -409,7 +413,8 @@ def _lqr(red: ReducedModel, settings: DesignSettings, dt: float, current: float)
     for name, lim in (("pitch", s.pitch), ("pitch_rate", s.pitch_rate), ("xdot", s.xdot), ("ydot", s.ydot),
                       ("phidot", s.phidot), ("ddot", s.ddot)):
         Q[Z[name], Z[name]] = 1.0 / lim**2
-    for k, lim in enumerate((s.x_int, s.y_int, s.yaw_int, s.d_err)):
+    for k, lim in enumerate((s.xdot * s.integral_time, s.ydot * s.integral_time, s.phidot * s.integral_time,
+                             s.d_err)):
         Q[N_Z + k, N_Z + k] = 1.0 / lim**2
     # The current each wheel's speed loop asks for during the step: i = kp (u - w) + I, w = Cw z.
     kp = SpeedLoopGains().kp
@@ -438,9 +443,12 @@ def _feedforward(red: ReducedModel) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _estimator_model(red: ReducedModel, delay: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, G, C) of the estimator state [z; the IMU states 1..delay steps old] and its measurements."""
-    n = N_Z + N_IMU * delay
-    A = np.zeros((n, n))
+    """(A, B, G, C) of the estimator state [z; the IMU states 1..delay steps old; the IMU's biases (MEAS_NAMES[:5])]
+    and its measurements (MEAS_NAMES). The biases are random walks; G's last 5 columns drive them."""
+    nd = N_IMU * delay
+    n = N_Z + nd + N_IMU
+    A = np.eye(n)  # the bias block stays the identity
+    A[: N_Z + nd, : N_Z + nd] = 0.0
     A[:N_Z, :N_Z] = red.A
     src = IMU_STATES
     for k in range(delay):  # block k holds the IMU states k + 1 steps old
@@ -449,10 +457,12 @@ def _estimator_model(red: ReducedModel, delay: int) -> tuple[np.ndarray, np.ndar
         src = list(rows)
     B = np.zeros((n, 4))
     B[:N_Z] = red.B
-    G = np.zeros((n, red.G.shape[1]))
-    G[:N_Z] = red.G
+    G = np.zeros((n, red.G.shape[1] + N_IMU))
+    G[:N_Z, : red.G.shape[1]] = red.G
+    G[N_Z + nd :, red.G.shape[1] :] = np.eye(N_IMU)
     C = np.zeros((len(MEAS_NAMES), n))
     C[np.arange(N_IMU), src] = 1.0
+    C[np.arange(N_IMU), N_Z + nd + np.arange(N_IMU)] = 1.0
     C[N_IMU:, :N_Z] = red.Cw
     return A, B, G, C
 
@@ -467,13 +477,14 @@ def encoder_noise(params: RobotParams, policy_dt: float) -> float:
     return math.sqrt(q * q / 12.0 + (params.motor_coulomb_friction * policy_dt / j) ** 2 / 3.0)
 
 
-def _kalman(red: ReducedModel, noise: SensorNoise, sw: np.ndarray, enc: float, delay: int) -> tuple[np.ndarray, ...]:
-    """(A, B, C, L) of the steady-state Kalman filter (current-estimate form: x += L (y - C x))."""
+def _kalman(red: ReducedModel, noise: SensorNoise, sw: np.ndarray, enc: float, delay: int,
+            bias_time: float, dt: float) -> tuple[np.ndarray, ...]:
+    """(A, B, C, L) of the steady-state Kalman filter (current-estimate form: x += L (y - C x)). The IMU's biases
+    are random walks that reach their std (SensorNoise) in ``bias_time`` s."""
     A, B, G, C = _estimator_model(red, delay)
-    Qn = (G * sw**2) @ G.T + 1e-12 * np.eye(A.shape[0])
-    tilt = math.hypot(noise.tilt_std, noise.tilt_bias_std)
-    gyro = math.hypot(noise.gyro_std, noise.gyro_bias_std)
-    Rn = np.diag([tilt**2] * 2 + [gyro**2] * 3 + [enc**2] * 4)
+    walk = math.sqrt(dt / bias_time) * np.array([noise.tilt_bias_std] * 2 + [noise.gyro_bias_std] * 3)
+    Qn = (G * np.concatenate([sw, walk]) ** 2) @ G.T + 1e-12 * np.eye(A.shape[0])
+    Rn = np.diag([noise.tilt_std**2] * 2 + [noise.gyro_std**2] * 3 + [enc**2] * 4)
     P = sla.solve_discrete_are(A.T, C.T, Qn, Rn)
     L = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
     return A, B, C, L
@@ -491,6 +502,7 @@ class PointDesign:
     Be: np.ndarray
     Ce: np.ndarray
     L: np.ndarray
+    imu_delay_steps: int
     full: FullModel
     reduced: ReducedModel
 
@@ -507,8 +519,9 @@ def design_point(params: RobotParams, d: float, settings: DesignSettings | None 
     noise = noise if noise is not None else SensorNoise()
     enc = s.encoder_noise if s.encoder_noise is not None else encoder_noise(params, policy_dt)
     delay = s.imu_delay_samples if s.imu_delay_samples is not None else math.ceil(noise.imu_delay / policy_dt - 1e-9)
-    Ae, Be, Ce, L = _kalman(red, noise, sw, enc, delay)
-    return PointDesign(d=float(d), K=K, Nz=Nz, Nu=Nu, Ae=Ae, Be=Be, Ce=Ce, L=L, full=full, reduced=red)
+    Ae, Be, Ce, L = _kalman(red, noise, sw, enc, delay, s.bias_time, policy_dt)
+    return PointDesign(d=float(d), K=K, Nz=Nz, Nu=Nu, Ae=Ae, Be=Be, Ce=Ce, L=L, imu_delay_steps=delay, full=full,
+                       reduced=red)
 
 
 def _step_lean(pt: PointDesign, dt: float, seconds: float = 3.0) -> float:
@@ -544,7 +557,9 @@ def design(params: RobotParams, policy_dt: float = EnvConfig().policy_dt,
         settings=s.to_dict(), design_s=time.perf_counter() - t0,
         d_limits=(params.d_min, params.d_max), wheel_radius=params.wheel_radius,
         wheel_spacing=params.wheel_spacing, roller_angles=tuple(params.roller_angles),
-        xdot_step_lean=max(_step_lean(pt, policy_dt) for pt in pts),
+        xdot_step_lean=max(_step_lean(pt, policy_dt) for pt in pts), imu_delay_steps=pts[0].imu_delay_steps,
+        provenance={"mujoco": mujoco.__version__, "scipy": scipy.__version__, "numpy": np.__version__,
+                    "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d")},
     )
 
 

@@ -102,10 +102,10 @@ def test_benchmark_end_to_end(tmp_path):
     assert (out / "push.csv").exists()
 
 
-def test_default_policies_include_the_shipped_learned_policy():
+def test_default_policies_include_the_lqr_and_the_shipped_learned_policy():
     from policies.learned import SHIPPED_PATH
 
-    assert benchmark.DEFAULT_POLICIES == (("pid", "learned") if SHIPPED_PATH.is_file() else ("pid",))
+    assert benchmark.DEFAULT_POLICIES == (("pid", "lqr", "learned") if SHIPPED_PATH.is_file() else ("pid", "lqr"))
 
 
 def test_cli_rejects_unknown_names(tmp_path):
