@@ -129,13 +129,8 @@ class LqrGains:
         return int(self.Ae.shape[-1])
 
     def runtime_grid(self) -> dict[str, np.ndarray]:
-        """The matrices :meth:`LqrPolicy.act` applies, per grid point (leading axis): ``Mx = [I - L Ce, L]``
-        (posterior from ``[prior; y]``), ``Kz``, ``Kxi`` (the state and integral parts of K), ``Fc = Nu + Kz Nz``
-        (the command's feedforward), ``Ae``, ``Be``."""
-        ne = self.n_estimator
-        kz, kxi = self.K[:, :, :_NZ], self.K[:, :, _NZ:]
-        mx = np.concatenate([np.eye(ne)[None] - self.L @ self.Ce, self.L], axis=2)
-        return {"Mx": mx, "Kz": kz, "Kxi": kxi, "Fc": self.Nu + kz @ self.Nz, "Ae": self.Ae, "Be": self.Be}
+        """:func:`runtime_matrices` per grid point (leading axis)."""
+        return runtime_matrices(self.K, self.Nz, self.Nu, self.Ae, self.Be, self.Ce, self.L)
 
     def runtime_at(self, d: float) -> dict[str, np.ndarray]:
         """:meth:`runtime_grid` interpolated at spacing ``d`` (m), held constant outside the grid (fresh arrays)."""
@@ -192,6 +187,17 @@ class LqrGains:
         if not p.is_file():
             raise FileNotFoundError(f"LQR gains not found: {p}")
         return cls.from_dict(json.loads(p.read_text()), source=str(p))
+
+
+def runtime_matrices(K: np.ndarray, Nz: np.ndarray, Nu: np.ndarray, Ae: np.ndarray, Be: np.ndarray, Ce: np.ndarray,
+                     L: np.ndarray) -> dict[str, np.ndarray]:
+    """The matrices :meth:`LqrPolicy.act` applies (any leading axes): ``Mx = [I - L Ce, L]`` (the posterior from
+    ``[prior; y]``), ``Kz``, ``Kxi`` (the state and integral parts of K), ``Fc = Nu + Kz Nz`` (the command's
+    feedforward), ``Ae``, ``Be``."""
+    ne = Ae.shape[-1]
+    kz, kxi = K[..., :_NZ], K[..., _NZ:]
+    mx = np.concatenate([np.broadcast_to(np.eye(ne), L.shape[:-2] + (ne, ne)) - L @ Ce, L], axis=-1)
+    return {"Mx": mx, "Kz": kz, "Kxi": kxi, "Fc": Nu + kz @ Nz, "Ae": Ae, "Be": Be}
 
 
 class _Schedule:

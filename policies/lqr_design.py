@@ -63,10 +63,12 @@ from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
 from policies.lqr import (
     DESIGN_VERSION,
+    LEAN_LIMIT,
     MEAS_NAMES,
     SHIPPED_PATH,
     STATE_NAMES,
     LqrGains,
+    runtime_matrices,
 )
 from policies.pid import D_REF_MARGIN
 
@@ -121,8 +123,13 @@ class DesignSettings:
     """N m: process noise per wheel and policy step; None: the gearbox's Coulomb friction (motor_coulomb_friction),
     which the design model leaves out."""
     body_force_noise: float | None = None
-    """N: process noise, horizontal force on the platform per policy step; None: the two slides' Coulomb friction
-    (2 slide_friction), which the design model leaves out."""
+    """N: process noise, horizontal force on the platform per policy step (what the estimator expects of pushes,
+    bumps and the slides' friction); None: chosen by :func:`design` (:func:`robust_force_noise`): the larger it is,
+    the sooner the estimator sees a push, but the more it chases the gearbox's stiction, which the model leaves
+    out."""
+    min_damping: float = 0.2
+    """-: the damping ratio the closed loop must keep with the gearbox friction's slope at rest (the worst case of
+    the stiction the model leaves out); it bounds body_force_noise."""
     encoder_noise: float | None = None
     """rad/s: wheel-speed measurement noise; None: derived from the robot (:func:`encoder_noise`): the rpm quantum
     and the wheel speed the design model cannot predict because it leaves the gearbox's Coulomb friction out."""
@@ -136,6 +143,7 @@ class DesignSettings:
     def process_noise(self, params: RobotParams) -> np.ndarray:
         """Std of the disturbances [4 wheel torques (N m), body force x, y (N)] per policy step."""
         t = self.wheel_torque_noise if self.wheel_torque_noise is not None else params.motor_coulomb_friction
+        # unresolved (None): the slides' Coulomb friction, the smallest value robust_force_noise considers
         f = self.body_force_noise if self.body_force_noise is not None else 2.0 * params.slide_friction
         return np.array([t] * 4 + [f] * 2)
 
@@ -540,11 +548,33 @@ def _step_lean(pt: PointDesign, dt: float, seconds: float = 3.0) -> float:
     return peak
 
 
+def robust_force_noise(params: RobotParams, settings: DesignSettings, policy_dt: float) -> float:
+    """N: the largest body-force process noise on the ladder ``2 slide_friction * sqrt(2)^k`` (k = 0..10: 6..192 N
+    for the default robot) for which the closed loop at the middle of the slides keeps ``settings.min_damping``
+    with the gearbox friction's slope at rest (``motor_coulomb_friction / 0.05``) and the nominal IMU delay; the
+    first rung if none does. Observed in ODD-v0 (default robot): past the limit, standing still turns into a limit
+    cycle of the wheels (0.1-0.2 rad/s rms at 50-100 N) exactly as the linear check says."""
+    d = 0.5 * (params.d_min + params.d_max)
+    stuck = linearise(params, d, policy_dt, friction_slope=params.motor_coulomb_friction / FRICTION_EPS)
+    best = 2.0 * params.slide_friction
+    for k in range(11):
+        f = 2.0 * params.slide_friction * math.sqrt(2.0) ** k
+        pt = design_point(params, d, dataclasses.replace(settings, body_force_noise=f), policy_dt)
+        m = runtime_matrices(pt.K, pt.Nz, pt.Nu, pt.Ae, pt.Be, pt.Ce, pt.L)
+        rho, zeta = loop_figures(closed_loop(stuck, m, pt.imu_delay_steps, policy_dt), policy_dt)
+        if not (rho < 1.0 and zeta >= settings.min_damping):
+            break
+        best = f
+    return best
+
+
 def design(params: RobotParams, policy_dt: float = EnvConfig().policy_dt,
            settings: DesignSettings | None = None) -> LqrGains:
     """The gain schedule of ``params``'s robot over ``[d_min, d_max]`` (module docstring)."""
     s = settings if settings is not None else DesignSettings()
     t0 = time.perf_counter()
+    if s.body_force_noise is None:
+        s = dataclasses.replace(s, body_force_noise=robust_force_noise(params, s, policy_dt))
     # The spacing reference stays D_REF_MARGIN inside the end stops; at an end stop itself the linearisation would
     # see the slide's limit constraint (stuck slides).
     ds = np.linspace(params.d_min + D_REF_MARGIN, params.d_max - D_REF_MARGIN, s.n_grid)
@@ -572,16 +602,21 @@ def cached_design(params: RobotParams, policy_dt: float) -> LqrGains:
 # ---------------------------------------------------------------------------------------------
 # Closed-loop analysis on the full model (tests, docs)
 # ---------------------------------------------------------------------------------------------
-def closed_loop(full: FullModel, gains: LqrGains, imu_delay_samples: int = 1) -> np.ndarray:
+def closed_loop(full: FullModel, gains: LqrGains | dict[str, np.ndarray], imu_delay_samples: int = 1,
+                dt: float | None = None) -> np.ndarray:
     """The closed-loop matrix of the full model with :class:`policies.lqr.LqrPolicy`'s linear part at ``full.d``.
 
     State: [X (N), the IMU delay line (5 per sample of delay), estimator prior (ne), velocity integrals (3)];
     command zero. The policy's step: y from X and the delay line, posterior x = prior + L (y - Ce prior),
     u = -Kz x_z - Kxi [xi; -d] (d from the draw-wire, i.e. X), xi += -dt v(x_z), prior+ = Ae x + Be u. Clipping and the
-    integrals' limits are not in it: it is the loop for small deviations."""
-    m = gains.runtime_at(full.d)
+    integrals' limits are not in it: it is the loop for small deviations. ``gains``: a schedule, or one point's
+    :func:`policies.lqr.runtime_matrices` (then ``dt`` is needed)."""
+    if isinstance(gains, LqrGains):
+        m, dt = gains.runtime_at(full.d), gains.dt
+    else:  # one point's runtime matrices (policies.lqr.runtime_matrices) and dt
+        m = gains
     N = full.Phi.shape[0]
-    ne = gains.n_estimator
+    ne = m["Ae"].shape[0]
     nd = N_IMU * imu_delay_samples
     o_e, o_i = N + nd, N + nd + ne
     n = o_i + 3
@@ -608,7 +643,7 @@ def closed_loop(full: FullModel, gains: LqrGains, imu_delay_samples: int = 1) ->
         else:
             F[rows, N + N_IMU * (k - 1) : N + N_IMU * k] = np.eye(N_IMU)
     F[o_e:o_i] = m["Ae"] @ post + m["Be"] @ u
-    F[o_i:] = xi[:3] - gains.dt * post[VEL[:3]]
+    F[o_i:] = xi[:3] - dt * post[VEL[:3]]
     return F
 
 
@@ -629,30 +664,17 @@ def imu_delay_steps(imu_delay: float, dt: float) -> int:
     return max(0, math.ceil((imu_delay - 1e-6) / dt))
 
 
-def randomised_robot_figures(gains: LqrGains, seeds: range, d: float | None = None) -> list[dict]:
-    """Closed-loop figures of ``gains`` (designed for the nominal robot) on the benchmark's randomised robots
-    (:func:`eval.robustness.sample`, seeds as the benchmark uses them), each with its own IMU delay."""
-    from eval.robustness import sample  # noqa: PLC0415 - eval is above policies; only this check needs it
-
-    out = []
-    for seed in seeds:
-        params, noise, drawn = sample(seed)
-        dd = params.d_init if d is None else d
-        delay = imu_delay_steps(noise.imu_delay, gains.dt)
-        rho, zeta = loop_figures(closed_loop(linearise(params, dd, gains.dt), gains, delay), gains.dt)
-        out.append({"seed": seed, "rho": rho, "zeta": zeta, "imu_delay_steps": delay, **drawn})
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help=f"write the default robot's gains to {SHIPPED_PATH}")
-    ap.add_argument("--seeds", type=int, default=20, help="randomised robots to check (default 20: the benchmark's)")
     args = ap.parse_args(argv)
     p = RobotParams.default()
     gains = design(p)
     dt = gains.dt
-    print(f"design of the default robot ({p.digest()}): {gains.design_s:.2f} s for {len(gains.d_grid)} spacings")
+    print(f"design of the default robot ({p.digest()}): {gains.design_s:.2f} s for {len(gains.d_grid)} spacings; "
+          f"body-force noise {gains.settings['body_force_noise']:.1f} N, IMU delay {gains.imu_delay_steps} step(s), "
+          f"a forward step of up to {LEAN_LIMIT / gains.xdot_step_lean:.2f} m/s passed at once")
+    print("(the randomised robots' closed loops: pytest -s tests/test_lqr.py -k randomised)")
     print()
     print("Closed loop of the full linear model (spectral radius / smallest damping ratio below 100 rad/s):")
     print()
@@ -673,12 +695,6 @@ def main(argv: list[str] | None = None) -> int:
     for motion in ((0.0, 0.0, 0.0), (0.5, 0.0, 0.0), (0.0, 0.3, 0.0), (0.0, 0.0, 1.0), (0.5, 0.0, 1.0)):
         rho, zeta = loop_figures(closed_loop(linearise(p, p.d_init, dt, motion=motion), gains, 1), dt)
         print(f"| xdot, ydot, phidot = {motion} | {rho:.4f} / {zeta:.2f} |")
-    if args.seeds > 0:
-        rows = randomised_robot_figures(gains, range(1, args.seeds + 1))
-        worst = max(rows, key=lambda r: r["rho"])
-        print()
-        print(f"{len(rows)} randomised robots (eval.robustness, seeds 1..{args.seeds}, d = {p.d_init} m): spectral "
-              f"radius <= {worst['rho']:.4f} (seed {worst['seed']}), damping >= {min(r['zeta'] for r in rows):.2f}")
     if args.write:
         gains.save(SHIPPED_PATH)
         print(f"wrote {SHIPPED_PATH}")
@@ -686,8 +702,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["DesignSettings", "FullModel", "ReducedModel", "PointDesign", "linearise", "reduce", "design_point",
-           "design", "cached_design", "closed_loop", "loop_figures", "imu_delay_steps", "randomised_robot_figures",
-           "encoder_noise", "traction_current", "main"]
+           "design", "cached_design", "closed_loop", "loop_figures", "imu_delay_steps",
+           "encoder_noise", "traction_current", "robust_force_noise", "main"]
 
 if __name__ == "__main__":
     raise SystemExit(main())
