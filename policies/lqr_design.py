@@ -57,6 +57,7 @@ import scipy.linalg as sla
 from odd_gym.actuators import SpeedLoopGains
 from odd_gym.config import EnvConfig
 from odd_gym.conventions import yaw_pitch_roll
+from odd_gym.env import OddEnv
 from odd_gym.kinematics import wheel_rates
 from odd_gym.model import DEFAULT_TIMESTEP, ModelIndex, build_model
 from odd_gym.params import RobotParams
@@ -68,9 +69,10 @@ from policies.lqr import (
     SHIPPED_PATH,
     STATE_NAMES,
     LqrGains,
+    LqrPolicy,
     runtime_matrices,
 )
-from policies.pid import D_REF_MARGIN
+from policies.pid import D_REF_MARGIN, CascadePid
 
 #: Index of each kept state in the reduced state vector z.
 Z = {name: i for i, name in enumerate(STATE_NAMES)}
@@ -139,6 +141,18 @@ class DesignSettings:
     imu_delay_samples: int | None = None
     """policy steps of IMU delay the estimator models; None: SensorNoise().imu_delay in whole policy steps (5 ms:
     1 step at 200 Hz)."""
+
+    def resolved(self, params: RobotParams, policy_dt: float, noise: SensorNoise | None = None) -> DesignSettings:
+        """A copy with the robot-derived defaults (None) filled in, except body_force_noise (:func:`design`)."""
+        noise = noise if noise is not None else SensorNoise()
+        return dataclasses.replace(
+            self,
+            current=self.current if self.current is not None else traction_current(params),
+            wheel_torque_noise=(self.wheel_torque_noise if self.wheel_torque_noise is not None
+                                else params.motor_coulomb_friction),
+            encoder_noise=self.encoder_noise if self.encoder_noise is not None else encoder_noise(params, policy_dt),
+            imu_delay_samples=(self.imu_delay_samples if self.imu_delay_samples is not None
+                               else imu_delay_steps(noise.imu_delay, policy_dt)))
 
     def process_noise(self, params: RobotParams) -> np.ndarray:
         """Std of the disturbances [4 wheel torques (N m), body force x, y (N)] per policy step."""
@@ -518,16 +532,15 @@ class PointDesign:
 def design_point(params: RobotParams, d: float, settings: DesignSettings | None = None,
                  policy_dt: float = EnvConfig().policy_dt, noise: SensorNoise | None = None) -> PointDesign:
     """Regulator, feedforward and estimator of ``params``'s robot at spacing ``d`` (m)."""
-    s = settings if settings is not None else DesignSettings()
+    noise = noise if noise is not None else SensorNoise()
+    s = (settings if settings is not None else DesignSettings()).resolved(params, policy_dt, noise)
     full = linearise(params, d, policy_dt)
     sw = s.process_noise(params)
     red = reduce(full, s, policy_dt, sw)
-    K = _lqr(red, s, policy_dt, s.current if s.current is not None else traction_current(params))
+    K = _lqr(red, s, policy_dt, s.current)
     Nz, Nu = _feedforward(red)
-    noise = noise if noise is not None else SensorNoise()
-    enc = s.encoder_noise if s.encoder_noise is not None else encoder_noise(params, policy_dt)
-    delay = s.imu_delay_samples if s.imu_delay_samples is not None else math.ceil(noise.imu_delay / policy_dt - 1e-9)
-    Ae, Be, Ce, L = _kalman(red, noise, sw, enc, delay, s.bias_time, policy_dt)
+    delay = s.imu_delay_samples
+    Ae, Be, Ce, L = _kalman(red, noise, sw, s.encoder_noise, delay, s.bias_time, policy_dt)
     return PointDesign(d=float(d), K=K, Nz=Nz, Nu=Nu, Ae=Ae, Be=Be, Ce=Ce, L=L, imu_delay_steps=delay, full=full,
                        reduced=red)
 
@@ -573,6 +586,7 @@ def design(params: RobotParams, policy_dt: float = EnvConfig().policy_dt,
     """The gain schedule of ``params``'s robot over ``[d_min, d_max]`` (module docstring)."""
     s = settings if settings is not None else DesignSettings()
     t0 = time.perf_counter()
+    s = s.resolved(params, policy_dt)
     if s.body_force_noise is None:
         s = dataclasses.replace(s, body_force_noise=robust_force_noise(params, s, policy_dt))
     # The spacing reference stays D_REF_MARGIN inside the end stops; at an end stop itself the linearisation would
@@ -664,10 +678,42 @@ def imu_delay_steps(imu_delay: float, dt: float) -> int:
     return max(0, math.ceil((imu_delay - 1e-6) / dt))
 
 
+def _bench(n: int = 4000, rounds: int = 5) -> int:
+    """Print the cost of one ``act`` (median and 99th percentile over ``n`` calls, best of ``rounds``) of the shipped
+    LQR and of the tuned PID, on the same observations (a standing-and-driving ODD-v0 run)."""
+    p = RobotParams.default()
+    pols = {"lqr": LqrPolicy(LqrGains.load(SHIPPED_PATH), p), "pid": CascadePid(p, EnvConfig().policy_dt)}
+    env = OddEnv(p)
+    o, _ = env.reset(seed=0, options={"command": np.array([0.3, 0.1, 0.5, 0.02]), "d": p.d_init})
+    observations = []
+    for _ in range(n):
+        observations.append(o.copy())
+        o, _, terminated, _, _ = env.step(pols["pid"].act(o))
+        if terminated:
+            o, _ = env.reset(seed=1)
+    print(f"one act(), {n} observations, best of {rounds} rounds (microseconds):")
+    for name, pol in pols.items():
+        best = None
+        for _ in range(rounds):
+            pol.reset()
+            ts = np.empty(n)
+            for k, ob in enumerate(observations):
+                t0 = time.perf_counter()
+                pol.act(ob)
+                ts[k] = time.perf_counter() - t0
+            med, p99 = float(np.median(ts)) * 1e6, float(np.percentile(ts, 99)) * 1e6
+            best = (med, p99) if best is None or med < best[0] else best
+        print(f"  {name}: median {best[0]:.1f}, p99 {best[1]:.1f}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help=f"write the default robot's gains to {SHIPPED_PATH}")
+    ap.add_argument("--bench", action="store_true", help="time LqrPolicy.act against the tuned PID's act and exit")
     args = ap.parse_args(argv)
+    if args.bench:
+        return _bench()
     p = RobotParams.default()
     gains = design(p)
     dt = gains.dt
