@@ -530,11 +530,13 @@ class PointDesign:
 
 
 def design_point(params: RobotParams, d: float, settings: DesignSettings | None = None,
-                 policy_dt: float = EnvConfig().policy_dt, noise: SensorNoise | None = None) -> PointDesign:
-    """Regulator, feedforward and estimator of ``params``'s robot at spacing ``d`` (m)."""
+                 policy_dt: float = EnvConfig().policy_dt, noise: SensorNoise | None = None,
+                 full: FullModel | None = None) -> PointDesign:
+    """Regulator, feedforward and estimator of ``params``'s robot at spacing ``d`` (m); ``full``: its linearisation
+    when already made (``linearise(params, d, policy_dt)``)."""
     noise = noise if noise is not None else SensorNoise()
     s = (settings if settings is not None else DesignSettings()).resolved(params, policy_dt, noise)
-    full = linearise(params, d, policy_dt)
+    full = full if full is not None else linearise(params, d, policy_dt)
     sw = s.process_noise(params)
     red = reduce(full, s, policy_dt, sw)
     K = _lqr(red, s, policy_dt, s.current)
@@ -569,10 +571,11 @@ def robust_force_noise(params: RobotParams, settings: DesignSettings, policy_dt:
     cycle of the wheels (0.1-0.2 rad/s rms at 50-100 N) exactly as the linear check says."""
     d = 0.5 * (params.d_min + params.d_max)
     stuck = linearise(params, d, policy_dt, friction_slope=params.motor_coulomb_friction / FRICTION_EPS)
+    full = linearise(params, d, policy_dt)
     best = 2.0 * params.slide_friction
     for k in range(11):
         f = 2.0 * params.slide_friction * math.sqrt(2.0) ** k
-        pt = design_point(params, d, dataclasses.replace(settings, body_force_noise=f), policy_dt)
+        pt = design_point(params, d, dataclasses.replace(settings, body_force_noise=f), policy_dt, full=full)
         m = runtime_matrices(pt.K, pt.Nz, pt.Nu, pt.Ae, pt.Be, pt.Ce, pt.L)
         rho, zeta = loop_figures(closed_loop(stuck, m, pt.imu_delay_steps, policy_dt), policy_dt)
         if not (rho < 1.0 and zeta >= settings.min_damping):

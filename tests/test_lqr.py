@@ -177,26 +177,62 @@ def test_closed_loop_stable_on_the_benchmarks_randomised_robots():
 
 
 def test_the_design_model_is_the_one_the_env_follows():
-    """The virtual contact's couplings stiffen under load (solimp 0.95 -> 0.99): ODD-v0's response to a step of the
-    wheel-speed targets (turning, after the suspension settled) follows the loaded linearisation, not the one at
-    zero torque; this is why the design uses the former."""
+    """The virtual contact's couplings stiffen under load (solimp 0.95 -> 0.99): ODD-v0's responses to steps of the
+    wheel-speed targets (after the suspension settled) follow the loaded linearisation, not the one at zero torque;
+    this is why the design uses the former."""
     j = drive_matrix(P.d_init, P.wheel_radius, P.wheel_spacing, P.roller_angles)
-    u = j @ np.array([0.0, 0.0, 0.5, 0.0])
-    env = OddEnv(P, sensor_noise=SensorNoise.none())
-    env.reset(seed=0, options={"command": np.zeros(4), "pitch": 0.0, "d": P.d_init, "yaw": 0.0})
-    for _ in range(100):
-        env.step(np.zeros(4))
-    true = np.array([env.step(u / layout.WHEEL_SPEED_SCALE)[4]["body_velocity"][2] for _ in range(30)])
-    errs = {}
-    for loaded in (True, False):
-        full = design.linearise(P, P.d_init, DT, loaded_equalities=loaded)
-        x = np.zeros(full.Phi.shape[0])
-        lin = []
-        for _ in range(30):
-            x = full.Phi @ x + full.Gamma @ u
-            lin.append(full.Cz[design.Z["phidot"]] @ x)
-        errs[loaded] = float(np.sqrt(np.mean((np.array(lin) - true) ** 2)) / np.sqrt(np.mean(true**2)))
-    assert errs[True] < 0.15 and errs[False] > 2 * errs[True], errs
+    models = {loaded: design.linearise(P, P.d_init, DT, loaded_equalities=loaded) for loaded in (True, False)}
+    for k, (name, cmd) in enumerate((("xdot", 0.2), ("ydot", 0.2), ("phidot", 0.5), ("ddot", 0.05))):
+        c = np.zeros(4)
+        c[k] = cmd
+        u = j @ c
+        env = OddEnv(P, sensor_noise=SensorNoise.none())
+        env.reset(seed=0, options={"command": np.zeros(4), "pitch": 0.0, "d": P.d_init, "yaw": 0.0})
+        for _ in range(100):
+            env.step(np.zeros(4))
+        true = np.array([env.step(u / layout.WHEEL_SPEED_SCALE)[4]["body_velocity"][k] for _ in range(30)])
+        errs = {}
+        for loaded, full in models.items():
+            x = np.zeros(full.Phi.shape[0])
+            lin = []
+            for _ in range(30):
+                x = full.Phi @ x + full.Gamma @ u
+                lin.append(full.Cz[design.Z[name]] @ x)
+            errs[loaded] = float(np.sqrt(np.mean((np.array(lin) - true) ** 2)) / np.sqrt(np.mean(true**2)))
+        print(f"{name} step: relative RMS error of the loaded model {errs[True]:.3f}, of the model at rest "
+              f"{errs[False]:.3f}")
+        assert errs[True] < 0.2 and errs[False] > 1.5 * errs[True], (name, errs)
+
+
+def linear_run(pol, full: design.FullModel, delay: int = 1, steps: int = 2000) -> float:
+    """Largest |wheel-speed target| (rad/s) over the last second of ``pol`` balancing the linear model ``full`` from
+    a 0.01 rad lean (inf if it diverged): the policy object itself in the loop, observations built from the model."""
+    pol.reset()
+    x = np.zeros(full.Phi.shape[0])
+    x[[i for i in range(full.Phi.shape[0]) if full.Cz[design.Z["pitch"], i] == 1.0][0]] = 0.01
+    imu = [full.Cz[design.IMU_STATES] @ x] * (delay + 1)
+    out = []
+    for _ in range(steps):
+        y = imu[-1 - delay]
+        o = layout.build_observation(np.zeros(4), y[0:2], y[2:5], [0.0, 0.0, 9.81], full.Cw @ x,
+                                     P.d_init + float(full.Cd[0] @ x), 0.0, np.zeros(4))
+        a = pol.act(o.astype(float)) * layout.WHEEL_SPEED_SCALE
+        x = full.Phi @ x + full.Gamma @ a
+        imu.append(full.Cz[design.IMU_STATES] @ x)
+        out.append(np.abs(a).max())
+        if not np.all(np.isfinite(x)) or abs(imu[-1][0]) > 1.0:
+            return float("inf")
+    return float(max(out[-200:]))
+
+
+def test_the_tuned_pid_is_stable_on_the_design_model_and_not_on_the_model_at_rest():
+    """An independent route to the same choice: the PID (tuned in the nonlinear env, never on a linear model) settles
+    on the loaded linearisation and diverges on the one at zero torque; the LQR's own closed loop agrees with the
+    eigenvalues when its policy object runs on the linear model."""
+    pid = policies.make("pid", type("E", (), {"params": P, "dt": DT})())
+    assert linear_run(pid, full_model(P, P.d_init)) < 0.05
+    assert linear_run(pid, full_model(P, P.d_init, loaded_equalities=False)) > 5.0
+    assert linear_run(lqr.LqrPolicy(nominal_gains()), full_model(P, P.d_init)) < 0.05
 
 
 def test_speed_loop_and_motor_are_in_the_model():
