@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 import policies
-from eval.robustness import sample
 from odd_gym import RobotParams, layout
 from odd_gym.env import OddEnv
 from odd_gym.errors import PolicyMismatchError
 from odd_gym.kinematics import drive_matrix, wheel_rates
+from odd_gym.randomization import sample
 from odd_gym.sensors import SensorNoise
 from policies import lqr
 from policies import lqr_design as design
@@ -73,11 +73,13 @@ def run_env(pol, env: OddEnv, command, seconds: float, seed: int = 0, **reset) -
 # ---------------------------------------------------------------------------------------------
 # Shipped gains, file checks, the runtime's dependencies
 # ---------------------------------------------------------------------------------------------
-def test_policies_import_and_the_shipped_lqr_need_neither_mujoco_nor_scipy_nor_torch():
+def test_policies_import_and_the_shipped_lqr_need_neither_mujoco_nor_torch_nor_the_design():
+    """The runtime path (the robot's): the shipped gains load and act without MuJoCo, torch or the design module
+    (SciPy's Riccati solvers live there)."""
     code = ("import sys, types; import policies; from odd_gym import RobotParams; "
             "pol = policies.make('lqr', types.SimpleNamespace(params=RobotParams.default(), dt=0.005)); "
             "print(pol.act(__import__('numpy').zeros(22)).tolist()); "
-            "print(sorted(m for m in ('mujoco', 'scipy', 'torch') if m in sys.modules))")
+            "print(sorted(m for m in ('mujoco', 'torch', 'policies.lqr_design', 'scipy.linalg') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
 
@@ -162,7 +164,7 @@ def test_closed_loop_tolerates_the_coulomb_frictions_the_design_left_out(kw):
 
 
 def test_closed_loop_stable_on_the_benchmarks_randomised_robots():
-    """The nominal gains on the 20 robots eval.robustness draws for the benchmark (seeds 1..20), each with its own
+    """The nominal gains on the 20 robots odd_gym.randomization draws for the benchmark (seeds 1..20), each with its own
     IMU delay; at d_init and near both ends of the slides."""
     g = nominal_gains()
     worst = (0.0, 1.0)
