@@ -5,7 +5,11 @@ for a robot built from RoboMaster-class 152 mm Mecanum wheels and DJI M3508 gear
 ESCs; ``docs/parameters.md`` says where each number comes from.
 
 Parameters are validated when constructed: a robot that cannot be built or driven is refused with
-an :class:`~odd_gym.errors.InvalidParamsError` before any simulation exists.
+an :class:`~odd_gym.errors.InvalidParamsError` before any simulation exists. ``RobotParams()`` and
+``RobotParams.default()`` are the same robot, field for field (``tests/test_params.py`` compares them exactly).
+
+A YAML file names every parameter, or starts with ``base: default`` and names only what differs from the shipped
+robot: a file that forgets a key must not silently take a default. Every problem is one line naming its key.
 """
 
 from __future__ import annotations
@@ -27,6 +31,19 @@ DEFAULT_PARAMS_PATH = Path(__file__).with_name("data") / "robot_default.yaml"
 
 #: |det| of the normalised drive matrix below which a roller pattern counts as singular.
 SINGULAR_TOL = 1e-6
+
+#: A: the DJI C620's current command range (+-16384 counts <-> +-20 A). Defined here, below every model that
+#: uses it: ``max_current`` may not exceed it (:mod:`odd_gym.actuators` and the CAN codec clamp to it).
+C620_MAX_CURRENT_A = 20.0
+
+#: Significant digits the digest keeps of every parameter: 19.203208556149733 and 19.2032085561497 are one robot.
+DIGEST_DIGITS = 12
+
+#: How odd-gym 0.1.0's default YAML wrote the M3508 P19 gear ratio (see :meth:`RobotParams.legacy_digests`).
+_V010_GEAR_RATIO_TEXT = 19.203208556
+
+#: The tuple-valued fields and their lengths.
+_TUPLE_FIELDS = {"roller_angles": 4, "payload_inertia": 3}
 
 
 @dataclass(frozen=True)
@@ -112,8 +129,17 @@ class RobotParams:
     """Unused keys are refused; this stays empty (reserved for forward-compatible YAML)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "roller_angles", tuple(float(a) for a in self.roller_angles))
-        object.__setattr__(self, "payload_inertia", tuple(float(a) for a in self.payload_inertia))
+        problems = []
+        for f in dataclasses.fields(self):
+            if f.name == "extra":
+                continue
+            value = getattr(self, f.name)
+            try:
+                object.__setattr__(self, f.name, _as_float(f.name, value, _TUPLE_FIELDS.get(f.name)))
+            except InvalidParamsError as exc:
+                problems.append(str(exc))
+        if problems:
+            raise InvalidParamsError("invalid robot parameters: " + "; ".join(problems))
         self.validate()
 
     # ------------------------------------------------------------------------------------------
@@ -164,7 +190,7 @@ class RobotParams:
                 continue
             value = getattr(self, f.name)
             values = value if isinstance(value, tuple) else (value,)
-            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
                 problems.append(f"{f.name} must be finite numbers, got {value!r}")
         if problems:
             raise InvalidParamsError("invalid robot parameters: " + "; ".join(problems))
@@ -188,6 +214,9 @@ class RobotParams:
             problems.append(f"roller_angles needs 4 angles (wheels 1..4), got {len(self.roller_angles)}")
         if len(self.payload_inertia) != 3:
             problems.append(f"payload_inertia needs 3 values, got {len(self.payload_inertia)}")
+        if self.max_current > C620_MAX_CURRENT_A:
+            problems.append(f"max_current {self.max_current} A exceeds the C620's command range of "
+                            f"{C620_MAX_CURRENT_A:g} A")
         if problems:
             raise InvalidParamsError("invalid robot parameters: " + "; ".join(problems))
 
@@ -240,40 +269,104 @@ class RobotParams:
         return out
 
     def digest(self) -> str:
-        """Short stable hash of the parameters (policy files record it to refuse a different robot)."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), default=float)
+        """Short stable hash of the parameters (policy files record it to refuse a different robot).
+
+        Every value is written with :data:`DIGEST_DIGITS` significant digits before hashing, so the same robot
+        gives the same digest however its numbers were typed (``20`` or ``20.0``, ``3591/187`` to 16 or 13
+        digits); a change in the 12th digit or above is another robot."""
+        canon = {k: [_canon(x) for x in v] if isinstance(v, list) else _canon(v) for k, v in self.to_dict().items()}
+        blob = json.dumps(canon, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def legacy_digests(self) -> set[str]:
+        """Digests odd-gym 0.1.0 recorded for this robot (it hashed the exact float text): policy and calibration
+        files written by it carry one of these. Its default YAML wrote the gear ratio 3591/187 as 19.203208556, so
+        a robot with that ratio has that spelling's digest too."""
+        out = set()
+        spellings = [self.to_dict()]
+        if _canon(self.gear_ratio) == _canon(3591.0 / 187.0):
+            spellings.append({**self.to_dict(), "gear_ratio": _V010_GEAR_RATIO_TEXT})
+        for d in spellings:
+            blob = json.dumps(d, sort_keys=True, separators=(",", ":"), default=float)
+            out.add(hashlib.sha256(blob.encode()).hexdigest()[:16])
+        return out
 
     def replace(self, **changes: Any) -> RobotParams:
         """A copy with some fields changed (validated)."""
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> RobotParams:
-        """Build from a mapping; unknown keys are refused (a typo must not silently use a default)."""
+    def from_dict(cls, data: Any, *, source: str = "robot parameters") -> RobotParams:
+        """Build from a mapping that names every parameter, or has ``base: default`` and names what differs.
+
+        Unknown keys are refused (a typo must not silently use a default), and so are missing ones unless the
+        mapping starts from the shipped robot explicitly. Angles may be given in degrees as ``roller_angles_deg``.
+        ``source`` names the file in the messages."""
+        if data is None:
+            raise InvalidParamsError(f"{source} is empty: name every parameter, or start with 'base: default' "
+                                     "and name only what differs (docs/parameters.md)")
         if not isinstance(data, dict):
-            raise InvalidParamsError(f"robot parameters must be a mapping, got {type(data).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)} - {"extra"}
-        known = {k: v for k, v in data.items() if k in names}
-        unknown = {k: v for k, v in data.items() if k not in names}
-        for k in ("roller_angles", "payload_inertia"):
-            if k in known:
-                known[k] = tuple(known[k])
-        return cls(**known, extra=unknown)
+            raise InvalidParamsError(f"{source} must be a mapping of parameter names to values, "
+                                     f"got {type(data).__name__}")
+        data = dict(data)
+        base = data.pop("base", None)
+        if base not in (None, "default"):
+            raise InvalidParamsError(f"{source}: base must be 'default' (the shipped robot), got {base!r}")
+        if "roller_angles_deg" in data:
+            if "roller_angles" in data:
+                raise InvalidParamsError(f"{source}: give roller_angles or roller_angles_deg, not both")
+            deg = data.pop("roller_angles_deg")
+            data["roller_angles"] = [math.radians(a) for a in _as_float("roller_angles_deg", deg, 4)]
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "extra"]
+        unknown = sorted(k for k in data if k not in names)
+        if unknown:
+            raise InvalidParamsError(f"{source}: unknown parameters {unknown} (known: docs/parameters.md)")
+        missing = [n for n in names if n not in data]
+        if base is None and missing:
+            shown = ", ".join(n if n != "roller_angles" else "roller_angles (or roller_angles_deg)" for n in missing)
+            raise InvalidParamsError(f"{source}: missing parameters {shown}: name every parameter, or start with "
+                                     "'base: default' to take the shipped robot's values for the rest")
+        start = cls() if base == "default" else None
+        values = {n: data[n] if n in data else getattr(start, n) for n in names}
+        return cls(**values)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> RobotParams:
-        """Load from a YAML file. Angles may be given in degrees under ``roller_angles_deg``."""
-        with open(path) as f:
-            data = yaml.safe_load(f) or {}
-        if isinstance(data, dict) and "roller_angles_deg" in data:
-            if "roller_angles" in data:
-                raise InvalidParamsError("give roller_angles or roller_angles_deg, not both")
-            data = dict(data)
-            data["roller_angles"] = [math.radians(a) for a in data.pop("roller_angles_deg")]
-        return cls.from_dict(data)
+        """Load from a YAML file (see :meth:`from_dict`); every problem is one :class:`InvalidParamsError` line."""
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise InvalidParamsError(f"robot parameters file {p}: {exc.strerror or exc}") from exc
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise InvalidParamsError(f"robot parameters file {p}: not valid YAML{where}: {problem}") from exc
+        return cls.from_dict(data, source=f"robot parameters file {p}")
 
     @classmethod
     def default(cls) -> RobotParams:
-        """The shipped default robot (``odd_gym/data/robot_default.yaml``)."""
+        """The shipped default robot (``odd_gym/data/robot_default.yaml``; the same values as ``RobotParams()``)."""
         return cls.from_yaml(DEFAULT_PARAMS_PATH)
+
+
+def _as_float(name: str, value: Any, length: int | None) -> Any:
+    """``value`` as a float (or a tuple of ``length`` floats); refuses booleans, strings and wrong lengths."""
+    if length is not None:
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+            raise InvalidParamsError(f"{name} must be a list of {length} numbers, got {value!r}")
+        if len(value) != length:
+            raise InvalidParamsError(f"{name} needs {length} values, got {len(value)}")
+        return tuple(_as_float(name, v, None) for v in value)
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidParamsError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
+    return float(value)
+
+
+def _canon(x: Any) -> str:
+    """A number as the digest writes it: :data:`DIGEST_DIGITS` significant digits, -0 as 0."""
+    v = float(x)
+    return format(v + 0.0 if v == 0 else v, f".{DIGEST_DIGITS}g")

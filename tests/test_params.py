@@ -16,13 +16,15 @@ from odd_gym.errors import InvalidParamsError
 from odd_gym.params import DEFAULT_PARAMS_PATH
 
 
-def test_default_yaml_loads_and_matches_dataclass_defaults():
+def test_default_yaml_is_exactly_the_dataclass_defaults():
     p = RobotParams.default()
     q = RobotParams()
     for f in dataclasses.fields(RobotParams):
         if f.name == "extra":
             continue
-        assert np.allclose(getattr(p, f.name), getattr(q, f.name), rtol=1e-9), f.name
+        assert getattr(p, f.name) == getattr(q, f.name), f.name  # exact: one robot, one digest
+    assert p == q and p.digest() == q.digest()
+    assert q.gear_ratio == 3591.0 / 187.0
 
 
 def test_yaml_names_every_field():
@@ -54,6 +56,26 @@ def test_digest_is_stable_and_sensitive():
     p = RobotParams.default()
     assert p.digest() == RobotParams.default().digest()
     assert p.digest() != p.replace(payload_mass=p.payload_mass + 0.1).digest()
+    # a change in the 10th significant digit is another robot
+    assert p.digest() != p.replace(gear_ratio=p.gear_ratio * (1 + 1e-9)).digest()
+
+
+def test_digest_ignores_float_formatting():
+    p = RobotParams.default()
+    # the same numbers typed differently: ints for floats, 3591/187 to 15 digits, -0.0
+    assert p.replace(max_current=20, supply_voltage=24).digest() == p.digest()
+    assert p.replace(gear_ratio=float(f"{3591 / 187:.15g}")).digest() == p.digest()
+    assert p.replace(gear_ratio=p.gear_ratio * (1 + 1e-14)).digest() == p.digest()
+    assert p.replace(slide_damping=-0.0).digest() == p.replace(slide_damping=0.0).digest()
+
+
+def test_digest_value_is_pinned():
+    # Changing the digest's definition orphans every exported policy and calibration file: update the shipped
+    # policies/shipped/learned.json and the CHANGELOG when this changes on purpose.
+    assert RobotParams.default().digest() == "33e581ec567495ef"
+    # odd-gym 0.1.0's digest of the default robot (gear ratio written as 19.203208556) stays recognised
+    assert "1e41ba5ee318a7c4" in RobotParams.default().legacy_digests()
+    assert "1e41ba5ee318a7c4" not in RobotParams.default().replace(payload_mass=3.0).legacy_digests()
 
 
 @pytest.mark.parametrize(
@@ -104,3 +126,86 @@ def test_yaml_round_trip(tmp_path):
     f = tmp_path / "robot.yaml"
     f.write_text(yaml.safe_dump(p.to_dict()))
     assert RobotParams.from_yaml(f) == p
+
+
+def _write(tmp_path, text: str):
+    f = tmp_path / "robot.yaml"
+    f.write_text(text)
+    return f
+
+
+def _one_line(exc: pytest.ExceptionInfo) -> str:
+    msg = str(exc.value)
+    assert "\n" not in msg, msg
+    return msg
+
+
+def test_empty_yaml_is_refused(tmp_path):
+    for text in ("", "# only a comment\n", "null\n"):
+        with pytest.raises(InvalidParamsError, match="empty") as exc:
+            RobotParams.from_yaml(_write(tmp_path, text))
+        _one_line(exc)
+
+
+def test_missing_keys_are_refused_without_a_base(tmp_path):
+    with pytest.raises(InvalidParamsError, match="missing parameters.*gear_ratio") as exc:
+        RobotParams.from_yaml(_write(tmp_path, "wheel_radius: 0.08\n"))
+    assert "base: default" in _one_line(exc)
+
+
+def test_base_default_takes_the_rest_from_the_shipped_robot(tmp_path):
+    p = RobotParams.from_yaml(_write(tmp_path, "base: default\nwheel_radius: 0.08\n"))
+    assert p == RobotParams.default().replace(wheel_radius=0.08)
+    assert RobotParams.from_yaml(_write(tmp_path, "base: default\n")) == RobotParams.default()
+    with pytest.raises(InvalidParamsError, match="base must be 'default'") as exc:
+        RobotParams.from_yaml(_write(tmp_path, "base: other.yaml\n"))
+    _one_line(exc)
+
+
+@pytest.mark.parametrize("text, key", [
+    ("wheel_radius: true", "wheel_radius"),
+    ("wheel_radius: 'big'", "wheel_radius"),
+    ("payload_inertia: [0.045, true, 0.03]", "payload_inertia"),
+    ("payload_inertia: 0.04", "payload_inertia"),
+    ("roller_angles_deg: [45, -45, 45]", "roller_angles_deg"),
+    ("max_current: 200", "max_current"),
+    ("max_current: 20.5", "max_current"),
+    ("d_min: .nan", "d_min"),
+])
+def test_bad_values_are_refused_with_one_line_naming_the_key(tmp_path, text, key):
+    with pytest.raises(InvalidParamsError) as exc:
+        RobotParams.from_yaml(_write(tmp_path, f"base: default\n{text}\n"))
+    assert key in _one_line(exc)
+
+
+def test_max_current_at_the_c620_limit_is_accepted():
+    assert RobotParams().replace(max_current=20.0).max_current == 20.0
+    with pytest.raises(InvalidParamsError, match="C620"):
+        RobotParams(max_current=20.001)
+
+
+def test_c620_limit_is_the_one_the_actuators_use():
+    from odd_gym import actuators, params
+
+    assert params.C620_MAX_CURRENT_A == actuators.C620_MAX_CURRENT_A == 20.0
+
+
+def test_boolean_and_string_fields_are_refused_in_python_too():
+    with pytest.raises(InvalidParamsError, match="wheel_radius must be a number"):
+        RobotParams(wheel_radius=True)
+    with pytest.raises(InvalidParamsError, match="roller_angles"):
+        RobotParams(roller_angles="0.7")
+    assert RobotParams(max_current=20).max_current == 20.0 and isinstance(RobotParams(max_current=20).max_current,
+                                                                           float)
+
+
+def test_unreadable_files_give_one_line(tmp_path):
+    with pytest.raises(InvalidParamsError, match="nosuch.yaml") as exc:
+        RobotParams.from_yaml(tmp_path / "nosuch.yaml")
+    _one_line(exc)
+    with pytest.raises(InvalidParamsError, match="not valid YAML at line 3") as exc:
+        RobotParams.from_yaml(_write(tmp_path, "base: default\nwheel_radius: [0.08\n"))
+    _one_line(exc)
+    with pytest.raises(InvalidParamsError, match="mapping") as exc:
+        RobotParams.from_yaml(_write(tmp_path, "- 1\n- 2\n"))
+    _one_line(exc)
