@@ -1,8 +1,14 @@
 """ODD Gym: the ODD (Omni Differential Drive) balancing robot in MuJoCo, as a Gymnasium environment.
 
-``import odd_gym`` registers ``ODD-v0``. The pure-numpy parts (parameters, kinematics, actuator and
-sensor models, observation layout) import without MuJoCo, so the robot runtime can use them;
-``build_model`` and the env load MuJoCo on first use.
+``import odd_gym`` registers the env ids (when Gymnasium is installed), each with a vector version
+(``gym.make_vec``):
+
+* ``ODD-v0`` -- the fast "virtual" Mecanum contacts (training, the benchmark);
+* ``ODD-rollers-v0`` -- the same env on the explicit-roller contact model (``contact="rollers"``: validation,
+  about 7x slower).
+
+The pure-numpy parts (parameters, kinematics, actuator and sensor models, observation layout) import without
+MuJoCo, so the robot runtime can use them; ``build_model`` and ``OddEnv`` load MuJoCo on first use.
 """
 
 from __future__ import annotations
@@ -14,7 +20,9 @@ from odd_gym.params import RobotParams
 
 __all__ = [
     "RobotParams",
+    "OddEnv",
     "build_model",
+    "ENV_IDS",
     "OddGymError",
     "InvalidParamsError",
     "InvalidActionError",
@@ -23,12 +31,24 @@ __all__ = [
 
 __version__ = "0.1.0"
 
+#: Registered env ids -> the keyword arguments ``gym.make`` passes to :class:`odd_gym.env.OddEnv` (and
+#: ``gym.make_vec`` to :class:`odd_gym.vector_env.OddVectorEnv`).
+ENV_IDS: dict[str, dict[str, Any]] = {
+    "ODD-v0": {},
+    "ODD-rollers-v0": {"contact": "rollers"},
+}
+
 
 def __getattr__(name: str) -> Any:
+    # MuJoCo loads here, on first use, never on ``import odd_gym`` (the robot runtime has no MuJoCo).
     if name == "build_model":
         from odd_gym.model import build_model
 
         return build_model
+    if name == "OddEnv":
+        from odd_gym.env import OddEnv
+
+        return OddEnv
     raise AttributeError(f"module 'odd_gym' has no attribute {name!r}")
 
 
@@ -37,9 +57,10 @@ def _register() -> None:
         from gymnasium.envs.registration import register, registry
     except ImportError:  # the robot runtime installs without gymnasium
         return
-    if "ODD-v0" not in registry:
-        register(id="ODD-v0", entry_point="odd_gym.env:OddEnv", vector_entry_point="odd_gym.vector_env:OddVectorEnv",
-                 max_episode_steps=2000)
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point="odd_gym.env:OddEnv", vector_entry_point="odd_gym.vector_env:OddVectorEnv",
+                     max_episode_steps=2000, kwargs=dict(kwargs))
 
 
 _register()

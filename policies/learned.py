@@ -1,7 +1,8 @@
 """Exported learned policies (``train/export.py``): an ONNX graph + a metadata JSON beside it, run without torch.
 
 * :class:`OnnxPolicy` runs the graph with onnxruntime (the robot extra);
-* :class:`NumpyMlpPolicy` runs the same graph's weights in pure numpy (reads them with the ``onnx`` package).
+* :class:`NumpyMlpPolicy` runs the same graph in pure numpy; :mod:`policies.onnx_reader` reads the file without
+  the ``onnx`` package, so the fallback works on the robot install (onnxruntime, no ``onnx``).
 
 Both implement :class:`policies.base.Policy`. The graph (format ``odd-policy-v2``) maps the raw observation to the
 network's output ``u`` in [-1, 1]: the observation normalisation and the MLP are inside it, nothing is unpickled.
@@ -26,6 +27,7 @@ import numpy as np
 
 from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
+from policies import onnx_reader
 from policies.action_map import ActionMapSpec, NetworkPolicy
 
 #: The policy shipped with the repository (``policies.make("learned", env)``).
@@ -156,27 +158,36 @@ class OnnxPolicy(_Base):
 
 
 class NumpyMlpPolicy(_Base):
-    """The exported graph evaluated in numpy (float32, the same operations in the same order)."""
+    """The exported graph evaluated in numpy (float32, the same operations in the same order); read by
+    :mod:`policies.onnx_reader`, so neither ``onnx`` nor onnxruntime is needed."""
+
+    #: The ops :func:`train.export.build_onnx` writes (and Add, Identity).
+    OPS = ("Sub", "Mul", "Add", "Clip", "Gemm", "Identity", "Tanh", "Relu", "Elu")
 
     def __init__(self, path: str | Path, params: Any, dt: float, action_mode: str = "speed",
                  allow_param_mismatch: bool = False) -> None:
         super().__init__(path, params, dt, action_mode, allow_param_mismatch)
-        import onnx
-        from onnx import numpy_helper
-
-        model = onnx.load(str(self.path))
-        self._w = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
-        self._nodes = list(model.graph.node)
+        graph = onnx_reader.read(self.path)
+        self._w = graph.initializers
+        self._nodes = graph.nodes
+        for n in self._nodes:
+            if n.op_type not in self.OPS:
+                raise PolicyMismatchError(f"{self.path}: unsupported ONNX op {n.op_type} for the numpy runner "
+                                          f"(supported: {', '.join(self.OPS)})")
         gemms = [n for n in self._nodes if n.op_type == "Gemm"]
-        self._check_output_size(int(self._w[gemms[-1].input[1]].shape[0]) if gemms else None)
+        if gemms:
+            w = self._w[gemms[-1].inputs[1]]
+            self._check_output_size(int(w.shape[0] if gemms[-1].attrs.get("transB", 0) else w.shape[1]))
+        else:
+            self._check_output_size(None)
         self._act = {"Tanh": np.tanh, "Relu": lambda x: np.maximum(x, 0, dtype=np.float32),
-                     "Elu": lambda x: np.where(x > 0, x, np.expm1(x)).astype(np.float32)}
+                     "Elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0))).astype(np.float32)}
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         v = dict(self._w)
-        v["obs"] = np.asarray(obs, dtype=np.float32)
+        v[self.meta.get("input", "obs")] = np.asarray(obs, dtype=np.float32)
         for n in self._nodes:
-            i = [v[x] for x in n.input]
+            i = [v[x] if x else None for x in n.inputs]
             op = n.op_type
             if op == "Sub":
                 y = i[0] - i[1]
@@ -185,16 +196,20 @@ class NumpyMlpPolicy(_Base):
             elif op == "Add":
                 y = i[0] + i[1]
             elif op == "Clip":
-                y = np.minimum(np.maximum(i[0], i[1]), i[2])
-            elif op == "Gemm":  # transB=1 as written by train/export.py
-                y = i[0] @ i[1].T + i[2]
+                lo = i[1] if len(i) > 1 and i[1] is not None else -np.inf
+                hi = i[2] if len(i) > 2 and i[2] is not None else np.inf
+                y = np.minimum(np.maximum(i[0], lo), hi)
+            elif op == "Gemm":
+                a = i[0].T if n.attrs.get("transA", 0) else i[0]
+                b = i[1].T if n.attrs.get("transB", 0) else i[1]
+                y = float(n.attrs.get("alpha", 1.0)) * (a @ b)
+                if len(i) > 2 and i[2] is not None:
+                    y = y + float(n.attrs.get("beta", 1.0)) * i[2]
             elif op == "Identity":
                 y = i[0]
-            elif op in self._act:
-                y = self._act[op](i[0])
             else:
-                raise PolicyMismatchError(f"{self.path}: unsupported ONNX op {op} for the numpy runner")
-            v[n.output[0]] = np.asarray(y, dtype=np.float32)
+                y = self._act[op](i[0])
+            v[n.outputs[0]] = np.asarray(y, dtype=np.float32)
         return v[self.meta.get("output", "u")]
 
 

@@ -12,6 +12,10 @@ What turns ``u`` into wheel commands (a PID base, the residual step, loop scales
 metadata carries and which the loader rebuilds, the same code the training env ran. ``decimation`` k in the
 metadata: the graph is evaluated every k-th control period and its output held in between.
 
+The graph uses only the ops :class:`policies.learned.NumpyMlpPolicy` runs (``OPS``), with the tensors in
+``raw_data``: :mod:`policies.onnx_reader` reads it without the ``onnx`` package, so the numpy fallback works on the
+robot install (:func:`_write` checks this on every file it writes).
+
 Beside it, ``<name>.json`` carries the metadata loading checks (observation version, size and names, control
 period, action mode, robot parameter digest) plus provenance (config, seed, git revision, timesteps).
 
@@ -118,10 +122,23 @@ def _write(proto: onnx.ModelProto, meta: dict[str, Any], out: Path, name: str) -
     out.mkdir(parents=True, exist_ok=True)
     onnx_path = out / f"{name}.onnx"
     onnx.save(proto, str(onnx_path))
-    meta = dict(meta, onnx_sha256=hashlib.sha256(onnx_path.read_bytes()).hexdigest())
+    blob = onnx_path.read_bytes()
+    _check_numpy_readable(blob)
+    meta = dict(meta, onnx_sha256=hashlib.sha256(blob).hexdigest())
     json_path = metadata_path(onnx_path)
     json_path.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     return onnx_path, json_path
+
+
+def _check_numpy_readable(blob: bytes) -> None:
+    """The written graph must be one the robot's numpy fallback reads and runs (no ``onnx`` package there)."""
+    from policies import onnx_reader
+    from policies.learned import NumpyMlpPolicy
+
+    ops = {n.op_type for n in onnx_reader.parse(blob).nodes}
+    if not ops <= set(NumpyMlpPolicy.OPS):
+        raise ValueError(f"the exported graph uses ops {sorted(ops - set(NumpyMlpPolicy.OPS))} that the numpy "
+                         "fallback (policies.learned.NumpyMlpPolicy) does not run")
 
 
 def export(model: Any, vecnorm: Any, out_dir: str | Path, *, spec: ActionMapSpec, name: str = "learned",
