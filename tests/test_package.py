@@ -1,0 +1,95 @@
+"""The package as a user meets it: env ids, what ``import odd_gym`` loads, the project files, the installed data."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+
+
+def test_env_ids_are_registered_with_their_contact_model():
+    gym = pytest.importorskip("gymnasium")
+    pytest.importorskip("mujoco")
+    import odd_gym
+
+    assert odd_gym.ENV_IDS == {"ODD-v0": {}, "ODD-rollers-v0": {"contact": "rollers"}}
+    for env_id, contact in (("ODD-v0", "virtual"), ("ODD-rollers-v0", "rollers")):
+        env = gym.make(env_id)
+        try:
+            assert env.unwrapped.contact == contact
+            assert env.spec.max_episode_steps == 2000
+            # the rollers model steps at 0.5 ms, the virtual one at 2.5 ms (README's env table)
+            assert env.unwrapped.physics_dt == pytest.approx(0.0005 if contact == "rollers" else 0.0025)
+            obs, _ = env.reset(seed=0)
+            obs, *_ = env.step(env.action_space.sample() * 0)
+            assert obs.shape == (22,)
+        finally:
+            env.close()
+
+
+def test_oddenv_is_importable_from_the_package_but_loads_mujoco_only_then():
+    code = ("import sys, odd_gym\n"
+            "assert 'mujoco' not in sys.modules, 'import odd_gym loaded MuJoCo'\n"
+            "from odd_gym import OddEnv\n"
+            "assert 'mujoco' in sys.modules and OddEnv.__name__ == 'OddEnv'\n"
+            "assert 'OddEnv' in odd_gym.__all__\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def test_learned_policy_loads_on_robotparams_constructed_in_python():
+    """Issue 13: the shipped policy was refused on an env built with ``params=RobotParams()``."""
+    from types import SimpleNamespace
+
+    import policies
+    from odd_gym import RobotParams
+
+    pol = policies.make("learned", SimpleNamespace(params=RobotParams(), dt=0.005))
+    assert pol.dt == 0.005
+
+
+def test_project_files():
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    lic = (ROOT / "LICENSE").read_text()
+    assert meta["license"] == "MIT" and lic.startswith("MIT License") and "ODD Gym developers" in lic
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    assert "## [Unreleased]" in changelog and f"## [{meta['version']}]" in changelog
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    assert cff["cff-version"] == "1.2.0" and cff["version"] == meta["version"] and cff["license"] == "MIT"
+    for key in ("message", "title", "authors"):
+        assert cff[key], key
+    paper = cff["preferred-citation"]
+    assert paper["title"].startswith("ODD: Omni Differential Drive")
+    assert [a["family-names"] for a in paper["authors"]] == ["Zhao", "Xie", "Meng"]
+
+
+def test_package_data_covers_every_data_file():
+    """Every non-Python file a package reads at run time is in pyproject's package-data."""
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    for pkg, files in {"odd_gym": ["data/robot_default.yaml"], "policies": ["pid_gains.yaml", "shipped/learned.onnx",
+                                                                           "shipped/learned.json"],
+                       "deploy": ["odd.dbc"], "train": ["configs/ppo.yaml", "configs/sac.yaml"]}.items():
+        for f in files:
+            assert (ROOT / pkg / f).is_file(), f"{pkg}/{f}"
+            assert any(Path(f).match(g) for g in data.get(pkg, [])), f"{pkg}/{f} not in package-data"
+
+
+@pytest.mark.slow
+def test_wheel_contains_the_training_configs(tmp_path):
+    """Build the wheel (no network: the installed setuptools) and look inside."""
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w",
+                        str(tmp_path), str(ROOT)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (wheel,) = tmp_path.glob("odd_gym-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for f in ("train/configs/ppo.yaml", "train/configs/sac.yaml", "odd_gym/data/robot_default.yaml",
+              "policies/shipped/learned.onnx", "policies/onnx_reader.py", "deploy/odd.dbc"):
+        assert f in names, f
+    assert any(n.endswith("licenses/LICENSE") for n in names)
