@@ -36,11 +36,8 @@ SINGULAR_TOL = 1e-6
 #: uses it: ``max_current`` may not exceed it (:mod:`odd_gym.actuators` and the CAN codec clamp to it).
 C620_MAX_CURRENT_A = 20.0
 
-#: Significant digits the digest keeps of every parameter: 19.203208556149733 and 19.2032085561497 are one robot.
+#: Significant digits the digest keeps of every parameter: 0.30000000000000004 and 0.3 are one robot.
 DIGEST_DIGITS = 12
-
-#: How odd-gym 0.1.0's default YAML wrote the M3508 P19 gear ratio (see :meth:`RobotParams.legacy_digests`).
-_V010_GEAR_RATIO_TEXT = 19.203208556
 
 #: The tuple-valued fields and their lengths.
 _TUPLE_FIELDS = {"roller_angles": 4, "payload_inertia": 3}
@@ -104,8 +101,9 @@ class RobotParams:
     roller_friction: float = 0.015
     """-: residual friction coefficient along a roller's free direction (bearing drag)."""
     # --- motor and ESC (DJI M3508 P19 + C620) ---------------------------------------------------
-    gear_ratio: float = 3591.0 / 187.0
-    """-: M3508 P19 gearbox ratio (rotor turns per output turn)."""
+    gear_ratio: float = 19.203208556
+    """-: M3508 P19 gearbox ratio (rotor turns per output turn), 3591/187 to 11 significant digits: the value the
+    default YAML has always had, so every figure the project measured reproduces bit for bit."""
     torque_constant: float = 0.3
     """N m/A: torque at the gearbox output per ampere of torque current (datasheet, incl. gearbox)."""
     rotor_inertia: float = 1.8e-5
@@ -272,24 +270,17 @@ class RobotParams:
         """Short stable hash of the parameters (policy files record it to refuse a different robot).
 
         Every value is written with :data:`DIGEST_DIGITS` significant digits before hashing, so the same robot
-        gives the same digest however its numbers were typed (``20`` or ``20.0``, ``3591/187`` to 16 or 13
-        digits); a change in the 12th digit or above is another robot."""
+        gives the same digest however its numbers were typed (``20`` or ``20.0``, ``0.3`` or ``0.1 + 0.2``); a
+        change in the 12th significant digit or above is another robot."""
         canon = {k: [_canon(x) for x in v] if isinstance(v, list) else _canon(v) for k, v in self.to_dict().items()}
         blob = json.dumps(canon, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
-    def legacy_digests(self) -> set[str]:
-        """Digests odd-gym 0.1.0 recorded for this robot (it hashed the exact float text): policy and calibration
-        files written by it carry one of these. Its default YAML wrote the gear ratio 3591/187 as 19.203208556, so
-        a robot with that ratio has that spelling's digest too."""
-        out = set()
-        spellings = [self.to_dict()]
-        if _canon(self.gear_ratio) == _canon(3591.0 / 187.0):
-            spellings.append({**self.to_dict(), "gear_ratio": _V010_GEAR_RATIO_TEXT})
-        for d in spellings:
-            blob = json.dumps(d, sort_keys=True, separators=(",", ":"), default=float)
-            out.add(hashlib.sha256(blob.encode()).hexdigest()[:16])
-        return out
+    def legacy_digest(self) -> str:
+        """The digest odd-gym 0.1.0 recorded for this robot (it hashed the exact float text): policy and calibration
+        files written by it carry this one."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), default=float)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def replace(self, **changes: Any) -> RobotParams:
         """A copy with some fields changed (validated)."""

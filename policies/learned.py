@@ -75,9 +75,9 @@ def check_metadata(meta: dict[str, Any], params: Any, dt: float, action_mode: st
         raise PolicyMismatchError(f"{source} does not match this env: " + "; ".join(problems))
     digest = params.digest() if params is not None else None
     recorded = meta.get("params_digest")
-    # A file of odd-gym 0.1.0 records the digest of the exact float text (RobotParams.legacy_digests): it loads
+    # A file of odd-gym 0.1.0 records the digest of the exact float text (RobotParams.legacy_digest): it loads
     # on the robot it was made for.
-    if digest is not None and recorded != digest and recorded not in params.legacy_digests():
+    if digest is not None and recorded != digest and recorded != params.legacy_digest():
         msg = (f"{source} was trained for robot parameters {recorded}, this robot is {digest} "
                "(odd_gym.RobotParams.digest)")
         if not allow_param_mismatch:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -55,6 +57,22 @@ def test_learned_policy_loads_on_robotparams_constructed_in_python():
     assert pol.dt == 0.005
 
 
+def test_policy_files_of_0_1_0_still_load(tmp_path):
+    """0.1.0 recorded the digest of the exact float text (RobotParams.legacy_digest): such a file loads on the
+    robot it was made for and is refused on another."""
+    from odd_gym import RobotParams
+    from odd_gym.errors import PolicyMismatchError
+    from policies import learned
+
+    meta = json.loads(learned.metadata_path(learned.SHIPPED_PATH).read_text())
+    meta["params_digest"] = "1e41ba5ee318a7c4"  # what 0.1.0 wrote for the default robot
+    shutil.copy(learned.SHIPPED_PATH, tmp_path / "old.onnx")
+    (tmp_path / "old.json").write_text(json.dumps(meta))
+    learned.load(tmp_path / "old.onnx", RobotParams.default(), 0.005)
+    with pytest.raises(PolicyMismatchError, match="robot parameters"):
+        learned.load(tmp_path / "old.onnx", RobotParams.default().replace(payload_mass=3.0), 0.005)
+
+
 def test_project_files():
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     lic = (ROOT / "LICENSE").read_text()
@@ -83,9 +101,12 @@ def test_package_data_covers_every_data_file():
 
 @pytest.mark.slow
 def test_wheel_contains_the_training_configs(tmp_path):
-    """Build the wheel (no network: the installed setuptools) and look inside."""
+    """Build the wheel (no network: the installed setuptools) from a copy of the tree and look inside."""
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".venv", ".git", "mutants", "build", "out", "runs",
+                                                             "*.egg-info", "__pycache__", ".hypothesis", "reports"))
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w",
-                        str(tmp_path), str(ROOT)], capture_output=True, text=True, timeout=600)
+                        str(tmp_path), str(src)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     (wheel,) = tmp_path.glob("odd_gym-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())

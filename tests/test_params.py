@@ -24,7 +24,7 @@ def test_default_yaml_is_exactly_the_dataclass_defaults():
             continue
         assert getattr(p, f.name) == getattr(q, f.name), f.name  # exact: one robot, one digest
     assert p == q and p.digest() == q.digest()
-    assert q.gear_ratio == 3591.0 / 187.0
+    assert q.gear_ratio == pytest.approx(3591.0 / 187.0, rel=1e-10)
 
 
 def test_yaml_names_every_field():
@@ -62,20 +62,20 @@ def test_digest_is_stable_and_sensitive():
 
 def test_digest_ignores_float_formatting():
     p = RobotParams.default()
-    # the same numbers typed differently: ints for floats, 3591/187 to 15 digits, -0.0
+    # the same numbers typed differently: ints for floats, a float sum's last bit, -0.0
     assert p.replace(max_current=20, supply_voltage=24).digest() == p.digest()
-    assert p.replace(gear_ratio=float(f"{3591 / 187:.15g}")).digest() == p.digest()
+    assert p.replace(wheel_spacing=0.095 * (1 + 2e-16)).digest() == p.digest()
     assert p.replace(gear_ratio=p.gear_ratio * (1 + 1e-14)).digest() == p.digest()
+    assert p.replace(ground_friction=0.1 + 0.8).digest() == p.replace(ground_friction=0.9).digest()
     assert p.replace(slide_damping=-0.0).digest() == p.replace(slide_damping=0.0).digest()
 
 
 def test_digest_value_is_pinned():
     # Changing the digest's definition orphans every exported policy and calibration file: update the shipped
     # policies/shipped/learned.json and the CHANGELOG when this changes on purpose.
-    assert RobotParams.default().digest() == "33e581ec567495ef"
-    # odd-gym 0.1.0's digest of the default robot (gear ratio written as 19.203208556) stays recognised
-    assert "1e41ba5ee318a7c4" in RobotParams.default().legacy_digests()
-    assert "1e41ba5ee318a7c4" not in RobotParams.default().replace(payload_mass=3.0).legacy_digests()
+    assert RobotParams.default().digest() == "d9c6f05eef7e29e2"
+    # odd-gym 0.1.0's digest of the default robot stays recognised
+    assert RobotParams.default().legacy_digest() == "1e41ba5ee318a7c4"
 
 
 @pytest.mark.parametrize(

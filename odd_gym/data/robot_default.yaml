@@ -22,7 +22,7 @@ slide_friction: 3.0           # N Coulomb, per slide
 slide_damping: 2.0            # N s/m, per slide
 ground_friction: 0.9          # -, rubber rollers on a hard floor
 roller_friction: 0.015        # -, along a roller's free direction
-gear_ratio: 19.203208556149733  # 3591/187, M3508 P19 (the exact ratio, as RobotParams() has it)
+gear_ratio: 19.203208556      # 3591/187 to 11 digits, M3508 P19 (RobotParams() has the same value)
 torque_constant: 0.3          # N m/A at the output (M3508 datasheet)
 rotor_inertia: 1.8e-5         # kg m^2 at the rotor (estimate)
 max_current: 20.0             # A, C620 command range
