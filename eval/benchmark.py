@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from eval import scenarios as _scenarios
-from eval.push import DIRECTIONS, PushSpec, run_push
+from eval.push import DIRECTIONS, PushSpec, common_impulses, push_series, run_push
 from eval.runner import RunSpec, parallel_map, run_spec
 from odd_gym.randomization import Randomization
 
@@ -60,6 +60,8 @@ DEFAULT_POLICIES = _default_policies()
 
 def _dispatch(task: tuple[str, Any]) -> Any:
     kind, spec = task
+    if kind == "series":
+        return push_series(*spec)
     return run_spec(spec) if kind == "run" else run_push(spec)
 
 
@@ -112,6 +114,11 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
     push_res = results[: len(pushes)]
     rob_res = results[len(pushes) : len(pushes) + len(robust)]
     nom_res = results[len(pushes) + len(robust) :]
+    series = []
+    if push_res and cfg.plots:  # each policy on the same push per direction: the largest one all survived
+        common = common_impulses(push_res)
+        series = parallel_map(_dispatch, [("series", (spec, common[spec.direction])) for _, spec in pushes],
+                              workers=cfg.workers)
     elapsed = time.perf_counter() - t0
     scen = _scenarios.get(list(cfg.scenarios))
     dt = 0.005
@@ -129,7 +136,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
         "runtime": f"{elapsed:.0f} s on {cfg.workers} worker(s)",
     }
     path = write_report(out, list(cfg.policies), scen, nom_res, rob_res, push_res, dt, meta,
-                        ranges_table=Randomization().table(), plots=cfg.plots)
+                        ranges_table=Randomization().table(), plots=cfg.plots, push_series=series)
     return path
 
 

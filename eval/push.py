@@ -11,6 +11,10 @@ The impulse rises in ``step`` (0.5 N s) increments from ``step`` up to ``max_imp
 failure; then ``refine`` bisection steps between the last survived and the first failed impulse (3 steps:
 0.0625 N s resolution). The result is the largest survived impulse before the first failure (0 if even the first
 step fell; ``max_impulse`` if none fell, reported as a lower bound). Deterministic: every trial uses the same seed.
+
+:func:`push_series` records one trial as a time series (pitch, body velocity, wheel currents) for the report's
+push-recovery figure; :func:`common_impulses` picks, per direction, the largest impulse every policy survived, so
+the policies are compared on the same push.
 """
 
 from __future__ import annotations
@@ -47,8 +51,13 @@ class PushResult:
     trials: list[tuple[float, bool]]
 
 
-def trial(env, policy, impulse: np.ndarray, spec: PushSpec) -> bool:
-    """One push trial; True if the robot survived."""
+#: What :func:`push_series` logs per policy step (see :mod:`eval.metrics` for the units).
+SERIES_KEYS = ("t", "pitch", "velocity", "current")
+
+
+def trial(env, policy, impulse: np.ndarray, spec: PushSpec, log: dict[str, list] | None = None) -> bool:
+    """One push trial; True if the robot survived. ``log``: lists of :data:`SERIES_KEYS` to append each step to
+    (time counted from the push)."""
     p = env.params
     obs, _ = env.reset(seed=spec.seed, options={"command": np.zeros(4), "d": p.d_init, "yaw": 0.0, "pitch": 0.0})
     policy.reset()
@@ -57,10 +66,41 @@ def trial(env, policy, impulse: np.ndarray, spec: PushSpec) -> bool:
     for k in range(n_settle + n_obs):
         if k == n_settle:
             env.push(impulse, spec.duration_s)
-        obs, _, terminated, _, _ = env.step(policy.act(obs))
+        obs, _, terminated, _, info = env.step(policy.act(obs))
+        if log is not None:
+            log["t"].append(info["time"] - spec.settle_s)
+            log["pitch"].append(info["pitch"])
+            log["velocity"].append(np.array(info["body_velocity"]))
+            log["current"].append(np.array(info["wheel_currents"]))
         if terminated:
             return False
     return True
+
+
+def push_series(spec: PushSpec, impulse: float) -> dict[str, np.ndarray]:
+    """One trial of ``spec.policy`` pushed with ``impulse`` (N s) along ``spec.direction``, as arrays of
+    :data:`SERIES_KEYS` (t in s from the push, pitch rad, velocity (n, 4) in B, current (n, 4) A) plus
+    ``survived``, ``impulse``, ``policy`` and ``direction``."""
+    from eval.runner import make_env, make_policy
+
+    env = make_env(None, None, spec.contact)
+    try:
+        policy = make_policy(spec.policy, env.dt)
+        log: dict[str, list] = {k: [] for k in SERIES_KEYS}
+        ok = trial(env, policy, float(impulse) * np.asarray(DIRECTIONS[spec.direction]), spec, log)
+    finally:
+        env.close()
+    out: dict = {k: np.asarray(v, dtype=float) for k, v in log.items()}
+    out.update(survived=bool(ok), impulse=float(impulse), policy=spec.policy, direction=spec.direction)
+    return out
+
+
+def common_impulses(results: list[PushResult]) -> dict[str, float]:
+    """Per direction: the largest impulse (N s) every policy survived (0 where one survived none)."""
+    out: dict[str, float] = {}
+    for r in results:
+        out[r.direction] = min(out.get(r.direction, np.inf), r.survived)
+    return out
 
 
 def run_push(spec: PushSpec) -> PushResult:

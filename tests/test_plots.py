@@ -1,0 +1,83 @@
+"""The report's figures: traces of pitch and wheel currents, gates drawn, push time series, palette, formats."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from eval import metrics, report  # noqa: E402
+from eval.push import PushResult, common_impulses  # noqa: E402
+from eval.runner import RunResult  # noqa: E402
+from eval.scenarios import SCENARIOS  # noqa: E402
+
+DT = 0.005
+
+
+def _log(scenario, policy_offset: float = 0.0) -> dict:
+    ref = scenario.reference(DT)
+    n = len(ref.t)
+    z = np.zeros((n, 1))
+    cur = np.tile(np.array([1.0, 2.0, -1.0, -2.0]), (n, 1)) * np.sin(ref.t)[:, None] * 10
+    return {"t": ref.t, "command": ref.command, "velocity": ref.command + policy_offset, "d": ref.d,
+            "pitch": 0.05 * np.sin(ref.t), "B": np.hstack([ref.B, z]), "L": np.hstack([ref.L, z]),
+            "R": np.hstack([ref.R, z]), "current": cur, "wheel_speed": np.zeros((n, 4)), "fell": np.array(False),
+            "end_stop": np.array(False)}
+
+
+def test_palette_keeps_controllers_apart_from_wheel_groups():
+    wheel_side = set(report.GROUP_COLORS.values()) | set(report.WHEEL_COLORS)
+    assert not set(report.CONTROLLER_COLORS) & wheel_side
+    assert len(set(report.CONTROLLER_COLORS)) == len(report.CONTROLLER_COLORS)
+    assert report.GROUP_COLORS["L"] == report.WHEEL_COLORS[0] and report.GROUP_COLORS["R"] == report.WHEEL_COLORS[2]
+
+
+def test_scenario_figure_has_traces_gates_and_both_formats(tmp_path):
+    from PIL import Image
+
+    s = SCENARIOS["h_narrow_passage"]
+    runs = []
+    for k, name in enumerate(("pid", "other")):
+        log = _log(s, 0.01 * k)
+        m = metrics.evaluate(log, s, DT, 0.2, 0.4)
+        runs.append(RunResult(name, s.name, 0, False, m, log=log))
+    path = tmp_path / "h.png"
+    report.plot_scenario(s, runs, DT, path)
+    svg = path.with_suffix(".svg").read_text()
+    for text in ("pitch (rad)", "current (A)", "wheel 4", "C620 limit", "gate: +-65 mm in x", "gate clearance"):
+        assert text in svg, text
+    w, h = Image.open(path).size
+    assert (w, h) == (round(14.9 * report.DPI), round(11.0 * report.DPI))  # figsize 4.2 * 2 + 6.5 by 11 in
+
+
+def test_push_figure(tmp_path):
+    t = np.arange(-300, 400) * DT
+    series = [{"t": t, "pitch": 0.1 * np.exp(-np.abs(t)), "velocity": np.zeros((len(t), 4)),
+               "current": np.ones((len(t), 4)), "survived": p == "pid", "impulse": 8.0, "policy": p, "direction": d}
+              for p in ("pid", "learned") for d in ("+x", "-y")]
+    report.plot_push(["pid", "learned"], series, tmp_path / "push.png")
+    svg = (tmp_path / "push.svg").read_text()
+    assert (tmp_path / "push.png").stat().st_size > 10_000
+    assert "push +x: 8.00 N s" in svg and "push -y" in svg and "learned (FELL)" in svg
+
+
+def test_common_impulse_is_the_largest_every_policy_survived():
+    rs = [PushResult("a", "+x", 12.0, 12.5, []), PushResult("b", "+x", 9.5, 10.0, []),
+          PushResult("a", "+y", 20.0, float("inf"), []), PushResult("b", "+y", 18.0, 18.5, [])]
+    assert common_impulses(rs) == {"+x": 9.5, "+y": 18.0}
+
+
+def test_report_links_the_push_figure_and_svgs(tmp_path):
+    s = SCENARIOS["a_square"]
+    log = _log(s)
+    m = metrics.evaluate(log, s, DT, 0.2, 0.4)
+    t = np.arange(0, 100) * DT
+    series = [{"t": t, "pitch": t * 0, "velocity": np.zeros((100, 4)), "current": np.zeros((100, 4)),
+               "survived": True, "impulse": 5.0, "policy": "pid", "direction": "+x"}]
+    path = report.write_report(tmp_path, ["pid"], [s], [RunResult("pid", s.name, 0, False, m, log=log)], [],
+                               [PushResult("pid", "+x", 5.0, 5.5, [])], DT, {"date": "today"}, push_series=series)
+    md = path.read_text()
+    assert "![push recovery over time](plots/push.png)" in md and "(plots/a_square.svg)" in md
+    for f in ("a_square.png", "a_square.svg", "summary.png", "summary.svg", "push.png", "push.svg"):
+        assert (tmp_path / "plots" / f).is_file(), f
