@@ -1,0 +1,87 @@
+"""``./odd play``: keyboard mapping, the headless message, and a video of a scenario written offscreen."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eval import play
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_keys_set_the_command_within_the_limits():
+    t = play.Teleop(limits=(0.8, 0.5, 1.5, 0.12), push_impulse=6.0)
+    up, left, pgup, home, enter, insert, bracket = 265, 263, 266, 268, 257, 260, 91
+    for _ in range(3):
+        t.on_key(up)
+    t.on_key(left)
+    t.on_key(pgup)
+    t.on_key(home)
+    cmd, push, reset = t.take()
+    np.testing.assert_allclose(cmd, [0.3, 0.1, 0.25, 0.02])
+    assert push is None and not reset
+    for _ in range(20):
+        t.on_key(up)
+    assert t.take()[0][0] == pytest.approx(0.8)  # the env's xdot range
+    t.on_key(enter)
+    assert np.all(t.take()[0] == 0)
+    t.on_key(insert)
+    np.testing.assert_allclose(t.take()[1], [6.0, 0.0])
+    assert t.take()[1] is None  # a push is taken once
+    t.on_key(bracket)
+    np.testing.assert_allclose(t.take()[1], [0.0, 6.0])
+    t.on_key(ord("A"))  # not ours: ignored (the viewer's own binding)
+    assert np.all(t.take()[0] == 0)
+
+
+def test_pushes_are_along_the_heading():
+    np.testing.assert_allclose(play.body_to_world(np.array([1.0, 0.0]), math.pi / 2), [0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(play.body_to_world(np.array([0.0, 1.0]), math.pi / 2), [-1.0, 0.0], atol=1e-12)
+
+
+def test_spacing_rate_stops_at_the_end_stops():
+    c = np.array([0.0, 0.0, 0.0, -0.05])
+    assert play.limit_spacing_rate(c, 0.215, 0.2, 0.5)[3] == 0.0
+    assert play.limit_spacing_rate(c, 0.30, 0.2, 0.5)[3] == -0.05
+    assert play.limit_spacing_rate(-c, 0.49, 0.2, 0.5)[3] == 0.0
+
+
+def test_no_display_gives_one_clear_line():
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([sys.executable, "-m", "eval.play", "--seconds", "1"], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no display" in lines[0] and "--video" in lines[0], r.stderr
+    assert "GLFW" not in r.stderr and "Traceback" not in r.stderr
+
+
+def test_cli_refusals(capsys):
+    for argv, words in ((["--video", "x.mp4"], "needs --scenario"), (["--scenario", "nosuch"], "unknown scenario"),
+                        (["--seconds", "nan"], "--seconds")):
+        with pytest.raises(SystemExit):
+            play.main(argv)
+        assert words in capsys.readouterr().err
+
+
+def test_video_of_a_scenario(tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    pytest.importorskip("mujoco")
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    import imageio.v2 as imageio
+
+    res = play.record(tmp_path / "v.mp4", "a_square", "pid", fps=25, width=160, height=120, seconds=0.4)
+    assert res["frames"] == 1 + 10 and res["fps"] == pytest.approx(25.0) and not res["fell"]
+    reader = imageio.get_reader(str(tmp_path / "v.mp4"))
+    meta = reader.get_meta_data()
+    frames = [f for f in reader]
+    reader.close()
+    assert meta["fps"] == pytest.approx(25.0) and frames[0].shape == (120, 160, 3) and len(frames) == 11
+    assert np.std(frames[-1]) > 5  # a rendered scene, not a blank frame
