@@ -234,3 +234,25 @@ def test_scenario_rmse_of_a_ramp_error():
     assert m["rmse_ddot"] == pytest.approx(0.5 * want, rel=1e-9)
     assert m["rmse_xdot"] > float(np.mean(ramp[1:])) * 1.1  # not the mean error (0.15): RMS of a ramp is 0.173
     assert m["pitch_rms"] == pytest.approx(float(np.sqrt(np.mean(np.linspace(-0.1, 0.1, n) ** 2))), rel=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# Survivors of the first mutation run that were real gaps (docs/testing.md)
+# ---------------------------------------------------------------------------------------------
+def test_paired_difference_interval_is_mean_plus_minus_z_sem():
+    d = metrics.paired_difference(np.zeros(4), np.array([1.0, 2.0, 3.0, 4.0]))
+    # mean 2.5, sample std sqrt(5/3) = 1.290994, half width 1.959964 * 1.290994 / 2 = 1.265151
+    assert d["n"] == 4 and d["mean"] == pytest.approx(2.5)
+    assert d["lo"] == pytest.approx(1.234849, abs=1e-6) and d["hi"] == pytest.approx(3.765151, abs=1e-6)
+    d = metrics.paired_difference(np.array([1.0, np.nan, 2.0]), np.array([0.0, 5.0, 4.0]))  # the NaN pair dropped
+    assert d["n"] == 2 and d["mean"] == pytest.approx(0.5)
+
+
+def test_encoder_rpm_saturates_at_the_int16_range_both_ways():
+    from odd_gym.sensors import WheelEncoders
+
+    enc = WheelEncoders(PARAMS)
+    fast = 32767 * 2 * math.pi / 60 / PARAMS.gear_ratio * 1.5  # rad/s at the wheel, 1.5x the rpm field's range
+    _, rpm = enc.measure(np.zeros(4), np.array([fast, -fast, 1.0, -1.0]))
+    assert rpm[0] == 32767 and rpm[1] == -32768  # the C620 feedback field is an int16
+    assert rpm[2] == round(1.0 * PARAMS.gear_ratio * 60 / (2 * math.pi)) == -rpm[3]
