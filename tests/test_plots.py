@@ -10,9 +10,14 @@ pytest.importorskip("matplotlib")
 from eval import metrics, report  # noqa: E402
 from eval.push import PushResult, common_impulses  # noqa: E402
 from eval.runner import RunResult  # noqa: E402
-from eval.scenarios import SCENARIOS  # noqa: E402
+from eval.scenarios import Gate, Scenario  # noqa: E402
 
 DT = 0.005
+#: A 3 s scenario with a gate (plots of the real ones take seconds each to write as SVG).
+SHORT = Scenario(name="short", title="short", paper="", segments=((1.0, (0.0, 0.0, 0.0, 0.0)),
+                                                                (1.0, (0.0, 0.3, 0.0, 0.0)),
+                                                                (1.0, (0.3, 0.0, 0.0, -0.05))),
+                 gates=(Gate(t0=1.2, t1=1.8, axis="x", half_width=0.065, note="test gap"),))
 
 
 def _log(scenario, policy_offset: float = 0.0) -> dict:
@@ -36,7 +41,7 @@ def test_palette_keeps_controllers_apart_from_wheel_groups():
 def test_scenario_figure_has_traces_gates_and_both_formats(tmp_path):
     from PIL import Image
 
-    s = SCENARIOS["h_narrow_passage"]
+    s = SHORT
     runs = []
     for k, name in enumerate(("pid", "other")):
         log = _log(s, 0.01 * k)
@@ -69,7 +74,7 @@ def test_common_impulse_is_the_largest_every_policy_survived():
 
 
 def test_report_links_the_push_figure_and_svgs(tmp_path):
-    s = SCENARIOS["a_square"]
+    s = SHORT
     log = _log(s)
     m = metrics.evaluate(log, s, DT, 0.2, 0.4)
     t = np.arange(0, 100) * DT
@@ -78,6 +83,6 @@ def test_report_links_the_push_figure_and_svgs(tmp_path):
     path = report.write_report(tmp_path, ["pid"], [s], [RunResult("pid", s.name, 0, False, m, log=log)], [],
                                [PushResult("pid", "+x", 5.0, 5.5, [])], DT, {"date": "today"}, push_series=series)
     md = path.read_text()
-    assert "![push recovery over time](plots/push.png)" in md and "(plots/a_square.svg)" in md
-    for f in ("a_square.png", "a_square.svg", "summary.png", "summary.svg", "push.png", "push.svg"):
+    assert "![push recovery over time](plots/push.png)" in md and "(plots/short.svg)" in md
+    for f in ("short.png", "short.svg", "summary.png", "summary.svg", "push.png", "push.svg"):
         assert (tmp_path / "plots" / f).is_file(), f
