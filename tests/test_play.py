@@ -72,14 +72,19 @@ def test_cli_refusals(capsys):
 
 
 def test_video_of_a_scenario(tmp_path):
+    """The CLI end to end, in its own process (an offscreen GL context of its own, as a user runs it)."""
     pytest.importorskip("imageio_ffmpeg")
     pytest.importorskip("mujoco")
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
     import imageio.v2 as imageio
 
-    res = play.record(tmp_path / "v.mp4", "a_square", "pid", fps=25, width=160, height=120, seconds=0.4)
-    assert res["frames"] == 1 + 10 and res["fps"] == pytest.approx(25.0) and not res["fell"]
-    reader = imageio.get_reader(str(tmp_path / "v.mp4"))
+    out = tmp_path / "v.mp4"
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "osmesa"))
+    r = subprocess.run([sys.executable, "-m", "eval.play", "--video", str(out), "--scenario", "a_square",
+                        "--seconds", "0.4", "--size", "160x120", "--fps", "25"], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "11 frames at 25 fps" in r.stdout and "completed" in r.stdout, r.stdout
+    reader = imageio.get_reader(str(out))
     meta = reader.get_meta_data()
     frames = [f for f in reader]
     reader.close()

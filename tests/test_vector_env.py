@@ -158,7 +158,8 @@ def test_plant_only_fields_do_not_change_the_model():
     base = RobotParams.default()
     m0 = build_model(base)
     for name in sorted(PLANT_ONLY_FIELDS):
-        p = base.replace(**{name: getattr(base, name) * 1.1})
+        factor = 0.9 if name == "max_current" else 1.1  # the default is the C620's 20 A maximum
+        p = base.replace(**{name: getattr(base, name) * factor})
         m1 = build_model(p)
         for attr in dir(m0):
             if attr.startswith("_") or attr == "actuator_ctrlrange":

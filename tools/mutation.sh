@@ -26,7 +26,8 @@ if [ "$mode" = "run" ]; then
 fi
 if [ "$mode" != "--summary" ]; then
   start=$(date +%s)
-  MUJOCO_GL="${MUJOCO_GL:-osmesa}" nice -n 10 "$mutmut" run --max-children "${ODD_MUTATION_JOBS:-2}" >mutants.log 2>&1 \
+  # the plant kernels run interpreted (the same code numba compiles): mutmut wraps functions in Python trampolines
+  ODD_GYM_NO_JIT=1 MUJOCO_GL="${MUJOCO_GL:-osmesa}" nice -n 10 "$mutmut" run --max-children "${ODD_MUTATION_JOBS:-2}" >mutants.log 2>&1 \
     || { tail -c 3000 mutants.log >&2; exit 1; }
   echo "mutmut run: $(( $(date +%s) - start )) s (log: mutants.log)"
 fi
