@@ -34,6 +34,11 @@ def test_env_ids_are_registered_with_their_contact_model():
             assert obs.shape == (22,)
         finally:
             env.close()
+        venv = gym.make_vec(env_id, num_envs=2)
+        try:
+            assert venv.contact == contact and venv.num_envs == 2
+        finally:
+            venv.close()
 
 
 def test_oddenv_is_importable_from_the_package_but_loads_mujoco_only_then():
