@@ -1,6 +1,6 @@
 """A live view of ``ODD-v0``: MuJoCo's viewer with keyboard teleoperation, or an mp4 of a scenario, headless.
 
-``python -m eval.play [--policy pid|learned|FILE.onnx] [--scenario NAME]`` (``./odd play``) opens MuJoCo's passive
+``python -m eval.play [--policy pid|learned|lqr|FILE.onnx] [--scenario NAME]`` (``./odd play``) opens MuJoCo's passive
 viewer on the env and runs it in real time with the chosen policy. The keyboard sets the command
 ``[xdot_B, ydot_B, phidot_B, ddot]`` (held until changed, limited to the env's command ranges) and pushes the
 robot (:data:`KEYS`; the viewer's own keys still work, e.g. F1 for its help). With ``--scenario`` the robot
@@ -267,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="odd play", description=__doc__.splitlines()[0],
                                  epilog="keys: " + KEY_HELP + ". scenarios: " + ", ".join(SCENARIOS))
-    ap.add_argument("--policy", default="pid", help="pid, learned or an exported policy file (default pid)")
+    ap.add_argument("--policy", default="pid",
+                    help="a name policies.make knows (pid, learned, lqr) or an exported policy file (default pid)")
     ap.add_argument("--scenario", default=None, help="follow this scenario's commands (needed with --video)")
     ap.add_argument("--video", type=Path, default=None, help="write an mp4 of --scenario headless, no viewer")
     ap.add_argument("--fps", type=int, default=25, help="video frame rate (default 25)")
