@@ -30,10 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from odd_gym._jit import kernel
-from odd_gym.params import RobotParams
+from odd_gym.params import C620_MAX_CURRENT_A, RobotParams  # the C620 current range, defined with the params
 
-#: A: C620 current command range.
-C620_MAX_CURRENT_A = 20.0
 #: counts: C620 current command / torque-current feedback full scale (+-16384 <-> +-20 A).
 C620_CURRENT_COUNTS = 16384
 #: counts per rotor turn of the M3508's absolute encoder (0..8191).
