@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import os
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import odd_gym
 from eval import scenarios as _scenarios
 from eval.push import DIRECTIONS, PushSpec, common_impulses, push_series, run_push
 from eval.runner import RunSpec, parallel_map, run_spec
@@ -97,7 +97,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
     """Run the benchmark described by ``cfg``; write the report into ``out``; return the path of report.md."""
     from eval.report import write_report
 
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    odd_gym.use_headless_gl()
     t0 = time.perf_counter()
     nominal, robust, pushes = build_tasks(cfg)
     tasks = pushes + robust + nominal  # longest first: better packing on the pool

@@ -8,16 +8,17 @@ at the end), and prints a summary.
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import numpy as np
+
+import odd_gym
 
 
 def run(out: Path, scenario: str = "g_d_change_turn", policy_name: str = "pid", seed: int = 0,
         contact: str = "virtual") -> dict[str, np.ndarray]:
     """Run one scenario with one policy; plot and return the logged signals."""
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    odd_gym.use_headless_gl()
     import policies
     from eval.scenarios import get
     from odd_gym.env import OddEnv

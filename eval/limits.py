@@ -28,11 +28,12 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+import odd_gym
 
 G = 9.81
 
@@ -180,7 +181,7 @@ def transient_share(policy_name: str = "pid", scenario: str = "a_square", window
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    odd_gym.use_headless_gl()
     from eval import scenarios as sc
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+import odd_gym
+
 #: GLFW key codes (glfw.KEY_*) -> (action, argument). Commands change by the step given here per key press.
 KEYS: dict[int, tuple[str, Any]] = {
     265: ("command", (0, +0.1)),    # Up: xdot_B + 0.1 m/s (forward)
@@ -220,7 +222,7 @@ def record(out: str | Path, scenario: str, policy: str = "pid", contact: str = "
     """Render ``scenario`` with ``policy`` offscreen into the mp4 ``out`` (the first ``seconds`` of it, or all);
     return a summary (path, frames, fps, seconds simulated, fell, end_stop). A frame every round(1 / (fps dt))
     policy steps: 25 fps is every 8th step at 200 Hz."""
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    odd_gym.use_headless_gl()
     import imageio.v2 as imageio
 
     from eval.scenarios import get

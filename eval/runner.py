@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+import odd_gym
 from eval import metrics
 from eval.scenarios import Scenario
 from odd_gym.randomization import Randomization, sample
@@ -65,7 +66,7 @@ def _nominal_params():
 
 def make_env(params=None, noise=None, contact: str = "virtual"):
     """An ``OddEnv`` (no time limit) for the given robot, sensor noise and contact model."""
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    odd_gym.use_headless_gl()
     from odd_gym.env import OddEnv
 
     return OddEnv(params=params, contact=contact, sensor_noise=noise)
@@ -146,7 +147,7 @@ def run_spec(spec: RunSpec) -> RunResult:
 
 
 def _init_worker() -> None:
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    odd_gym.use_headless_gl()
     # One thread per worker: the pool is the parallelism.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")

@@ -13,6 +13,7 @@ MuJoCo, so the robot runtime can use them; ``build_model`` and ``OddEnv`` load M
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 from odd_gym.errors import InvalidActionError, InvalidParamsError, OddGymError, PolicyMismatchError
@@ -20,6 +21,7 @@ from odd_gym.params import RobotParams
 
 __all__ = [
     "RobotParams",
+    "use_headless_gl",
     "OddEnv",
     "build_model",
     "ENV_IDS",
@@ -50,6 +52,14 @@ def __getattr__(name: str) -> Any:
 
         return OddEnv
     raise AttributeError(f"module 'odd_gym' has no attribute {name!r}")
+
+
+def use_headless_gl() -> None:
+    """Render offscreen with OSMesa unless the user chose a GL backend already (``MUJOCO_GL``). The one place that
+    sets it: entry points that render call this before MuJoCo creates a GL context; tests/conftest.py does too."""
+    gl = os.environ.setdefault("MUJOCO_GL", "osmesa")
+    if gl in ("osmesa", "egl"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", gl)
 
 
 def _register() -> None:

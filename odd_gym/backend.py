@@ -36,10 +36,10 @@ class PhysicsBackend(Protocol):
     sensordata: np.ndarray
     time: np.ndarray
 
-    def reset(self, ids: np.ndarray) -> None:
+    def reset(self, ids: Sequence[int] | np.ndarray) -> None:
         """Reset robots ``ids`` to the model defaults (``mj_resetData``), computing nothing."""
 
-    def forward(self, ids: np.ndarray) -> None:
+    def forward(self, ids: Sequence[int] | np.ndarray) -> None:
         """``mj_forward`` for robots ``ids`` (derived fields follow the state)."""
 
     def step(self, nstep: int = 1) -> None:

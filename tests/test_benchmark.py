@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import csv
-import os
-
-os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import numpy as np
 import pytest

@@ -4,7 +4,6 @@ shipped policy still loading and balancing on the current env."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -13,8 +12,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
-os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import policies  # noqa: E402
 from odd_gym import layout  # noqa: E402

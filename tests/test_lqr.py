@@ -4,12 +4,9 @@ design for another robot, signs, the estimator's start, the shipped gains, and b
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from functools import lru_cache
-
-os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import numpy as np
 import pytest

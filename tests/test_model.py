@@ -26,10 +26,7 @@ virtual model <= 2 % mean and <= 3 % instantaneous; rollers model <= 3.5 % mean 
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
-
-os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402

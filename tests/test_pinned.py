@@ -10,12 +10,9 @@ signs); none is imported from the module it checks.
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
-
-os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 from eval import metrics  # noqa: E402
 from odd_gym import layout  # noqa: E402
