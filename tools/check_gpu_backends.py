@@ -44,9 +44,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 try:
     import jax
+    import jax.numpy as jnp
     from mujoco import mjx
 except ImportError:  # MJX is optional: the check reports it as not installed
-    jax = mjx = None
+    jax = jnp = mjx = None
 try:
     import mujoco_warp as mjw
     import warp as wp
@@ -209,7 +210,8 @@ class Backend:
     def load(self, m: mujoco.MjModel) -> None:
         raise NotImplementedError
 
-    def start(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    def start(self, m: mujoco.MjModel, d: mujoco.MjData, nworld: int = 1) -> None:
+        """Put ``nworld`` copies of the state ``d`` on the backend (``read`` returns the first)."""
         raise NotImplementedError
 
     def step(self) -> None:
@@ -233,7 +235,9 @@ class CpuBackend(Backend):
     def load(self, m: mujoco.MjModel) -> None:
         self.m = m
 
-    def start(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    def start(self, m: mujoco.MjModel, d: mujoco.MjData, nworld: int = 1) -> None:
+        if nworld != 1:
+            raise ValueError("the CPU reference runs one robot")
         self.d = d
 
     def step(self) -> None:
@@ -244,15 +248,29 @@ class CpuBackend(Backend):
 
 
 class MjxBackend(Backend):
-    def __init__(self) -> None:
-        self.name = "mjx-f64" if jax.config.jax_enable_x64 else "mjx-f32"
-        self._step = jax.jit(mjx.step)
+    """MJX; ``impl="jax"`` (its own JAX physics) or ``"warp"`` (the JAX API over MuJoCo Warp's kernels)."""
+
+    def __init__(self, impl: str = "jax") -> None:
+        self.impl = impl
+        self.name = ("mjx-f64" if jax.config.jax_enable_x64 else "mjx-f32") if impl == "jax" else f"mjx-{impl}"
+        self._steps = {1: jax.jit(mjx.step)}
+        self._step = self._steps[1]
+        self._nworld = 1
 
     def load(self, m: mujoco.MjModel) -> None:
-        self.mx = mjx.put_model(m)
+        self.mx = mjx.put_model(m, impl=self.impl)
 
-    def start(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        self.dx = mjx.put_data(m, d)
+    def start(self, m: mujoco.MjModel, d: mujoco.MjData, nworld: int = 1) -> None:
+        dx = mjx.put_data(m, d, impl=self.impl)
+        if nworld > 1 and self.impl != "jax":
+            raise NotImplementedError("this tool batches MJX data by broadcasting, which only fits impl='jax'")
+        if nworld > 1:
+            dx = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (nworld, *x.shape)).copy(), dx)
+            if nworld not in self._steps:
+                self._steps[nworld] = jax.jit(jax.vmap(mjx.step, in_axes=(None, 0)))
+        self._step = self._steps[nworld]
+        self._nworld = nworld
+        self.dx = dx
 
     def step(self) -> None:
         self.dx = self._step(self.mx, self.dx)
@@ -261,7 +279,8 @@ class MjxBackend(Backend):
         jax.block_until_ready(self.dx)
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.asarray(self.dx.qpos, dtype=np.float64), np.asarray(self.dx.sensordata, dtype=np.float64)
+        q, s = np.asarray(self.dx.qpos, dtype=np.float64), np.asarray(self.dx.sensordata, dtype=np.float64)
+        return (q[0], s[0]) if self._nworld > 1 else (q, s)
 
 
 class WarpBackend(Backend):
@@ -270,8 +289,8 @@ class WarpBackend(Backend):
     def load(self, m: mujoco.MjModel) -> None:
         self.mw = mjw.put_model(m)
 
-    def start(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        self.dw = mjw.put_data(m, d, nworld=1, nconmax=WARP_NCONMAX, njmax=WARP_NJMAX)
+    def start(self, m: mujoco.MjModel, d: mujoco.MjData, nworld: int = 1) -> None:
+        self.dw = mjw.put_data(m, d, nworld=nworld, nconmax=WARP_NCONMAX, njmax=WARP_NJMAX)
 
     def step(self) -> None:
         mjw.step(self.mw, self.dw)
@@ -286,8 +305,8 @@ class WarpBackend(Backend):
         nacon = int(self.dw.nacon.numpy()[0])
         nefc = int(self.dw.nefc.numpy().max())
         msgs = []
-        if nacon > WARP_NCONMAX:
-            msgs.append(f"ncon {nacon} > {WARP_NCONMAX}")
+        if nacon > WARP_NCONMAX * self.dw.nworld:
+            msgs.append(f"ncon {nacon} > {WARP_NCONMAX * self.dw.nworld}")
         if nefc > WARP_NJMAX:
             msgs.append(f"nefc {nefc} > {WARP_NJMAX}")
         return ", ".join(msgs)
@@ -301,11 +320,15 @@ def available_backends(names: list[str]) -> list[tuple[str, Callable[[], Backend
             ok = mjx is not None
             label = "mjx-f64" if ok and jax.config.jax_enable_x64 else "mjx-f32"
             out.append((label, MjxBackend if ok else None, "" if ok else "mujoco-mjx / jax not installed"))
+        elif n == "mjx-warp":
+            ok = mjx is not None and mjw is not None
+            out.append((n, (lambda: MjxBackend("warp")) if ok else None,
+                        "" if ok else "mujoco-mjx / jax / mujoco-warp not installed"))
         elif n == "warp":
             ok = mjw is not None
             out.append(("warp", WarpBackend if ok else None, "" if ok else "mujoco-warp / warp-lang not installed"))
         else:
-            raise SystemExit(f"unknown backend {n!r}: choose from mjx, warp")
+            raise SystemExit(f"unknown backend {n!r}: choose from mjx, warp, mjx-warp")
     return out
 
 
@@ -313,10 +336,10 @@ def device_line(backends: list[tuple[str, Callable[[], Backend] | None, str]]) -
     """Versions and devices of the backends that will run."""
     names = {n for n, f, _ in backends if f is not None}
     parts = [f"mujoco {mujoco.__version__}"]
-    if names & {"mjx-f32", "mjx-f64"}:
+    if names & {"mjx-f32", "mjx-f64", "mjx-warp"}:
         parts.append(f"mujoco-mjx {importlib.metadata.version('mujoco-mjx')} + jax {jax.__version__} "
                      f"on {jax.devices()[0]}{' (x64)' if jax.config.jax_enable_x64 else ' (float32)'}")
-    if "warp" in names:
+    if names & {"warp", "mjx-warp"}:
         wp.config.quiet = True
         wp.init()
         parts.append(f"mujoco-warp {mjw.__version__} + warp {wp.__version__} on {wp.get_device()} (float32)")
@@ -350,12 +373,12 @@ def run(backend: Backend, m: mujoco.MjModel, sc: Scenario, nstep: int) -> Run:
     return Run(np.array(qs), np.array(ss), first)
 
 
-def time_per_step(backend: Backend, m: mujoco.MjModel, nstep: int, rounds: int = 3) -> float:
-    """Best of ``rounds`` of the mean wall time (s) of a ``step`` over ``nstep`` steps of the upright release
-    (after two warm-up steps; no reads in between)."""
+def time_per_step(backend: Backend, m: mujoco.MjModel, nstep: int, rounds: int = 3, nworld: int = 1) -> float:
+    """Best of ``rounds`` of the mean wall time (s) of a ``step`` of ``nworld`` robots over ``nstep`` steps of the
+    upright release (after two warm-up steps, which compile; no reads in between)."""
     best = math.inf
     for _ in range(rounds):
-        backend.start(m, initial_state(m, 0.0, SPAWN_SINK))
+        backend.start(m, initial_state(m, 0.0, SPAWN_SINK), nworld)
         backend.step()
         backend.step()
         backend.sync()
@@ -378,13 +401,23 @@ def tilt_deg(qpos: np.ndarray, lay: Layout) -> float:
     return math.degrees(math.acos(float(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))))
 
 
+def attitude_difference(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad) between unit quaternions (rows [w, x, y, z]), from the vector part of conj(qa) qb
+    (accurate for small angles, where an arccos of the dot product loses half the digits)."""
+    wa, va = qa[:, :1], qa[:, 1:]
+    wb, vb = qb[:, :1], qb[:, 1:]
+    w = (wa * wb + (va * vb).sum(axis=1, keepdims=True))[:, 0]
+    v = wa * vb - wb * va - np.cross(va, vb)
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+
+
 def compare(ref: Run, got: Run, lay: Layout, dt: float) -> dict[str, str]:
     """The largest differences of ``got`` from ``ref`` over the run (see the module docstring)."""
     rq, gq = ref.qpos, got.qpos
     r0 = lay.root_q
     qa = rq[:, r0 + 3:r0 + 7] / np.linalg.norm(rq[:, r0 + 3:r0 + 7], axis=1, keepdims=True)
     qb = gq[:, r0 + 3:r0 + 7] / np.linalg.norm(gq[:, r0 + 3:r0 + 7], axis=1, keepdims=True)
-    att = 2.0 * np.arccos(np.clip(np.abs((qa * qb).sum(axis=1)), 0.0, 1.0))
+    att = attitude_difference(qa, qb)
 
     def mx(a: np.ndarray) -> str:
         return f"{float(np.max(np.abs(a))):.1e}" if np.all(np.isfinite(a)) else "nan"
@@ -406,7 +439,7 @@ def compare(ref: Run, got: Run, lay: Layout, dt: float) -> dict[str, str]:
 
 
 def check_model(label: str, m: mujoco.MjModel, backends: list[tuple[str, Callable[[], Backend] | None, str]],
-                timing_steps: int) -> list[dict[str, str]]:
+                timing_steps: int, nworld: int) -> list[dict[str, str]]:
     """All scenarios of one model on every backend; rows of the result table."""
     dt = float(m.opt.timestep)
     lay = Layout.of(m)
@@ -447,6 +480,12 @@ def check_model(label: str, m: mujoco.MjModel, backends: list[tuple[str, Callabl
                 row["1st step s"] = f"{got.seconds_first:.1f}"
                 row["ms/step"] = f"{time_per_step(be, m, timing_steps) * 1e3:.2f}"
                 row["cpu ms/step"] = f"{cpu_ms:.3f}"
+                if nworld > 1:
+                    try:
+                        row[f"ms/step x{nworld}"] = f"{time_per_step(be, m, timing_steps, nworld=nworld) * 1e3:.2f}"
+                    except NotImplementedError as e:
+                        row[f"ms/step x{nworld}"] = "n/a"
+                        row["result"] = f"not batched: {e}"
             if over := be.overflow():
                 row["result"] = f"overflow: {over}"
             rows.append(row)
@@ -458,8 +497,10 @@ COLUMNS = ("model", "backend", "scenario", "steps", "root m", "att rad", "slides
 
 
 def print_table(rows: list[dict[str, str]]) -> None:
-    """A Markdown table of ``rows`` (columns ``COLUMNS``; missing cells empty)."""
-    cols = [c for c in COLUMNS if any(c in r for r in rows)]
+    """A Markdown table of ``rows`` (columns ``COLUMNS``, then any others; missing cells empty)."""
+    extra = list(dict.fromkeys(c for r in rows for c in r if c not in COLUMNS))
+    cols = [c for c in COLUMNS if c != "result" and any(c in r for r in rows)] + extra
+    cols += ["result"] if any("result" in r for r in rows) else []
     print("| " + " | ".join(cols) + " |")
     print("|" + "|".join("---" for _ in cols) + "|")
     for r in rows:
@@ -470,11 +511,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("models", nargs="*", type=Path, help="model XML files (default: build both from odd_gym)")
     ap.add_argument("--export", type=Path, metavar="DIR", help="write odd_virtual.xml and odd_rollers.xml, then stop")
-    ap.add_argument("--backends", default="mjx,warp", help="comma-separated: mjx, warp (default both)")
+    ap.add_argument("--backends", default="mjx,warp", help="comma-separated: mjx (MJX's JAX physics), warp (MuJoCo "
+                    "Warp), mjx-warp (MJX's API on Warp's kernels); default mjx,warp")
     ap.add_argument("--x64", action="store_true", help="MJX in float64 (jax_enable_x64), to separate precision "
                     "from algorithm; a GPU would run float32")
     ap.add_argument("--timing-steps", type=int, default=100, help="steps per timing round (default 100)")
+    ap.add_argument("--nworld", type=int, default=1, help="also time a step of this many robots at once (Warp's "
+                    "nworld, MJX's vmap); default 1: no batched timing")
     args = ap.parse_args(argv)
+    if args.nworld < 1:
+        raise SystemExit(f"--nworld must be >= 1, got {args.nworld}")
     if args.export is not None:
         export(args.export)
         return 0
@@ -497,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{label}:")
         for line in features(m):
             print(f"  {line}")
-        rows += check_model(label, m, backends, args.timing_steps)
+        rows += check_model(label, m, backends, args.timing_steps, args.nworld)
     print()
     print_table(rows)
     return 0
