@@ -72,6 +72,8 @@ def _visual(body: mujoco.MjsBody, **kw) -> mujoco.MjsGeom:
     return g
 
 
+#: Names of the geoms that carry the wheel-floor contacts start with these (ModelIndex reads them the same way).
+WHEEL_CONTACT_PREFIXES = ("wheel", "roller")
 #: Prefix of the contact sensors that count a body collider's contacts with the floor (one per collider).
 TOUCH_SENSOR_PREFIX = "touch_"
 
@@ -89,7 +91,8 @@ def _add_touch_sensors(spec: mujoco.MjSpec) -> None:
     reading ``data.contact``."""
     found = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
     for g in list(spec.geoms):
-        if g.contype == 0 and g.conaffinity == FLOOR_BIT and g.group == GROUP_VISUAL and g.name:
+        if (g.contype == 0 and g.conaffinity == FLOOR_BIT and g.group == GROUP_VISUAL and g.name
+                and not g.name.startswith(WHEEL_CONTACT_PREFIXES)):
             s = spec.add_sensor(name=TOUCH_SENSOR_PREFIX + g.name, type=mujoco.mjtSensor.mjSENS_CONTACT,
                                 objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=g.name,
                                 reftype=mujoco.mjtObj.mjOBJ_GEOM, refname="floor")

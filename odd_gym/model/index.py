@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from odd_gym.conventions import MOTOR_NAMES, WHEEL_NAMES
+from odd_gym.model.builder import WHEEL_CONTACT_PREFIXES
 
 
 def _ro(a) -> np.ndarray:
@@ -121,7 +122,7 @@ class ModelIndex:
                 (model.geom_conaffinity[g] & model.geom_contype[floor]) or g in pair_geoms
             if not collides:
                 continue
-            if name.startswith("wheel") or name.startswith("roller"):
+            if name.startswith(WHEEL_CONTACT_PREFIXES):
                 wheel_geoms.append(g)
             else:
                 body_geoms.append(g)
