@@ -17,9 +17,15 @@ the runtime *receives*:
 ``buserror=p``   make a ``recv`` call raise ``can.CanError`` with probability p
 ``silence=SRC@T`` from T s on, drop every frame of SRC
 ``freeze=SRC@T``  from T s on, repeat SRC's last frame (same payload, same counter) instead of new ones
-``burst=T:D``    drop every frame between T and T + D s (bus-off / cable unplugged)
+``burst=T:D``    drop every frame between T and T + D s (cable unplugged for a while)
+``gap=SRC@T:D``  drop every frame of SRC between T and T + D s (one source silent for a while)
+``busoff=T``     from T s on, every ``recv`` and ``send`` raises ``can.CanError`` (the controller went bus-off)
+``hot=ESC@T:C``  from T s on, ESC (``esc1``..``esc4``, ``esc``) reports a motor temperature of C deg C
+``current=ESC@T:A`` from T s on, ESC reports a torque current of A amperes whatever it is commanded (a dead
+                 phase, a broken current sensor: feedback contradicting the commands)
 ``txdrop=p``     drop each frame the runtime *sends* with probability p
 ``txerror=p``    make a ``send`` call raise ``can.CanError`` with probability p
+``NAME=V@T``     any of the above from T s on (``delay=0.004@1.5``)
 ============  ================================================================================================
 
 SRC: ``esc1``..``esc4``, ``esc`` (all four), ``imu`` (the three IMU frames), ``draw_wire``, ``cmd``,
@@ -30,6 +36,7 @@ Several faults combine: ``--inject drop=0.05,jitter=0.002``. Deterministic given
 from __future__ import annotations
 
 import heapq
+import math
 import random
 from dataclasses import dataclass, field
 
@@ -45,6 +52,30 @@ SOURCE_IDS = {
 }
 SOURCE_IDS["all"] = set().union(*SOURCE_IDS.values())
 
+_SCHEDULED = ("silence=SRC@T", "freeze=SRC@T", "burst=T:D", "gap=SRC@T:D", "busoff=T", "hot=ESC@T:C",
+              "current=ESC@T:A")
+
+
+def _finite(text: str) -> float:
+    v = float(text)
+    if not math.isfinite(v):
+        raise ValueError
+    return v
+
+
+def _time(text: str) -> float:
+    v = _finite(text)
+    if v < 0:
+        raise ValueError
+    return v
+
+
+def _ids(src: str) -> frozenset:
+    if src not in SOURCE_IDS:
+        raise ValueError
+    return frozenset(SOURCE_IDS[src])
+
+
 _PROBS = ("drop", "dup", "reorder", "corrupt", "unknown", "badlen", "errframe", "buserror", "txdrop", "txerror")
 _TIMES = ("delay", "jitter")
 
@@ -58,6 +89,11 @@ class FaultSpec:
     silence: list = field(default_factory=list)  # [(ids, t)]
     freeze: list = field(default_factory=list)  # [(ids, t)]
     bursts: list = field(default_factory=list)  # [(t, duration)]
+    onsets: dict = field(default_factory=dict)  # probability / time fault -> the time it starts (s)
+    gaps: list = field(default_factory=list)  # [(ids, t, duration)]
+    busoff: float | None = None
+    hot: list = field(default_factory=list)  # [(ids, t, deg C)]
+    current: list = field(default_factory=list)  # [(ids, t, A)]
     text: str = ""
 
     @classmethod
@@ -65,6 +101,51 @@ class FaultSpec:
         spec = cls(text=text or "")
         if not text:
             return spec
+        for item in text.split(","):
+            item = item.strip()
+            if not item:
+                continue
+            if "=" not in item:
+                raise ValueError(f"--inject: {item!r} is not NAME=VALUE")
+            name, value = item.split("=", 1)
+            name = name.strip()
+            try:
+                if name in _PROBS or name in _TIMES:
+                    if "@" in value:  # NAME=VALUE@T: from T s on
+                        value, t = value.split("@")
+                        spec.onsets[name] = _time(t)
+                    v = _finite(value)
+                    if v < 0 or (name in _PROBS and v > 1.0):
+                        raise ValueError
+                    (spec.probs if name in _PROBS else spec.times)[name] = v
+                elif name in ("silence", "freeze"):
+                    src, t = value.split("@")
+                    getattr(spec, name).append((_ids(src), _time(t)))
+                elif name == "burst":
+                    t, d = value.split(":")
+                    spec.bursts.append((_time(t), _time(d)))
+                elif name == "gap":
+                    src, rest = value.split("@")
+                    t, d = rest.split(":")
+                    spec.gaps.append((_ids(src), _time(t), _time(d)))
+                elif name == "busoff":
+                    spec.busoff = _time(value)
+                elif name in ("hot", "current"):
+                    src, rest = value.split("@")
+                    t, v = rest.split(":")
+                    ids = _ids(src)
+                    if not ids <= SOURCE_IDS["esc"]:
+                        raise ValueError
+                    getattr(spec, name).append((ids, _time(t), _finite(v)))
+                else:
+                    raise KeyError(name)
+            except KeyError:
+                raise ValueError(f"--inject: unknown fault {name!r}; known: {', '.join(_PROBS + _TIMES)}, "
+                                 f"{', '.join(_SCHEDULED)}") from None
+            except ValueError:
+                raise ValueError(f"--inject: bad value in {item!r} (sources: {', '.join(SOURCE_IDS)}; "
+                                 f"times in s, finite, >= 0)") from None
+        return spec
         for item in text.split(","):
             item = item.strip()
             if not item:
@@ -101,8 +182,10 @@ class FaultSpec:
         return spec
 
     def onset(self) -> float | None:
-        """Earliest time at which a scheduled fault (silence, freeze, burst) starts, or None."""
-        ts = [t for _, t in self.silence] + [t for _, t in self.freeze] + [t for t, _ in self.bursts]
+        """Earliest time at which a scheduled fault (``@T``, silence, freeze, burst, gap, ...) starts, or None."""
+        ts = (list(self.onsets.values()) + [t for _, t in self.silence] + [t for _, t in self.freeze]
+              + [t for t, _ in self.bursts] + [t for _, t, _ in self.gaps] + [t for _, t, _ in self.hot]
+              + [t for _, t, _ in self.current] + ([self.busoff] if self.busoff is not None else []))
         return min(ts) if ts else None
 
 
@@ -120,11 +203,21 @@ class FaultyBus:
         self._last: dict[int, can.Message] = {}
         self.stats = dict.fromkeys(("dropped", "delayed", "duplicated", "reordered", "corrupted", "unknown",
                                     "badlen", "errframes", "buserrors", "silenced", "frozen", "txdropped",
-                                    "txerrors"), 0)
+                                    "txerrors", "rewritten"), 0)
 
     def _p(self, name: str) -> bool:
         p = self.spec.probs.get(name, 0.0)
-        return p > 0.0 and self.rng.random() < p
+        if p <= 0.0:
+            return False
+        on = self.spec.onsets.get(name)
+        if on is not None and self.clock.now() - self.t0 < on:
+            return False
+        return self.rng.random() < p
+
+    def _t(self, name: str, rel: float) -> float:
+        v = self.spec.times.get(name, 0.0)
+        on = self.spec.onsets.get(name)
+        return 0.0 if on is not None and rel < on else v
 
     def _push(self, t: float, msg: can.Message) -> None:
         self._seq += 1
@@ -142,6 +235,10 @@ class FaultyBus:
             if rel >= t and fid in ids:
                 st["silenced"] += 1
                 return
+        for ids, t, d in s.gaps:
+            if t <= rel < t + d and fid in ids:
+                st["silenced"] += 1
+                return
         frozen = False
         for ids, t in s.freeze:
             if fid in ids:
@@ -156,6 +253,15 @@ class FaultyBus:
             st["dropped"] += 1
             return
         data = bytearray(msg.data)
+        if len(data) == 8:
+            for ids, t, v in s.hot:
+                if rel >= t and fid in ids:
+                    data[6] = max(0, min(255, int(v)))
+                    st["rewritten"] += 1
+            for ids, t, v in s.current:
+                if rel >= t and fid in ids:
+                    data[4:6] = P.encode_feedback(0, 0, v, 0)[4:6]
+                    st["rewritten"] += 1
         if data and self._p("corrupt"):
             bit = rng.randrange(8 * len(data))
             data[bit // 8] ^= 1 << (bit % 8)
@@ -166,8 +272,8 @@ class FaultyBus:
             st["badlen"] += 1
         out = can.Message(arbitration_id=fid, data=bytes(data), is_extended_id=msg.is_extended_id,
                           is_error_frame=msg.is_error_frame, timestamp=msg.timestamp)
-        when = now + s.times.get("delay", 0.0)
-        j = s.times.get("jitter", 0.0)
+        when = now + self._t("delay", rel)
+        j = self._t("jitter", rel)
         if j > 0:
             when += rng.uniform(0.0, j)
             st["delayed"] += 1
@@ -186,7 +292,14 @@ class FaultyBus:
             self._push(when, can.Message(is_error_frame=True, arbitration_id=0, data=b""))
             st["errframes"] += 1
 
+    def _bus_off(self) -> bool:
+        b = self.spec.busoff
+        return b is not None and self.clock.now() - self.t0 >= b
+
     def recv(self, timeout: float | None = None):
+        if self._bus_off():
+            self.stats["buserrors"] += 1
+            raise can.CanError("injected bus-off")
         if self._p("buserror"):
             self.stats["buserrors"] += 1
             raise can.CanError("injected bus error")
@@ -202,6 +315,9 @@ class FaultyBus:
         return None
 
     def send(self, msg, timeout: float | None = None) -> None:
+        if self._bus_off():
+            self.stats["txerrors"] += 1
+            raise can.CanError("injected bus-off")
         if self._p("txerror"):
             self.stats["txerrors"] += 1
             raise can.CanError("injected send error")

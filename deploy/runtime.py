@@ -1,23 +1,30 @@
 """The robot runtime: a fixed-rate loop that turns CAN frames into observations, runs the policy and the motor
-speed loop, and sends the four currents -- under the safety supervisor.
+speed loop, and sends the four currents -- under the safety supervisor, with a fallback balancer always loaded.
 
 One cycle every ``RuntimeConfig.period`` (1 ms, the C620 feedback and command rate):
 
-1. **Wait** for the cycle's absolute deadline ``t0 + k * period`` with the injected clock (real time: sleep
-   until ``spin_s`` before it, then spin with ``time.sleep(0)``, which yields; missed deadlines are skipped
-   and counted as overruns -- the schedule never drifts).
+1. **Wait** for the cycle's absolute deadline ``t0 + k * period`` with the injected clock (real time: sleep until
+   ``spin_s`` before it, then busy-wait; missed deadlines are skipped and counted as overruns -- the schedule never
+   drifts, and the supervisor rates the lateness against the gap budget).
 2. **Drain** the bus without blocking (``recv(timeout=0)`` until empty, at most ``max_frames`` per cycle) into
    :class:`deploy.state.RobotState`. Foreign ids, error frames and malformed frames are counted.
-3. **Supervise** (:class:`deploy.supervisor.Supervisor`): watchdogs, limits, arming.
+3. **Supervise** (:class:`deploy.supervisor.Supervisor`): watchdogs, limits, arming, the reaction by consequence.
 4. **Policy** every ``policy_every`` cycles (policy.dt / period = 5): the observation
-   (:func:`odd_gym.layout.build_observation`, same as ``ODD-v0``) -> ``policy.act`` -> ``layout.check_action``.
-5. **Motor speed loop** every cycle (:class:`odd_gym.actuators.SpeedLoop`, the env's class) on the rpm
-   feedback -> currents (action mode "speed"); mode "current" scales the action by ``max_current``.
-6. **Send** one 0x200 frame from the loop itself (no periodic sender task that could repeat a stale current):
-   the supervisor's clamped currents, zeros unless ARMED. A fault sends ``safe_stop_frames`` zero frames at
-   once and zeros every cycle after, until :meth:`Supervisor.rearm`.
-7. **Log** one row into a preallocated block; full blocks are written as CSV by a writer thread, the rest at
-   the end (no per-cycle formatting or fsync on the hot path).
+   (:func:`odd_gym.layout.build_observation`, same as ``ODD-v0``) -> ``policy.act`` -> :func:`coerce_action`. The
+   **fallback balancer** (``RuntimeConfig.fallback``, the tuned PID by default; numpy) runs beside it every period
+   on the same observation, so its filters are warm when it takes over. A policy fault (exception, NaN/inf, wrong
+   type or shape, complex, over its CPU budget) switches to it (DEGRADED, latched), the operator command then ramps
+   to zero over ``Limits.command_ramp_s`` and the speed loop becomes the delay-tolerant one (``fallback_speed_hz``).
+5. **Motor speed loop** every cycle (:class:`odd_gym.actuators.SpeedLoop`, the env's class) on the rpm feedback ->
+   currents (action mode "speed"); mode "current" scales the action by ``max_current``. A wheel whose ESC frame is
+   older than ``Limits.esc_hold_after_s`` keeps its last current and its integrator holds.
+6. **Send** one 0x200 frame from the loop itself (no periodic sender task that could repeat a stale current): the
+   supervisor's clamped currents (rounded toward zero), zeros unless ARMED or DEGRADED. In the cycle a fault latches
+   -- whatever detected it: a watchdog, a late cycle, a failed send, the actuation checks after the send -- the
+   loop sends ``safe_stop_frames`` zero frames, and zeros every cycle after, until :meth:`Supervisor.rearm`.
+7. **Log** one row into a preallocated block; full blocks are written as CSV by a writer thread, the rest at the
+   end (no per-cycle formatting or fsync on the hot path). Every supervisor event (state change, fault, fallback,
+   tolerated gap) is a row of ``<log>.events.csv`` and a console line.
 
 The clock and the bus are injected, so the same code runs in real time on the robot and against the simulated
 robot in virtual time (:class:`VirtualClock`, deterministic: tests) or real time (:class:`RealClock`).
@@ -26,26 +33,42 @@ This module imports neither MuJoCo nor torch (a test checks it).
 
 from __future__ import annotations
 
+import csv
+import gc
 import math
 import queue
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import policies
 from deploy import protocol as P
 from deploy.calibration import Calibration
 from deploy.state import RobotState
-from deploy.supervisor import ARMED, FAULT, FAULT_NAMES, FAULTS, STATE_NAMES, Limits, Supervisor
+from deploy.supervisor import (
+    ACTIVE,
+    ARMED,
+    DEGRADE_NAMES,
+    DEGRADED,
+    FAULT,
+    FAULT_NAMES,
+    FAULTS,
+    STATE_NAMES,
+    Event,
+    Limits,
+    Supervisor,
+)
 from odd_gym import layout
-from odd_gym.actuators import SpeedLoop
+from odd_gym.actuators import SpeedLoop, SpeedLoopGains
 from odd_gym.errors import InvalidActionError, PolicyMismatchError
 from odd_gym.params import RobotParams
 
-try:  # python-can is the robot extra; the runtime only needs its Message class and CanError
+try:  # python-can is the robot extra; the runtime only needs its Message class
     import can
 except ImportError:  # pragma: no cover
     can = None
@@ -55,11 +78,13 @@ except ImportError:  # pragma: no cover
 # Clocks
 # =============================================================================================
 class RealClock:
-    """Monotonic wall clock. ``sleep_until`` sleeps until ``spin_s`` before the deadline, then spins with
-    ``time.sleep(0)`` (yields the CPU and the GIL each turn; never a bare busy loop)."""
+    """Monotonic wall clock. ``sleep_until`` sleeps until ``spin_s`` before the deadline, then busy-waits; with
+    ``yield_spin`` each spin turn is ``time.sleep(0)`` (hands the GIL to a thread sharing the process, e.g. the
+    in-process simulated robot), else a bare loop (lowest jitter when the loop has its process to itself)."""
 
-    def __init__(self, spin_s: float = 2e-4) -> None:
+    def __init__(self, spin_s: float = 2e-4, yield_spin: bool = False) -> None:
         self.spin_s = float(spin_s)
+        self.yield_spin = bool(yield_spin)
         self.now = time.perf_counter
 
     def sleep_until(self, deadline: float) -> None:
@@ -67,8 +92,12 @@ class RealClock:
         rest = deadline - now() - self.spin_s
         if rest > 0:
             time.sleep(rest)
-        while now() < deadline:
-            time.sleep(0)
+        if self.yield_spin:
+            while now() < deadline:
+                time.sleep(0)
+        else:
+            while now() < deadline:
+                pass
 
 
 class VirtualClock:
@@ -108,6 +137,11 @@ class RuntimeConfig:
     """the runtime's action mode; must equal the policy's."""
     limits: Limits | None = None
     """supervisor limits; None -> ``Limits.for_params(params)``."""
+    fallback: str = "pid"
+    """the fallback balancer, a name ``policies.make`` takes (numpy only; "lqr" once it exists)."""
+    fallback_speed_hz: float = 10.0
+    """Hz: crossover of the fallback's speed loop (``SpeedLoopGains.design``): the nominal 25 Hz loop oscillates at
+    the current limit with 3 ms of feedback delay, 10 Hz balances with 10 ms (``deploy.fault_suite``)."""
     require_cmd_input: bool = True
     """arming needs the remote's enable toggle and a fresh command frame (False: arm via ``auto_arm``)."""
     auto_arm: bool = False
@@ -122,7 +156,13 @@ class RuntimeConfig:
     """end :meth:`Runtime.run` this long after a fault latched (None: keep sending zeros until the end)."""
     switch_interval: float | None = 1e-4
     """s: ``sys.setswitchinterval`` while running in real time (short GIL hand-over for a loop sharing the
-    process with other threads, e.g. the in-process simulated robot); None keeps Python's 5 ms."""
+    process with other threads: the log writer, an in-process simulated robot); None keeps Python's 5 ms."""
+    gc_off: bool = True
+    """real time: ``gc.freeze()`` before and the cyclic collector off during :meth:`Runtime.run` (reference counting
+    still frees everything the loop allocates; a collection would stall a cycle by milliseconds)."""
+    console: bool = True
+    """print every supervisor event as one line (gaps rate-limited to ``console_gap_lines`` per second)."""
+    console_gap_lines: int = 5
     extra: dict = field(default_factory=dict)
 
 
@@ -134,17 +174,25 @@ class RobotLike:
         self.dt = dt
 
 
-def check_policy(policy: Any, cfg: RuntimeConfig, params: RobotParams) -> None:
+def check_policy(policy: Any, cfg: RuntimeConfig, params: RobotParams, action_mode: str | None = None) -> None:
     """Refuse a policy that does not match this runtime: raises :class:`PolicyMismatchError` with what differs."""
     problems = []
+    mode = cfg.action_mode if action_mode is None else action_mode
+    for attr in ("act", "reset"):
+        if not callable(getattr(policy, attr, None)):
+            problems.append(f"no {attr}() method")
     ov = getattr(policy, "obs_version", None)
     if ov != layout.OBS_VERSION:
         problems.append(f"observation version {ov!r} != runtime's {layout.OBS_VERSION!r}")
     am = getattr(policy, "action_mode", None)
-    if am != cfg.action_mode:
-        problems.append(f"action mode {am!r} != runtime's {cfg.action_mode!r}")
+    if am != mode:
+        problems.append(f"action mode {am!r} != runtime's {mode!r}")
     dt = getattr(policy, "dt", None)
-    if dt is None or not abs(float(dt) - cfg.policy_dt) < 1e-9:
+    try:
+        dt_ok = abs(float(dt) - cfg.policy_dt) < 1e-9
+    except (TypeError, ValueError):
+        dt_ok = False
+    if not dt_ok:
         problems.append(f"policy dt {dt!r} s != runtime's policy period {cfg.policy_dt} s")
     digest = getattr(policy, "params_digest", None)
     if digest and digest != params.digest():
@@ -157,15 +205,60 @@ def check_policy(policy: Any, cfg: RuntimeConfig, params: RobotParams) -> None:
                                   f"period {cfg.period} s")
 
 
+def coerce_action(raw: Any) -> np.ndarray:
+    """A policy's output as the normalised action (float64, shape (4,), clipped to [-1, 1]).
+
+    Only a real-valued numpy array or a list/tuple of real numbers is an action: a str, bytes, dict, None, any other
+    object, a complex or object array, NaN/inf and a wrong shape raise :class:`InvalidActionError` (a complex value
+    is never silently truncated to its real part)."""
+    if isinstance(raw, np.ndarray):
+        a = raw
+    elif isinstance(raw, (list, tuple)):
+        try:
+            a = np.asarray(raw)
+        except (TypeError, ValueError) as exc:
+            raise InvalidActionError(f"policy returned a {type(raw).__name__} that is no array: {exc}") from None
+    else:
+        raise InvalidActionError(f"policy returned a {type(raw).__name__}, not an array of {layout.ACTION_SIZE} "
+                                 f"real numbers")
+    if a.dtype.kind not in "fiu":
+        raise InvalidActionError(f"policy returned an array of dtype {a.dtype} (need real numbers)")
+    return layout.check_action(a)
+
+
+def upright_observation(params: RobotParams) -> np.ndarray:
+    """A plausible observation of the robot standing still (for the start-up check of the policies' outputs)."""
+    return layout.build_observation([0.0] * 4, [0.0, 0.0], [0.0] * 3, [0.0, 0.0, 9.81], [0.0] * 4,
+                                    float(params.d_init), 0.0, [0.0] * 4)
+
+
+class HoldingSpeedLoop(SpeedLoop):
+    """The env's :class:`SpeedLoop` whose integrators can be preloaded (bumpless hand-over between two loops)."""
+
+    def preload(self, integral) -> None:
+        """Set the integral terms (A), clamped to +-max_current."""
+        m = self.max_current
+        self._integral = [max(-m, min(m, float(x))) for x in integral]
+
+
 # =============================================================================================
 # Logging
 # =============================================================================================
 def log_columns() -> list[str]:
     """CSV columns: time and state, the sent currents (A), timing, then the observation and the action."""
-    return (["t", "cycle", "state", "fault", "pitch", "roll", "i_cmd1", "i_cmd2", "i_cmd3", "i_cmd4",
-             "late_us", "compute_us", "overruns", "frames", "wheel_angle1", "wheel_angle2", "wheel_angle3",
-             "wheel_angle4"]
+    return (["t", "cycle", "state", "fault", "degraded", "controller", "pitch", "roll", "i_cmd1", "i_cmd2",
+             "i_cmd3", "i_cmd4", "late_us", "compute_us", "overruns", "frames", "wheel_angle1", "wheel_angle2",
+             "wheel_angle3", "wheel_angle4"]
             + [f"obs_{n}" for n in layout.OBS_NAMES] + ["action1", "action2", "action3", "action4"])
+
+
+EVENT_COLUMNS = ["t", "cycle", "state", "kind", "name", "detail"]
+
+
+def events_path(log_path: str | Path) -> Path:
+    """``run.csv`` -> ``run.events.csv``: the supervisor's events beside the per-cycle log."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".events" + (p.suffix or ".csv"))
 
 
 class CsvLog:
@@ -177,19 +270,30 @@ class CsvLog:
         self.block = int(block)
         self._f = open(path, "w", buffering=1 << 20)  # noqa: SIM115 (closed in close())
         self._f.write(",".join(self.columns) + "\n")
+        self._ev = open(events_path(path), "w", newline="")  # noqa: SIM115 (closed in close())
+        self._evw = csv.writer(self._ev)
+        self._evw.writerow(EVENT_COLUMNS)
         self._buf = np.empty((self.block, self.n))
+        self._spare = [np.empty((self.block, self.n)) for _ in range(2)]
         self._k = 0
         self._q: queue.Queue = queue.Queue()
+        self._free: queue.Queue = queue.Queue()
         self._thread = threading.Thread(target=self._writer, name="csv-log", daemon=True)
         self._thread.start()
         self.rows = 0
+        self.events = 0
 
     def _writer(self) -> None:
         while True:
-            arr = self._q.get()
-            if arr is None:
+            item = self._q.get()
+            if item is None:
                 return
-            np.savetxt(self._f, arr, delimiter=",", fmt="%.6g")
+            if isinstance(item, tuple):
+                self._evw.writerow(item)
+                continue
+            np.savetxt(self._f, item, delimiter=",", fmt="%.6g")
+            if item.shape[0] == self.block:
+                self._free.put(item)
 
     def row(self, values) -> None:
         self._buf[self._k, :] = values
@@ -197,8 +301,16 @@ class CsvLog:
         self.rows += 1
         if self._k == self.block:
             self._q.put(self._buf)
-            self._buf = np.empty((self.block, self.n))
+            try:
+                self._buf = self._free.get_nowait()
+            except queue.Empty:
+                self._buf = self._spare.pop() if self._spare else np.empty((self.block, self.n))
             self._k = 0
+
+    def event(self, cycle: int, state: int, ev: Event) -> None:
+        """One supervisor event (written in order with the blocks by the writer thread)."""
+        self.events += 1
+        self._q.put((f"{ev.t:.6f}", cycle, STATE_NAMES[state], ev.kind, ev.name, ev.detail))
 
     def close(self) -> None:
         if self._k:
@@ -207,6 +319,7 @@ class CsvLog:
         self._q.put(None)
         self._thread.join()
         self._f.close()
+        self._ev.close()
 
 
 # =============================================================================================
@@ -225,46 +338,97 @@ class RunResult:
     events: list
     counters: dict
     period_stats: dict
+    degraded: int = 0
+    degraded_name: str = "none"
+    degraded_time: float = math.nan
+    degraded_detail: str = ""
+    state: str = "DISARMED"
+    gaps: dict = field(default_factory=dict)
+    late_max_ms: float = 0.0
+    policy_cpu_us: dict = field(default_factory=dict)
 
 
 class Runtime:
-    """The loop. ``bus``: a python-can bus (or anything with ``recv(timeout)`` / ``send(msg)``)."""
+    """The loop. ``bus``: a python-can bus (or anything with ``recv(timeout)`` / ``send(msg)``). ``fallback``: the
+    fallback balancer (default ``policies.make(config.fallback, ...)``)."""
 
     def __init__(self, bus: Any, policy: Any, params: RobotParams, config: RuntimeConfig | None = None,
                  clock: Any = None, calibration: Calibration | None = None, log_path: str | None = None,
-                 printer: Any = None) -> None:
+                 printer: Any = None, fallback: Any = None) -> None:
         self.cfg = cfg = config if config is not None else RuntimeConfig()
         if cfg.action_mode not in layout.ACTION_MODES:
             raise ValueError(f"action_mode must be one of {layout.ACTION_MODES}")
         check_policy(policy, cfg, params)
+        if fallback is None:
+            try:
+                fallback = policies.make(cfg.fallback, RobotLike(params, cfg.policy_dt))
+            except (ValueError, TypeError) as exc:
+                raise PolicyMismatchError(f"fallback balancer {cfg.fallback!r}: {exc}") from None
+        check_policy(fallback, cfg, params, action_mode=getattr(fallback, "action_mode", None))
+        if fallback.action_mode not in layout.ACTION_MODES:
+            raise PolicyMismatchError(f"fallback action mode {fallback.action_mode!r} is not supported")
         self.bus = bus
         self.policy = policy
+        self.fallback = fallback
         self.params = params
         self.clock = clock if clock is not None else RealClock()
         self.state = RobotState(params, calibration)
         self._esc_signs = tuple(float(x) for x in self.state.cal.esc_signs)
-        self.supervisor = Supervisor(params, cfg.limits, require_cmd_input=cfg.require_cmd_input)
+        self.supervisor = Supervisor(params, cfg.limits, require_cmd_input=cfg.require_cmd_input, period=cfg.period)
+        self.limits = self.supervisor.limits
         self.speed_loop = SpeedLoop(params)
+        self.fallback_loop = HoldingSpeedLoop(params, SpeedLoopGains.design(params, cfg.fallback_speed_hz))
         self.policy_every = int(round(cfg.policy_dt / cfg.period))
         self._scale = layout.action_scale(cfg.action_mode, params.max_current)
+        self._fb_mode = fallback.action_mode
+        self._fb_scale = layout.action_scale(self._fb_mode, params.max_current)
+        self._check_outputs()  # before anything is armed: both controllers must answer with an action
         self.log = CsvLog(log_path, cfg.log_block) if log_path else None
         self.printer = printer
         self.prev_action = [0.0, 0.0, 0.0, 0.0]
         self.target = [0.0, 0.0, 0.0, 0.0]
+        self.fb_target = [0.0, 0.0, 0.0, 0.0]
+        self.fb_action = [0.0, 0.0, 0.0, 0.0]
         self.i_cmd = [0.0, 0.0, 0.0, 0.0]
         self.obs = np.zeros(layout.OBS_SIZE, dtype=np.float32)
+        self.using_fallback = False
+        self._ramp_from = [0.0, 0.0, 0.0, 0.0]
+        self._ramp_t0 = 0.0
+        self.command_used = [0.0, 0.0, 0.0, 0.0]
         self.cycle = 0
         self.overruns = 0
         self.missed = 0
         self.counters = {"foreign": 0, "error_frames": 0, "malformed": 0, "recv_errors": 0, "send_errors": 0,
-                         "frames": 0, "sent": 0, "policy_calls": 0}
-        self.cycle_starts: list[float] = []
-        self.policy_times: list[float] = []
-        self._was_armed = False
+                         "frames": 0, "sent": 0, "policy_calls": 0, "fallback_calls": 0, "fallback_errors": 0,
+                         "wheel_holds": 0, "safe_stop_bursts": 0, "console_suppressed": 0}
+        self._starts = np.empty(0)  # cycle start times, preallocated by run() (no list growth on the hot path)
+        self._n_starts = 0
+        self.policy_cpu: list[float] = []
+        self._was_active = False
+        self._burst_done = False
+        self._n_events = 0
+        self._gap_lines: list[float] = []
         self._zero_msg = self._msg(P.ZERO_CURRENTS)
         self.running = False
 
     # ------------------------------------------------------------------------------------------
+    def _check_outputs(self) -> None:
+        """Refuse to start (PolicyMismatchError) when the policy or the fallback does not answer a standing
+        robot's observation with an action: raises, returns a str/dict/complex/NaN/wrong shape. Both are reset
+        after the check (and again on arming)."""
+        obs = upright_observation(self.params)
+        for who, pol in (("policy", self.policy), ("fallback balancer", self.fallback)):
+            try:
+                coerce_action(pol.act(obs.copy()))
+            except Exception as exc:  # noqa: BLE001 - whatever it is, it must not reach the robot
+                raise PolicyMismatchError(f"{who} fails on a standing robot's observation: "
+                                          f"{type(exc).__name__}: {exc}") from None
+            finally:
+                try:
+                    pol.reset()
+                except Exception as exc:  # noqa: BLE001
+                    raise PolicyMismatchError(f"{who}.reset() fails: {type(exc).__name__}: {exc}") from None
+
     @staticmethod
     def _msg(data: bytes):
         if can is None:  # pragma: no cover
@@ -279,9 +443,16 @@ class Runtime:
             self.bus.send(msg)
             self.counters["sent"] += 1
             self.supervisor.note_send(True, t)
-        except Exception:  # can.CanError, OSError: counted; repeated failures trip
+        except Exception:  # noqa: BLE001 - can.CanError, OSError: counted; repeated failures trip
             self.counters["send_errors"] += 1
             self.supervisor.note_send(False, t)
+
+    def _safe_stop(self, t: float) -> None:
+        """The burst of zero frames of a fault, once per latch (a failed send is retried by the next frame)."""
+        self._burst_done = True
+        self.counters["safe_stop_bursts"] += 1
+        for _ in range(self.limits.safe_stop_frames):
+            self._send(P.ZERO_CURRENTS, t)
 
     def _drain(self, t: float) -> int:
         st, sup, c = self.state, self.supervisor, self.counters
@@ -290,10 +461,10 @@ class Runtime:
         for _ in range(self.cfg.max_frames):
             try:
                 msg = recv(0.0)
-            except Exception:  # a bus error: counted; a burst trips bus_errors
+            except Exception:  # noqa: BLE001 - a bus error: counted (a burst trips bus_errors); read on next cycle
                 c["recv_errors"] += 1
                 sup.note_bus_error(t)
-                continue
+                break
             if msg is None:
                 break
             n += 1
@@ -314,87 +485,217 @@ class Runtime:
         st.end_of_drain()
         return n
 
+    # ------------------------------------------------------------------------------------------
+    def _enter_fallback(self, t: float) -> None:
+        """DEGRADED: the fallback takes over (bumpless: its filters ran all along, its speed loop starts from the
+        nominal loop's integrators), the operator command ramps from its last value to zero."""
+        self.using_fallback = True
+        self._ramp_from = list(self.command_used)
+        self._ramp_t0 = t
+        self.fallback_loop.preload(self.speed_loop.integral if self.cfg.action_mode == "speed" else self.i_cmd)
+        if self._fb_mode == "speed":
+            self.target = list(self.fb_target)
+        self.prev_action = list(self.fb_action)
+        self.supervisor.reset_actuation()
+
+    def _command(self, t: float) -> list[float]:
+        if not self.using_fallback:
+            return self.state.command_now(t)
+        k = 1.0 - (t - self._ramp_t0) / self.limits.command_ramp_s
+        k = k if k > 0.0 else 0.0
+        r = self._ramp_from
+        return [r[0] * k, r[1] * k, r[2] * k, r[3] * k]
+
+    def _run_fallback(self, obs: np.ndarray, t: float, in_control: bool) -> None:
+        try:
+            a = coerce_action(self.fallback.act(obs))
+        except Exception as exc:  # noqa: BLE001
+            self.counters["fallback_errors"] += 1
+            if in_control:
+                self.supervisor.trip(t, "fallback_failed", f"{type(exc).__name__}: {exc}")
+            return
+        self.counters["fallback_calls"] += 1
+        self.fb_action = a.tolist()
+        self.fb_target = (a * self._fb_scale).tolist()
+        if in_control:
+            self.prev_action = self.fb_action
+            self.target = self.fb_target
+
+    def _run_policy(self, obs: np.ndarray, t: float) -> None:
+        sup = self.supervisor
+        c0 = time.thread_time()
+        try:
+            raw = self.policy.act(obs)
+        except Exception as exc:  # noqa: BLE001 - a policy that raises hands over, it does not kill the loop
+            sup.degrade(t, "policy_error", f"{type(exc).__name__}: {exc}")
+            return
+        cpu = time.thread_time() - c0
+        self.policy_cpu.append(cpu)
+        self.counters["policy_calls"] += 1
+        try:
+            a = coerce_action(raw)
+        except InvalidActionError as exc:
+            sup.degrade(t, "policy_output", str(exc))
+            return
+        sup.note_policy_time(cpu, t)
+        if sup.state != ARMED:
+            return
+        self.prev_action = a.tolist()
+        self.target = (a * self._scale).tolist()
+
+    def _currents(self, mode: str, loop: SpeedLoop, t: float) -> list[float]:
+        """The controller's currents (A): its speed loop on the rpm feedback, or its action as currents. A wheel
+        whose ESC frame is older than ``esc_hold_after_s`` keeps its last current; its integrator holds."""
+        st = self.state
+        if mode != "speed":
+            return list(self.target)
+        meas = st.wheel_speed
+        lr = st.last_rx
+        old = t - self.limits.esc_hold_after_s
+        held = [lr["esc1"] < old, lr["esc2"] < old, lr["esc3"] < old, lr["esc4"] < old]
+        tgt = self.target
+        if True in held:
+            self.counters["wheel_holds"] += 1
+            meas = [tgt[k] if held[k] else meas[k] for k in range(4)]
+        try:
+            cur = loop.call_list(tgt, meas, self.cfg.period)
+        except ValueError as exc:  # NaN in the speed loop
+            self.supervisor.trip(t, "non_finite", f"speed loop: {exc}")
+            return [0.0, 0.0, 0.0, 0.0]
+        if True in held:
+            last = self.i_cmd
+            cur = [last[k] if held[k] else cur[k] for k in range(4)]
+        return cur
+
     def step(self, t: float) -> None:
         """One cycle at time ``t`` (after the wait)."""
         cfg, st, sup = self.cfg, self.state, self.supervisor
         n_frames = self._drain(t)
         state = sup.update(st, t)
-        if state == ARMED and not self._was_armed:  # fresh start of the controllers on arming
+        active = state in ACTIVE
+        if active and not self._was_active:  # fresh start of the controllers on arming
             self.policy.reset()
+            self.fallback.reset()
             self.speed_loop.reset()
+            self.fallback_loop.reset()
             self.prev_action = [0.0, 0.0, 0.0, 0.0]
             self.target = [0.0, 0.0, 0.0, 0.0]
-        self._was_armed = state == ARMED
-        if self.cycle % self.policy_every == 0:
-            obs = st.observation(self.prev_action, t)
-            self.obs = obs
-            if state == ARMED:
-                self._run_policy(obs, t)
-        currents = [0.0, 0.0, 0.0, 0.0]
-        if sup.state == ARMED:
-            if cfg.action_mode == "speed":
-                try:
-                    currents = self.speed_loop(self.target, st.wheel_speed, cfg.period).tolist()
-                except ValueError as exc:  # NaN in the speed loop
-                    sup.trip(t, "non_finite", f"speed loop: {exc}")
-            else:
-                currents = [a * self._scale for a in self.target]
-        out = sup.clamp(currents, t)
-        if sup.just_tripped:  # safe stop: several zero frames at once, then zeros every cycle while latched
-            for _ in range(sup.limits.safe_stop_frames):
-                self._send(P.ZERO_CURRENTS, t)
-            out = [0.0, 0.0, 0.0, 0.0]
+            self.using_fallback = False
+        self._was_active = active
+        if state != FAULT:
+            self._burst_done = False
+        if state == DEGRADED and not self.using_fallback:
+            self._enter_fallback(t)
+        elif state == ARMED and self.using_fallback:  # rearm() from DEGRADED: the policy starts afresh
+            self.using_fallback = False
+            self.policy.reset()
             self.speed_loop.reset()
+        if self.cycle % self.policy_every == 0:
+            cmd = self._command(t)
+            self.command_used = cmd
+            obs = st.observation(self.prev_action, t, cmd)
+            self.obs = obs
+            if active:
+                if not np.isfinite(obs).all():
+                    sup.trip(t, "non_finite", "non-finite observation")
+                elif self.using_fallback:
+                    self._run_fallback(obs, t, True)
+                else:
+                    self._run_fallback(obs.copy(), t, False)  # shadow: warm filters for a bumpless hand-over
+                    self._run_policy(obs, t)
+                    if sup.state == DEGRADED:
+                        self._enter_fallback(t)
+                        self.target = list(self.fb_target)
+        currents = [0.0, 0.0, 0.0, 0.0]
+        if sup.active:
+            if self.using_fallback:
+                currents = self._currents(self._fb_mode, self.fallback_loop, t)
+            else:
+                currents = self._currents(cfg.action_mode, self.speed_loop, t)
+        out = sup.clamp(currents, t)
+        if sup.state != FAULT:
+            sup.check_actuation(out, st, t)
+        if sup.state == FAULT:
+            out = [0.0, 0.0, 0.0, 0.0]
+            if self._burst_done:
+                self._send(P.ZERO_CURRENTS, t)
+            else:
+                self._safe_stop(t)
         else:
             # i_cmd is in the robot's convention (+ rolls forward); a mirror-mounted motor (ESC sign -1) needs
             # the opposite current on the bus, exactly as its feedback is flipped in RobotState.
             sg = self._esc_signs
             self._send(P.encode_currents([out[0] * sg[0], out[1] * sg[1], out[2] * sg[2], out[3] * sg[3]]), t)
+            if sup.state == FAULT:  # this send failed once too often (bus off): try the burst at once
+                self._safe_stop(t)
+                out = [0.0, 0.0, 0.0, 0.0]
         self.i_cmd = out
+        if len(sup.log) != self._n_events:
+            self._report_events()
         if self.log is not None:
             self._log(t, n_frames)
         self.cycle += 1
 
-    def _run_policy(self, obs: np.ndarray, t: float) -> None:
+    # ------------------------------------------------------------------------------------------
+    def _report_events(self) -> None:
+        """New supervisor events -> the events CSV and the console (gap lines rate-limited)."""
         sup = self.supervisor
-        if not np.isfinite(obs).all():
-            sup.trip(t, "non_finite", "non-finite observation")
-            return
-        t0 = time.perf_counter()
-        try:
-            raw = self.policy.act(obs)
-        except Exception as exc:  # a policy that raises stops the robot, it does not kill the loop
-            sup.trip(t, "policy_error", f"{type(exc).__name__}: {exc}")
-            return
-        self.policy_times.append(time.perf_counter() - t0)
-        self.counters["policy_calls"] += 1
-        try:
-            a = layout.check_action(raw)
-        except InvalidActionError as exc:
-            sup.trip(t, "non_finite", f"policy output: {exc}")
-            return
-        self.prev_action = a.tolist()
-        self.target = (a * self._scale).tolist()
+        new = sup.log[self._n_events:]
+        self._n_events = len(sup.log)
+        for ev in new:
+            if self.log is not None:
+                self.log.event(self.cycle, sup.state, ev)
+            if not self.cfg.console:
+                continue
+            if ev.kind in ("GAP", "GAP_END"):
+                lines = self._gap_lines
+                while lines and lines[0] < ev.t - 1.0:
+                    lines.pop(0)
+                if len(lines) >= self.cfg.console_gap_lines:
+                    self.counters["console_suppressed"] += 1
+                    continue
+                lines.append(ev.t)
+            print(f"[{ev.t:9.3f} s] {STATE_NAMES[sup.state]:8s} {ev.text()}", flush=True)
 
     def _log(self, t: float, n_frames: int) -> None:
         st, sup = self.state, self.supervisor
         late = (t - self._deadline) * 1e6 if self._deadline is not None else 0.0
         comp = (time.perf_counter() - self._wall0) * 1e6 if self._wall0 is not None else 0.0
-        self.log.row([t, self.cycle, sup.state, sup.fault, st.tilt[0], st.tilt[1], *self.i_cmd, late, comp,
-                      self.overruns, n_frames, *st.wheel_angle, *self.obs.tolist(), *self.prev_action])
+        self.log.row([t, self.cycle, sup.state, sup.fault, sup.degraded, float(self.using_fallback), st.tilt[0],
+                      st.tilt[1], *self.i_cmd, late, comp, self.overruns, n_frames, *st.wheel_angle,
+                      *self.obs.tolist(), *self.prev_action])
 
     # ------------------------------------------------------------------------------------------
     _deadline: float | None = None
     _wall0: float | None = None
+    #: cycle start times kept by an open-ended run (the newest ones; 10 min at 1 kHz)
+    STARTS_RING = 600_000
+
+    @property
+    def cycle_starts(self) -> np.ndarray:
+        """s: the start times of the cycles run (the newest ``STARTS_RING`` of an open-ended run), in order."""
+        n, a = self._n_starts, self._starts
+        if n <= a.size:
+            return a[:n]
+        k = n % a.size
+        return np.concatenate([a[k:], a[:k]])
 
     def run(self, seconds: float | None = None, stop: threading.Event | None = None) -> RunResult:
         """Run cycles until ``seconds`` of clock time passed, ``stop`` is set, or (with
         ``stop_on_fault_after_s``) that long after a fault. Always ends by sending zero currents."""
         cfg, clock, sup = self.cfg, self.clock, self.supervisor
+        if seconds is not None and not (isinstance(seconds, (int, float)) and math.isfinite(seconds)
+                                        and seconds >= 0):
+            raise ValueError(f"seconds must be a finite number >= 0 or None, got {seconds!r}")
         real = isinstance(clock, RealClock)
         old_si = sys.getswitchinterval()
+        gc_was = gc.isenabled()
         if real and cfg.switch_interval:
             sys.setswitchinterval(cfg.switch_interval)
+        if real and cfg.gc_off:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
         if cfg.auto_arm:
             sup.request_arm()
         period = cfg.period
@@ -402,6 +703,11 @@ class Runtime:
         k = 1
         self.running = True
         perf = time.perf_counter
+        n_max = int(seconds / period) + 16 if seconds is not None else self.STARTS_RING
+        if self._starts.size < n_max:
+            self._starts = np.zeros(n_max)
+        starts = self._starts
+        ring = starts.size
         try:
             while self.running:
                 deadline = t_start + k * period
@@ -420,9 +726,10 @@ class Runtime:
                     k += skip
                 self._deadline = deadline
                 sup.note_late(late, t)
-                self.cycle_starts.append(t)
+                starts[self._n_starts % ring] = t
+                self._n_starts += 1
                 self.step(t)
-                if cfg.auto_arm and sup.state not in (ARMED, FAULT) and not sup._arm_request:
+                if cfg.auto_arm and sup.state not in (*ACTIVE, FAULT) and not sup._arm_request:
                     sup.request_arm()
                 if self.printer is not None:
                     self.printer(self, t)
@@ -435,12 +742,16 @@ class Runtime:
             self.shutdown()
             if real:
                 sys.setswitchinterval(old_si)
+                if cfg.gc_off:
+                    gc.unfreeze()
+                    if gc_was:
+                        gc.enable()
         return self.result()
 
     def shutdown(self) -> None:
         """Zero currents, several times, before letting go of the bus; close the log."""
         t = self.clock.now()
-        for _ in range(self.supervisor.limits.safe_stop_frames):
+        for _ in range(self.limits.safe_stop_frames):
             self._send(P.ZERO_CURRENTS, t)
         if self.log is not None:
             self.log.close()
@@ -456,9 +767,15 @@ class Runtime:
             stats = {"period_mean_ms": float(per.mean() * 1e3),
                      "period_p99_dev_ms": float(np.percentile(dev, 99) * 1e3),
                      "period_max_dev_ms": float(dev.max() * 1e3)}
+        pc = np.asarray(self.policy_cpu) * 1e6
+        pcs = ({"p50": float(np.percentile(pc, 50)), "p99": float(np.percentile(pc, 99)), "max": float(pc.max())}
+               if pc.size else {})
         return RunResult(self.cycle, self.overruns, self.missed, sup.fault, FAULT_NAMES.get(sup.fault, "?"),
                          sup.fault_time, sup.fault_detail, sup.armed_at, list(sup.events), dict(self.counters),
-                         stats)
+                         stats, degraded=sup.degraded, degraded_name=DEGRADE_NAMES.get(sup.degraded, "?"),
+                         degraded_time=sup.degraded_time, degraded_detail=sup.degraded_detail,
+                         state=STATE_NAMES[sup.state], gaps={k: v for k, v in sup.gaps.items() if v},
+                         late_max_ms=sup.late_max * 1e3, policy_cpu_us=pcs)
 
 
 def print_status(every_s: float = 0.5):
@@ -474,11 +791,11 @@ def print_status(every_s: float = 0.5):
         print(f"t={t:8.3f} {STATE_NAMES[sup.state]:8s} fault={sup.fault:2d} pitch={st.tilt[0]:+.4f} "
               f"roll={st.tilt[1]:+.4f} d={st.spacing:.4f} w=[{', '.join(f'{w:+6.2f}' for w in st.wheel_speed)}] "
               f"cmd=[{', '.join(f'{c:+.2f}' for c in st.cmd_raw)}] en={int(st.enable)} "
-              f"i=[{', '.join(f'{i:+5.2f}' for i in rt.i_cmd)}] frames={rt.counters['frames']} "
+              f"i=[{', '.join(f'{i:+5.2f}' for i in rt.i_cmd)}] T={max(st.esc_temp)}C frames={rt.counters['frames']} "
               f"stale={','.join(stale) if stale else '-'}", flush=True)
 
     return _print
 
 
-__all__ = ["RealClock", "VirtualClock", "RuntimeConfig", "Runtime", "RobotLike", "check_policy", "CsvLog",
-           "RunResult", "print_status", "FAULTS", "FAULT"]
+__all__ = ["RealClock", "VirtualClock", "RuntimeConfig", "Runtime", "RobotLike", "check_policy", "coerce_action",
+           "CsvLog", "RunResult", "print_status", "FAULTS", "FAULT", "DEGRADED", "events_path", "HoldingSpeedLoop"]

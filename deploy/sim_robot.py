@@ -341,11 +341,13 @@ _RUN_ID = [0]
 
 def run_virtual(seconds: float, policy: str = "pid", script: CommandScript | None = None, inject: str | None = None,
                 seed: int = 0, params: RobotParams | None = None, config=None, log_path: str | None = None,
-                robot_kw: dict | None = None, on_cycle=None):
+                robot_kw: dict | None = None, on_cycle=None, clock=None, wrap_policy=None):
     """The runtime against the simulated robot in deterministic virtual time over a python-can virtual bus
     (the tests' and the benchmark's set-up). Returns ``(result, runtime, robot, faulty_bus_or_None)``.
 
-    ``on_cycle(runtime, robot, t)`` is called after every cycle (tests use it to re-arm, push, ...)."""
+    ``on_cycle(runtime, robot, t)`` is called after every cycle (tests use it to re-arm, push, ...); ``clock``: a
+    :class:`deploy.runtime.VirtualClock` (or subclass: the fault suite's stalling clocks); ``wrap_policy(policy)``
+    returns the policy the runtime runs (the fault suite's faulty policies)."""
     import policies
     from deploy.faults import FaultyBus
     from deploy.runtime import RobotLike, Runtime, RuntimeConfig, VirtualClock
@@ -355,12 +357,14 @@ def run_virtual(seconds: float, policy: str = "pid", script: CommandScript | Non
     channel = f"odd-virtual-{id(p)}-{_RUN_ID[0]}"
     rbus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     nbus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    clock = VirtualClock()
+    clock = clock if clock is not None else VirtualClock()
     robot = SimRobot(rbus, p, seed=seed, script=script, **(robot_kw or {}))
     clock.attach(robot)
     cfg = config if config is not None else RuntimeConfig()
     fbus = FaultyBus(nbus, inject, clock, seed=seed) if inject else None
     pol = policies.make(policy, RobotLike(p, cfg.policy_dt))
+    if wrap_policy is not None:
+        pol = wrap_policy(pol)
     printer = None if on_cycle is None else (lambda rt, t: on_cycle(rt, robot, t))
     rt = Runtime(fbus or nbus, pol, p, cfg, clock=clock, log_path=log_path, printer=printer)
     try:

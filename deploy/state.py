@@ -200,12 +200,14 @@ class RobotState:
             self.command = [0.0, 0.0, 0.0, 0.0]
         return self.command
 
-    def observation(self, prev_action, t: float) -> np.ndarray:
-        """The ``ODD-v0`` observation (float32, ``layout.OBS_SIZE``) from the newest values. Reuses one buffer."""
+    def observation(self, prev_action, t: float, command=None) -> np.ndarray:
+        """The ``ODD-v0`` observation (float32, ``layout.OBS_SIZE``) from the newest values (held while a source
+        is silent). ``command`` replaces the operator's (the runtime's ramp to zero in DEGRADED). Reuses one
+        buffer."""
         c = self.imu_counter
         if not (c[0] == c[1] == c[2]):
             self.imu_mismatch += 1
         return layout.build_observation(
-            self.command_now(t), self.tilt, self.gyro, self.accel, self.wheel_speed, self.spacing,
-            self.spacing_rate, prev_action, out=self._obs,
+            self.command_now(t) if command is None else command, self.tilt, self.gyro, self.accel, self.wheel_speed,
+            self.spacing, self.spacing_rate, prev_action, out=self._obs,
         )
