@@ -13,12 +13,21 @@ import numpy as np
 import pytest
 
 from deploy import protocol as P
-from deploy.runtime import RealClock, Runtime, RuntimeConfig, VirtualClock, check_policy, log_columns
+from deploy.runtime import (
+    RealClock,
+    Runtime,
+    RuntimeConfig,
+    VirtualClock,
+    check_policy,
+    coerce_action,
+    events_path,
+    log_columns,
+)
 from deploy.state import RobotState
 from deploy.supervisor import ARMED, FAULT
 from odd_gym import layout
 from odd_gym.actuators import rotor_rpm_to_wheel_speed
-from odd_gym.errors import PolicyMismatchError
+from odd_gym.errors import InvalidActionError, PolicyMismatchError
 from odd_gym.params import RobotParams
 from tests.test_supervisor import FakeBus, ScriptedPolicy, _Msg, frames
 
@@ -97,9 +106,6 @@ def test_mirrored_esc_gets_the_opposite_current_on_the_bus():
     and its command (not flipped) would form a positive feedback loop."""
     from deploy.calibration import Calibration
 
-    class CurrentPolicy(ScriptedPolicy):
-        action_mode = "current"
-
     bus = FakeBus()
     clock = VirtualClock()
     cfg = RuntimeConfig(action_mode="current")
@@ -119,10 +125,15 @@ def test_mirrored_esc_gets_the_opposite_current_on_the_bus():
     assert abs(sent[1]) == pytest.approx(abs(sent[0]), abs=0.01)
 
 
+class CurrentPolicy(ScriptedPolicy):
+    action_mode = "current"
+
+
 def test_safe_stop_sends_several_zero_frames_then_zeros_until_rearm():
     bus = FakeBus()
     clock = VirtualClock()
-    rt = Runtime(bus, ScriptedPolicy([[0.5, 0.5, 0.5, 0.5]]), PARAMS, RuntimeConfig(), clock=clock)
+    rt = Runtime(bus, CurrentPolicy([[0.1, 0.1, 0.1, 0.1]]), PARAMS, RuntimeConfig(action_mode="current"),
+                 clock=clock)
     nonzero_before = 0
     trip_k = None
     for k in range(1, 600):
@@ -140,6 +151,94 @@ def test_safe_stop_sends_several_zero_frames_then_zeros_until_rearm():
     tail = bus.sent[-(599 - 400 + 5):]
     assert all(d == P.ZERO_CURRENTS for d in tail)
     assert rt.supervisor.rearm(0.6)
+
+
+class OddOutput(ScriptedPolicy):
+    """Answers as ``inner`` (or zeros) for ``after`` calls, then with ``bad``."""
+
+    def __init__(self, bad, after=100, inner=None):
+        super().__init__([[0.0] * 4])
+        self.bad, self.after, self.inner = bad, after, inner
+
+    def reset(self):
+        if self.inner is not None:
+            self.inner.reset()
+
+    def act(self, obs):
+        self.k += 1
+        if self.k > self.after:
+            return self.bad
+        return np.zeros(4) if self.inner is None else self.inner.act(obs)
+
+
+BAD_OUTPUTS = {"str": "0.1,0.1,0.1,0.1", "dict": {"a": 1}, "object": object(), "complex": np.ones(4) * (0.1 + 1e-9j),
+               "complex list": [0.1j] * 4, "None": None, "nan": np.full(4, np.nan), "shape": np.zeros(5),
+               "strings in a list": ["0.1"] * 4, "bool": np.ones(4, bool), "scalar": 0.1}
+
+
+@pytest.mark.parametrize("kind", list(BAD_OUTPUTS))
+def test_odd_policy_outputs_are_refused(kind):
+    with pytest.raises(InvalidActionError):
+        coerce_action(BAD_OUTPUTS[kind])
+
+
+def test_coerce_action_accepts_real_arrays_and_lists():
+    assert coerce_action([0.5, -2, 0, 1]).tolist() == [0.5, -1.0, 0.0, 1.0]
+    assert coerce_action(np.array([1, 0, 0, 0], np.int32)).dtype == np.float64
+    assert coerce_action(np.float32([0.1, 0.2, 0.3, 0.4])).shape == (4,)
+
+
+@pytest.mark.parametrize("kind", ["str", "dict", "object", "complex", "None", "nan", "shape"])
+def test_a_policy_turning_odd_while_armed_hands_over_to_the_fallback(kind):
+    """No traceback out of Runtime.run, no truncated complex: DEGRADED, the fallback balances."""
+    from deploy.sim_robot import run_virtual
+
+    res, rt, robot, _ = run_virtual(1.5, config=RuntimeConfig(console=False),
+                                    wrap_policy=lambda p: OddOutput(BAD_OUTPUTS[kind], after=150, inner=p))
+    assert res.fault == 0 and res.state == "DEGRADED" and res.degraded_name == "policy_output", res.degraded_detail
+    assert rt.using_fallback and np.abs(robot.truth["pitch"]).max() < 0.05
+
+
+@pytest.mark.parametrize("kind", ["str", "dict", "complex", "nan"])
+def test_a_policy_answering_odd_from_the_start_is_refused_before_arming(kind):
+    with pytest.raises(PolicyMismatchError, match="standing robot"):
+        Runtime(FakeBus(), OddOutput(BAD_OUTPUTS[kind], after=0), PARAMS, RuntimeConfig(), clock=VirtualClock())
+
+
+def test_the_fallback_is_pluggable_and_checked():
+    rt = Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), PARAMS, RuntimeConfig(fallback="pid"), clock=VirtualClock())
+    assert type(rt.fallback).__name__ == "CascadePid"
+    with pytest.raises(PolicyMismatchError, match="fallback balancer 'nosuch'"):
+        Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), PARAMS, RuntimeConfig(fallback="nosuch"), clock=VirtualClock())
+    bad = OddOutput("x", after=0)
+    with pytest.raises(PolicyMismatchError, match="fallback"):
+        Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), PARAMS, RuntimeConfig(), clock=VirtualClock(), fallback=bad)
+
+
+def test_run_refuses_a_non_finite_duration():
+    rt = Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), PARAMS, RuntimeConfig(), clock=VirtualClock())
+    for bad in (math.nan, math.inf, -1.0):
+        with pytest.raises(ValueError, match="seconds"):
+            rt.run(seconds=bad)
+
+
+def test_every_transition_is_a_log_row_and_a_console_line(tmp_path, capsys):
+    from deploy.sim_robot import run_virtual
+
+    log = tmp_path / "ev.csv"
+    res, rt, robot, _ = run_virtual(1.2, log_path=str(log), inject="silence=heartbeat@0.7",
+                                    wrap_policy=lambda p: OddOutput("x", after=80, inner=p))
+    out = capsys.readouterr().out
+    with open(events_path(log)) as f:
+        rows = list(csv.DictReader(f))
+    kinds = [(r["kind"], r["name"]) for r in rows]
+    assert ("STATE", "ARMED") in kinds and ("DEGRADED", "policy_output") in kinds
+    assert ("INFO", "stale_heartbeat") in kinds  # a second reason while degraded is logged, not lost
+    for r in rows:
+        assert f"{r['kind']} {r['name']}" in out
+    with open(log) as f:
+        per_cycle = list(csv.DictReader(f))
+    assert {float(r["state"]) for r in per_cycle} >= {2.0, 4.0} and any(float(r["controller"]) for r in per_cycle)
 
 
 def test_virtual_sim_run_balances_and_logs_csv(tmp_path):

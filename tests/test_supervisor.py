@@ -12,17 +12,30 @@ from hypothesis import strategies as st
 from deploy import protocol as P
 from deploy.runtime import Runtime, RuntimeConfig, VirtualClock
 from deploy.state import RobotState
-from deploy.supervisor import ARMED, ARMING, DISARMED, FAULT, FAULTS, Limits, Supervisor
+from deploy.supervisor import (
+    ARMED,
+    ARMING,
+    DEGRADED,
+    DEGRADES,
+    DISARMED,
+    FAULT,
+    FAULTS,
+    Limits,
+    Supervisor,
+    round_toward_zero,
+)
 from odd_gym import layout
 from odd_gym.params import RobotParams
 
 PARAMS = RobotParams.default()
 
 
-def frames(k: int, pitch=0.0, rpm=0, d=0.32, enable=True, status=None, cmd=(0.0, 0.0, 0.0, 0.0)):
+def frames(k: int, pitch=0.0, rpm=0, d=0.32, enable=True, status=None, cmd=(0.0, 0.0, 0.0, 0.0), temp=30,
+           current=None):
     """One millisecond's frames of a healthy robot at ms ``k`` (all sources, every ms: simple and fresh)."""
     st_bits = P.STATUS_IMU_OK | P.STATUS_DRAW_WIRE_OK | P.STATUS_REMOTE_OK if status is None else status
-    out = [(0x201 + i, P.encode_feedback((k * 7) % 8192, rpm, 0.1 * (k % 5), 30)) for i in range(4)]
+    cur = 0.1 * (k % 5) if current is None else current
+    out = [(0x201 + i, P.encode_feedback((k * 7) % 8192, rpm, cur, temp)) for i in range(4)]
     out += [
         (P.IMU_RATES_ID, P.encode_imu_rates(0.0, 0.0, 0.0, k)),
         (P.IMU_ATTITUDE_ID, P.encode_imu_attitude(pitch, 0.0, 0.0, k)),
@@ -76,9 +89,10 @@ def test_arming_refused_when_tilted_or_stale():
 
 
 @pytest.mark.parametrize("kw,name", [
-    ({"pitch": 0.6}, "tilt"), ({"rpm": 20000}, "wheel_speed"), ({"d": 0.199}, "spacing"),
+    ({"pitch": 0.6}, "tilt"), ({"pitch": -0.6}, "tilt"), ({"rpm": 20000}, "wheel_speed"),
     ({"status": P.STATUS_ESTOP | P.STATUS_IMU_OK | P.STATUS_DRAW_WIRE_OK}, "estop"),
     ({"status": P.STATUS_DRAW_WIRE_OK}, "imu_not_ok"), ({"enable": False}, "disabled"),
+    ({"temp": 100}, "over_temperature"),
 ])
 def test_limits_trip_and_latch(kw, name):
     state, sup, k = armed_pair()
@@ -90,28 +104,160 @@ def test_limits_trip_and_latch(kw, name):
     assert sup.rearm(1.0) and sup.state == DISARMED and sup.fault == 0
 
 
-def test_stale_source_trips_after_its_bound():
+@pytest.mark.parametrize("kw,name", [
+    ({"d": 0.199}, "spacing"), ({"status": P.STATUS_IMU_OK}, "draw_wire_not_ok"), ({"temp": 80}, "esc_hot"),
+])
+def test_fallback_conditions_degrade_and_latch_without_cutting_current(kw, name):
     state, sup, k = armed_pair()
-    t_last = k * 1e-3
-    # only the ESC frames stop; everything else keeps coming
-    for j in range(k + 1, k + 30):
+    assert feed(state, sup, k + 1, **kw) == DEGRADED
+    assert sup.degraded == DEGRADES[name] and sup.fault == 0 and sup.just_degraded
+    for j in range(k + 2, k + 50):  # healthy again: still degraded, currents still flow
+        assert feed(state, sup, j) == DEGRADED
+    assert sup.clamp([5.0, 5.0, 5.0, 5.0], 1.0) == [round_toward_zero(5.0)] * 4
+    assert feed(state, sup, k + 50, pitch=0.6) == FAULT  # a zero-current fault still trips from DEGRADED
+    assert sup.fault == FAULTS["tilt"]
+
+
+def _silence(state, sup, k, fid, n):
+    """Feed ``n`` ms of healthy frames except ``fid``; return the time of the trip / degrade or None."""
+    for j in range(k + 1, k + n):
         t = j * 1e-3
-        for fid, data in frames(j):
-            if fid != 0x203:
-                state.ingest(fid, data, t)
-        if sup.update(state, t) == FAULT:
-            break
+        for f, data in frames(j):
+            if f != fid:
+                state.ingest(f, data, t)
+        if sup.update(state, t) != ARMED:
+            return t
+    return None
+
+
+def test_a_silent_esc_is_tolerated_for_the_gap_budget_then_trips():
+    """Gap budget: tau ln 1.25 = 0.223 s x 0.223 = 50 ms (docs/deploy.md); a gap starts after 5 ms."""
+    state, sup, k = armed_pair()
+    t = _silence(state, sup, k, 0x203, 200)
     assert sup.fault == FAULTS["stale_esc3"]
-    assert sup.fault_time - t_last <= 0.005 + 1e-3 + 1e-9
+    assert 0.050 - 1e-9 <= t - k * 1e-3 <= 0.050 + 1e-3 + 1e-9
+    gaps = [e for e in sup.log if e.kind == "GAP"]
+    assert gaps and gaps[0].name == "esc3" and gaps[0].t - k * 1e-3 <= 0.006 + 1e-9
+
+
+@pytest.mark.parametrize("fid,name,bound", [(P.DRAW_WIRE_ID, "stale_draw_wire", 0.050),
+                                            (P.COMMAND_INPUT_ID, "stale_cmd_input", 0.100),
+                                            (P.HEARTBEAT_ID, "stale_heartbeat", 0.200)])
+def test_a_lost_auxiliary_source_degrades_after_its_bound(fid, name, bound):
+    state, sup, k = armed_pair()
+    t = _silence(state, sup, k, fid, 400)
+    assert sup.state == DEGRADED and sup.degraded == DEGRADES[name] and sup.fault == 0
+    assert bound - 1e-9 <= t - k * 1e-3 <= bound + 1e-3 + 1e-9
+
+
+def test_late_cycles_tolerated_up_to_the_gap_budget_and_on_average():
+    state, sup, k = armed_pair()
+    sup.note_late(0.049, 1.0)
+    assert sup.state == ARMED
+    sup.note_late(0.051, 1.001)
+    assert sup.state == DEGRADED and sup.degraded == DEGRADES["loop_stall"]
+    state, sup, k = armed_pair()
+    for j in range(2000):  # 0.8 ms late on average: tolerated
+        sup.note_late(0.0008, 1.0 + j * 1e-3)
+    assert sup.state == ARMED
+    for j in range(2000):  # 1.2 ms: lasting degraded timing
+        sup.note_late(0.0012, 3.0 + j * 1e-3)
+    assert sup.state == DEGRADED and sup.degraded == DEGRADES["timing"]
+
+
+def test_policy_cpu_budget():
+    state, sup, k = armed_pair()
+    sup.note_policy_time(0.9e-3, 1.0)
+    sup.note_policy_time(1.1e-3, 1.0)
+    sup.note_policy_time(1.1e-3, 1.5)
+    assert sup.state == ARMED
+    sup.note_policy_time(1.1e-3, 2.6)  # the first two left the 1 s window
+    sup.note_policy_time(1.1e-3, 2.7)
+    assert sup.state == ARMED
+    sup.note_policy_time(1.1e-3, 2.8)
+    assert sup.state == DEGRADED and sup.degraded == DEGRADES["policy_overtime"]
+    state, sup, k = armed_pair()
+    sup.note_policy_time(2.6e-3, 1.0)
+    assert sup.state == DEGRADED
+
+
+def _actuate(sup, state, k0, n, current, rpm=0, fb=None):
+    """``n`` ms of healthy frames reporting torque current ``fb`` (default: ``current``) and rotor speed ``rpm``;
+    the supervisor's actuation check sees ``current`` (callable of j or a number) sent on all four wheels."""
+    for j in range(k0, k0 + n):
+        t = j * 1e-3
+        i = current(j) if callable(current) else current
+        f = i if fb is None else fb
+        for fid, data in frames(j, rpm=rpm, current=f):
+            state.ingest(fid, data, t)
+        state.end_of_drain()
+        if sup.update(state, t) in (FAULT,):
+            return t
+        sup.check_actuation([i] * 4, state, t)
+        if sup.state == FAULT:
+            return t
+    return None
+
+
+def test_an_oscillating_current_degrades_then_trips_if_it_lasts():
+    state, sup, k = armed_pair()
+    square = lambda j: 18.0 if (j // 10) % 2 else -18.0  # noqa: E731 - 50 Hz at +-18 A
+    _actuate(sup, state, k + 1, 300, square, rpm=300)
+    assert sup.state == DEGRADED and sup.degraded == DEGRADES["oscillation"]
+    t0 = sup.degraded_time
+    t = _actuate(sup, state, int(t0 * 1000) + 1, 1500, square, rpm=300)
+    assert sup.fault == FAULTS["oscillation"] and t - t0 >= 1.0 - 1e-9
+
+
+def test_a_decaying_oscillation_in_the_fallback_does_not_trip():
+    state, sup, k = armed_pair()
+    _actuate(sup, state, k + 1, 300, lambda j: 18.0 if (j // 10) % 2 else -18.0, rpm=300)
+    assert sup.state == DEGRADED
+    j0 = int(sup.degraded_time * 1000) + 1
+    _actuate(sup, state, j0, 1500, lambda j: (18.0 if (j // 10) % 2 else -18.0) * (j < j0 + 600), rpm=300)
+    assert sup.state == DEGRADED and sup.fault == 0
+
+
+def test_a_push_saturating_one_way_is_not_an_oscillation():
+    state, sup, k = armed_pair()
+    _actuate(sup, state, k + 1, 300, lambda j: 20.0 if j < k + 150 else -20.0 if j < k + 250 else 0.0, rpm=300)
+    assert sup.state == ARMED
+
+
+def test_a_stalled_wheel_trips():
+    state, sup, k = armed_pair()
+    t = _actuate(sup, state, k + 1, 1000, 15.0, rpm=0)
+    assert sup.fault == FAULTS["stall"] and 0.5 - 1e-9 <= t - (k + 1) * 1e-3 <= 0.5 + 2e-3
+
+
+def test_current_feedback_contradicting_the_commands_trips():
+    state, sup, k = armed_pair()
+    t = _actuate(sup, state, k + 1, 200, 2.0, rpm=300, fb=-8.0)
+    assert sup.fault == FAULTS["current_mismatch"] and t - (k + 1) * 1e-3 <= 0.025 + 3e-3
+    state, sup, k = armed_pair()  # the feedback the C620 model predicts: no trip
+    assert _actuate(sup, state, k + 1, 200, 2.0, rpm=300) is None and sup.state == ARMED
 
 
 def test_clamp_bounds_and_nan():
     sup = Supervisor(PARAMS, Limits(current_limit=7.0))
     sup.state = ARMED
-    assert sup.clamp([100.0, -100.0, 3.0, -3.0], 0.0) == [7.0, -7.0, 3.0, -3.0]
+    out = sup.clamp([100.0, -100.0, 3.0, -3.0], 0.0)
+    assert out == [5734 * 20 / 16384, -5734 * 20 / 16384, 2457 * 20 / 16384, -2457 * 20 / 16384]
     assert sup.clamp([math.nan, 0.0, 0.0, 0.0], 0.0) == [0.0] * 4 and sup.state == FAULT
     with pytest.raises(ValueError):
         Limits(current_limit=25.0)
+
+
+@pytest.mark.parametrize("limit", [3.0, 7.0, 0.5, 20.0, 19.9999, 1e-3])
+def test_frames_never_decode_above_the_limit(limit):
+    """3 A is 2457.6 counts: rounding to nearest would send 2458 = 3.000488 A; toward zero sends 2457 = 2.99927 A."""
+    sup = Supervisor(PARAMS, Limits(current_limit=limit))
+    sup.state = ARMED
+    for v in (limit, -limit, 1e9, -1e9, limit * 0.999999, np.nextafter(limit, 0)):
+        cur = P.decode_currents(P.encode_currents(sup.clamp([v] * 4, 0.0)))
+        assert all(abs(i) <= limit for i in cur), (v, cur)
+    if limit == 3.0:
+        assert P.decode_currents(P.encode_currents(sup.clamp([3.0] * 4, 0.0)))[0] == pytest.approx(2.99927, abs=1e-5)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -190,5 +336,5 @@ def test_no_current_beyond_the_limit_whatever_the_inputs(outputs, limit, mode, p
     assert bus.sent
     for data in bus.sent:
         cur = P.decode_currents(data)
-        assert all(abs(i) <= limit + P.AMPS_PER_COUNT / 2 for i in cur), (cur, limit)
+        assert all(abs(i) <= limit for i in cur), (cur, limit)
     assert bus.sent[-1] == P.ZERO_CURRENTS
