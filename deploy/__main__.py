@@ -2,9 +2,9 @@
 
 Against the simulated robot::
 
-    python -m deploy --sim --policy pid --seconds 10 --log run.csv            # real time, robot in a thread
+    python -m deploy --sim --policy pid --seconds 10 --log run.csv            # real time, robot in its own process
     python -m deploy --sim --clock virtual --scenario a_square --seconds 22   # deterministic, faster than real time
-    python -m deploy --sim-process --policy pid --seconds 10                  # robot in its own process (udp_multicast)
+    python -m deploy --sim --sim-thread --policy pid --seconds 10             # robot in a thread of this process
     python -m deploy --sim --inject drop=0.05,jitter=0.002 --seconds 10       # fault injection
 
 On the robot (SocketCAN)::
@@ -13,25 +13,25 @@ On the robot (SocketCAN)::
     python -m deploy --interface socketcan --channel can0 --calibrate calib.json --d-ref 0.32
     python -m deploy --interface socketcan --channel can0 --policy PATH --calibration calib.json --log run.csv
 
-Exit status: 0 when the run ended without a fault, 1 after a fault (safe stop), 2 for a refused start (policy or
-calibration mismatch, bad arguments).
+Exit status: 0 when the run ended without a fault or fallback, 1 after a fault (zero current), 3 when it ended
+DEGRADED (the fallback balancer kept the robot up), 2 for a refused start (bad arguments, a policy, parameter or
+calibration file that does not fit, no bus). Every refusal is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
-import ctypes
-import ctypes.util
-import gc
+import importlib.util
+import json
+import math
 import os
-import subprocess
 import sys
 import threading
-import time
 import warnings
 
-from deploy.calibration import Calibration, compute_calibration
+from deploy.calibration import Calibration, compute_calibration, parse_esc_signs
 from deploy.faults import FaultSpec, FaultyBus
+from deploy.rt import fifo_granted, pin_cpu, realtime_setup, two_cpus
 from deploy.runtime import RealClock, RobotLike, Runtime, RuntimeConfig, VirtualClock, print_status
 from deploy.supervisor import FAULT_NAMES, Limits
 from odd_gym.errors import PolicyMismatchError
@@ -39,83 +39,167 @@ from odd_gym.params import RobotParams
 
 SIM_CHANNEL = "odd-sim"
 UDP_GROUP = "239.74.163.2"
+SIM_EXTRA = 'pip install ".[sim]"'
 
 
-def realtime_setup(priority: int = 80) -> list[str]:
-    """SCHED_FIFO and mlockall when permitted; returns warnings for what was refused (never fails)."""
-    notes = []
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError, AttributeError) as exc:
-        notes.append(f"SCHED_FIFO {priority} refused ({exc}); running with the default scheduler "
-                     f"(grant CAP_SYS_NICE or run as root, see docs/deploy.md)")
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        if libc.mlockall(1 | 2) != 0:  # MCL_CURRENT | MCL_FUTURE
-            notes.append(f"mlockall refused (errno {ctypes.get_errno()}); memory may be paged out "
-                         f"(raise RLIMIT_MEMLOCK, see docs/deploy.md)")
-    except OSError as exc:
-        notes.append(f"mlockall unavailable ({exc})")
-    return notes
+class Refused(Exception):
+    """A start refused with one line (exit 2)."""
+
+
+def _finite(name: str, lo: float | None = None):
+    """argparse type: a finite float (>= ``lo``)."""
+
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} needs a number, got {text!r}") from None
+        if not math.isfinite(v) or (lo is not None and v < lo):
+            raise argparse.ArgumentTypeError(f"{name} needs a finite number{f' >= {lo}' if lo is not None else ''}, "
+                                             f"got {text!r}")
+        return v
+
+    return conv
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m deploy", description="ODD robot runtime (docs/deploy.md)")
     src = ap.add_argument_group("bus")
-    src.add_argument("--sim", action="store_true", help="run against the simulated robot (python-can virtual bus)")
-    src.add_argument("--sim-process", action="store_true",
-                     help="simulated robot in a separate process, over udp_multicast")
+    src.add_argument("--sim", action="store_true",
+                     help="run against the simulated robot (needs the sim extra: MuJoCo); real clock: in its own "
+                          "process over a pipe bus")
+    src.add_argument("--sim-thread", action="store_true",
+                     help="--sim with the robot in a thread of this process (python-can virtual bus; shares the GIL)")
+    src.add_argument("--sim-process", action="store_true", help=argparse.SUPPRESS)  # the default now; kept working
     src.add_argument("--interface", default=None, help="python-can interface on the robot (socketcan)")
     src.add_argument("--channel", default=None, help="python-can channel (can0)")
     src.add_argument("--clock", choices=["real", "virtual"], default="real",
                      help="--sim only: virtual = deterministic simulated time, as fast as the CPU allows")
     ap.add_argument("--policy", default="pid", help="a name or path, as policies.make takes")
+    ap.add_argument("--fallback", default="pid",
+                    help="the fallback balancer, a name policies.make takes (numpy; default pid)")
     ap.add_argument("--params", default=None, help="robot parameters YAML (default: the package's)")
-    ap.add_argument("--seconds", type=float, default=None, help="run length (default: 10 with --sim, else forever)")
-    ap.add_argument("--log", default=None, help="CSV log of every cycle")
+    ap.add_argument("--seconds", type=_finite("--seconds", 0.0), default=None,
+                    help="run length (default: 10 with --sim, else until Ctrl-C)")
+    ap.add_argument("--log", default=None, help="CSV log of every cycle (+ LOG.events.csv: every event)")
+    ap.add_argument("--summary", default=None, help="write a JSON summary of the run here (benchmarks)")
     ap.add_argument("--dry-run", action="store_true", help="read, decode and print; never send a frame")
-    ap.add_argument("--print-every", type=float, default=None, help="s between status lines (default 0.5 dry-run)")
+    ap.add_argument("--print-every", type=_finite("--print-every", 0.0), default=None,
+                    help="s between status lines (default 0.5 in dry-run)")
+    ap.add_argument("--quiet", action="store_true", help="no console line per event")
     ap.add_argument("--calibration", default=None, help="calibration JSON to apply")
     ap.add_argument("--calibrate", default=None, metavar="FILE",
                     help="collect --seconds (default 3) of readings in dry-run mode and save a calibration")
-    ap.add_argument("--d-ref", type=float, default=None, help="--calibrate: true spacing d (m) during calibration")
+    ap.add_argument("--d-ref", type=_finite("--d-ref", 0.0), default=None,
+                    help="--calibrate: true spacing d (m) during calibration")
     ap.add_argument("--esc-signs", default="1,1,1,1", help="--calibrate: +-1 per ESC (-1 = mirror-mounted motor)")
-    ap.add_argument("--current-limit", type=float, default=None, help="A, <= 20 (default params.max_current)")
+    ap.add_argument("--current-limit", type=_finite("--current-limit"), default=None,
+                    help="A, <= 20 (default params.max_current)")
     ap.add_argument("--arm", action="store_true",
                     help="arm without the remote's enable toggle once the checks pass (simulation only)")
-    ap.add_argument("--realtime", action="store_true", help="try SCHED_FIFO + mlockall (warn if refused)")
+    ap.add_argument("--realtime", action="store_true", help=argparse.SUPPRESS)  # the default now; kept working
+    ap.add_argument("--no-realtime", action="store_true",
+                    help="do not ask for SCHED_FIFO / mlockall / CPU pinning (asked by default in real time)")
     sim = ap.add_argument_group("simulated robot")
     sim.add_argument("--scenario", default=None, help="eval.scenarios name for the operator command (stand, a_square)")
     sim.add_argument("--command", default="0,0,0,0", help="constant operator command xdot,ydot,phidot,ddot")
     sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--init-pitch", type=float, default=0.0)
+    sim.add_argument("--init-pitch", type=_finite("--init-pitch"), default=0.0)
     sim.add_argument("--inject", default=None, help="faults on the runtime's bus, e.g. drop=0.05,jitter=0.002")
     return ap
 
 
+def _load_params(path: str | None) -> RobotParams:
+    if path is None:
+        return RobotParams.default()
+    if not os.path.isfile(path):
+        raise Refused(f"--params {path}: no such file")
+    try:
+        return RobotParams.from_yaml(path)
+    except Exception as exc:  # noqa: BLE001 - YAML errors, InvalidParamsError, wrong types: one line
+        text = " ".join(str(exc).split())
+        raise Refused(f"--params {path}: {type(exc).__name__}: {text}") from None
+
+
+def _need_sim_extra() -> None:
+    if importlib.util.find_spec("mujoco") is None:
+        raise Refused(f"--sim needs the simulated robot, which needs MuJoCo: install the sim extra ({SIM_EXTRA})")
+
+
+def _open_bus(interface: str, channel: str | None):
+    import can
+
+    kw = {"interface": interface, "receive_own_messages": False}
+    if channel:
+        kw["channel"] = channel
+    try:
+        return can.Bus(**kw)
+    except Exception as exc:  # noqa: BLE001 - unknown interface, no such device, missing driver: one line
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        known = ""
+        if "interface" in text.lower() and "not" in text.lower():
+            known = f" (python-can interfaces: {', '.join(sorted(can.interfaces.VALID_INTERFACES))})"
+        raise Refused(f"cannot open CAN interface {interface!r}"
+                      f"{f' channel {channel!r}' if channel else ''}: {text}{known}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
-    a = build_parser().parse_args(argv)
-    sim = a.sim or a.sim_process
-    if not sim and not a.interface:
-        print("error: give --sim / --sim-process, or --interface (and --channel) for the robot", file=sys.stderr)
+    try:
+        return _main(argv)
+    except Refused as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    params = RobotParams.from_yaml(a.params) if a.params else RobotParams.default()
+
+
+def _main(argv: list[str] | None) -> int:
+    a = build_parser().parse_args(argv)
+    sim = a.sim or a.sim_process or a.sim_thread
+    if not sim and not a.interface:
+        raise Refused("give --sim, or --interface (and --channel) for the robot")
+    if sim and a.interface:
+        raise Refused("give --sim or --interface, not both")
+    params = _load_params(a.params)
     seconds = a.seconds
     if seconds is None:
         seconds = 3.0 if a.calibrate else (10.0 if sim else None)
     dry = a.dry_run or bool(a.calibrate)
+    virtual = sim and a.clock == "virtual"
+    in_process = virtual or a.sim_thread
+    if sim:
+        _need_sim_extra()
+        from deploy.sim_robot import parse_command
 
+        try:
+            parse_command(a.command)
+            if a.scenario:
+                from eval.scenarios import SCENARIOS
+
+                if a.scenario not in SCENARIOS:
+                    raise ValueError(f"--scenario {a.scenario!r} is not one of {', '.join(SCENARIOS)}")
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
+    signs = None
+    if a.calibrate:
+        try:
+            signs = parse_esc_signs(a.esc_signs)
+        except ValueError as exc:
+            raise Refused(f"--esc-signs: {exc}") from None
     try:
         cal = Calibration.load(a.calibration, params.digest()) if a.calibration else None
     except (PolicyMismatchError, ValueError, OSError) as exc:
-        print(f"refused: {exc}", file=sys.stderr)
-        return 2
+        raise Refused(f"refused: {exc}") from None
     try:
         limits = Limits.for_params(params, **({} if a.current_limit is None else {"current_limit": a.current_limit}))
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    cfg = RuntimeConfig(limits=limits, dry_run=dry, auto_arm=a.arm and sim, require_cmd_input=True)
+        raise Refused(str(exc)) from None
+    spec = None
+    if a.inject:
+        try:
+            spec = FaultSpec.parse(a.inject)
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
+    cfg = RuntimeConfig(limits=limits, dry_run=dry, auto_arm=a.arm and sim, require_cmd_input=True,
+                        fallback=a.fallback, console=not a.quiet)
     try:
         import policies
 
@@ -123,25 +207,27 @@ def main(argv: list[str] | None = None) -> int:
         cfg.action_mode = getattr(policy, "action_mode", cfg.action_mode)
         if cfg.action_mode not in ("speed", "current"):
             raise PolicyMismatchError(f"policy action mode {cfg.action_mode!r} is not supported by the runtime")
-    except (PolicyMismatchError, ValueError, OSError) as exc:
-        print(f"refused: policy {a.policy!r}: {exc}", file=sys.stderr)
-        return 2
+    except (PolicyMismatchError, ValueError, OSError, TypeError) as exc:
+        raise Refused(f"refused: policy {a.policy!r}: {exc}") from None
+
+    realtime = not a.no_realtime and not virtual
+    # runtime and simulated robot on their own cores -- only under SCHED_FIFO: a pinned normal process just waits
+    # for its core when another process runs there (decided after realtime_setup, below)
+    cpus = two_cpus() if realtime and sim and not in_process else None
 
     import can
 
-    if a.realtime or not sim:  # before the simulated robot starts: its thread / process inherits the policy
-        for note in realtime_setup():
-            warnings.warn(note, stacklevel=1)
-    robot = robot_thread = proc = None
+    robot = robot_thread = simproc = None
     stop = threading.Event()
-    if a.sim_process:
-        bus = can.Bus(interface="udp_multicast", channel=UDP_GROUP, receive_own_messages=False)
-        cmd = [sys.executable, "-m", "deploy.sim_robot", "--channel", UDP_GROUP, "--seconds", str(seconds + 1.0),
-               "--seed", str(a.seed), "--command", a.command] + (["--scenario", a.scenario] if a.scenario else [])
-        proc = subprocess.Popen(cmd)
-        time.sleep(2.0)  # MuJoCo model build in the child
+    if sim and not in_process:
+        from deploy.sim_process import SimProcess
+
+        simproc = SimProcess(seconds, seed=a.seed, command=a.command, scenario=a.scenario, init_pitch=a.init_pitch,
+                             params_path=a.params, realtime=realtime, cpu=cpus[1] if cpus else None,
+                             current_limit=limits.current_limit)  # launched once the runtime is built
+        bus = simproc.bus
         clock = RealClock()
-    elif a.sim:
+    elif sim:
         from deploy.sim_robot import SimRobot, make_script
 
         channel = f"{SIM_CHANNEL}-{os.getpid()}"
@@ -149,24 +235,17 @@ def main(argv: list[str] | None = None) -> int:
         rbus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         robot = SimRobot(rbus, params, seed=a.seed, script=make_script(a.scenario, a.command),
                          init_pitch=a.init_pitch)
-        if a.clock == "virtual":
+        if virtual:
             clock = VirtualClock()
             clock.attach(robot)
         else:
-            clock = RealClock()
+            clock = RealClock(yield_spin=True)  # the robot's thread needs the GIL while the loop spins
             robot_thread = threading.Thread(target=robot.run_realtime, args=(seconds + 1.0, stop), daemon=True)
     else:
-        kw = {"interface": a.interface, "receive_own_messages": False}
-        if a.channel:
-            kw["channel"] = a.channel
-        bus = can.Bus(**kw)
+        bus = _open_bus(a.interface, a.channel)
         clock = RealClock()
-    if a.inject:
-        try:
-            bus = FaultyBus(bus, FaultSpec.parse(a.inject), clock, seed=a.seed)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+    if spec is not None:
+        bus = FaultyBus(bus, spec, clock, seed=a.seed)
 
     samples = {"tilt": [], "gyro": [], "d": [], "angles": []}
     printer = None
@@ -186,15 +265,33 @@ def main(argv: list[str] | None = None) -> int:
 
     if status is not None or a.calibrate:
         printer = _printer
+
+    def _close() -> None:
+        if simproc is not None:
+            simproc.kill()
+        else:
+            bus.shutdown()
+        if robot is not None:
+            robot.bus.shutdown()
+
     try:
         rt = Runtime(bus, policy, params, cfg, clock=clock, calibration=cal, log_path=a.log, printer=printer)
-    except PolicyMismatchError as exc:
-        print(f"refused: {exc}", file=sys.stderr)
-        return 2
+    except (PolicyMismatchError, OSError) as exc:
+        _close()
+        raise Refused(f"refused: {exc}") from None
+    if simproc is not None:
+        simproc.launch()  # under the normal scheduler: it builds its model, then asks for its own priority
+    notes = realtime_setup(80) if realtime else []
+    if cpus and fifo_granted():  # the child pins itself only if it got SCHED_FIFO too
+        notes += pin_cpu(cpus[0])
+    for note in notes:
+        warnings.warn(note, stacklevel=1)
+    if simproc is not None and not simproc.start():
+        _close()
+        raise Refused("the simulated robot's process did not start (see its error above)")
     if robot_thread is not None:
         robot_thread.start()
-    gc.collect()
-    gc.freeze()
+    sim_summary: dict = {}
     try:
         res = rt.run(seconds=seconds)
     except KeyboardInterrupt:
@@ -203,15 +300,15 @@ def main(argv: list[str] | None = None) -> int:
         stop.set()
         if robot_thread is not None:
             robot_thread.join(timeout=5.0)
-        if proc is not None:
-            proc.terminate()
-            proc.wait(timeout=5.0)
-        bus.shutdown()
+        if simproc is not None:
+            sim_summary = simproc.finish()
+        else:
+            bus.shutdown()
         if robot is not None:
             robot.bus.shutdown()
+            sim_summary = robot.summary(limits.current_limit)
 
     if a.calibrate:
-        signs = tuple(int(s) for s in a.esc_signs.split(","))
         try:
             c = compute_calibration(samples, a.d_ref, params.digest(), signs)
         except ValueError as exc:
@@ -222,24 +319,36 @@ def main(argv: list[str] | None = None) -> int:
               f"draw-wire offset {c.draw_wire_offset:+.5f} m, encoder offsets {c.encoder_offsets}")
         return 0
     pst = res.period_stats
-    print(f"cycles {res.cycles}, overruns {res.overruns} (missed {res.missed}), armed at {res.armed_at:.3f} s, "
-          f"period p99 |dev| {pst.get('period_p99_dev_ms', float('nan')):.3f} ms, frames {res.counters['frames']}, "
-          f"sent {res.counters['sent']}, foreign {res.counters['foreign']}, malformed {res.counters['malformed']}, "
-          f"bus errors {res.counters['recv_errors'] + res.counters['error_frames']}")
-    for t, ev in res.events:
-        print(f"  {t:8.3f} s  {ev}")
-    if robot is not None and robot.truth["pitch"]:
-        import numpy as np
-
-        pitch = np.asarray(robot.truth["pitch"])
-        print(f"simulated robot: max |pitch| {np.abs(pitch).max():.4f} rad, final B {robot.truth['B'][-1][:2]}")
+    print(f"cycles {res.cycles}, overruns {res.overruns} (missed {res.missed}, latest {res.late_max_ms:.2f} ms), "
+          f"armed at {res.armed_at - res.t_start:.3f} s, "
+          f"period p99 |dev| {pst.get('period_p99_dev_ms', float('nan')):.3f} ms, "
+          f"frames {res.counters['frames']}, sent {res.counters['sent']}, foreign {res.counters['foreign']}, "
+          f"malformed {res.counters['malformed']}, bus errors "
+          f"{res.counters['recv_errors'] + res.counters['error_frames']}, gaps "
+          f"{sum(res.gaps.values())}, SCHED_FIFO {'yes' if fifo_granted() else 'no'}")
+    if sim_summary.get("released"):
+        print(f"simulated robot: max |pitch| {sim_summary['max_pitch']:.4f} rad, final |pitch| "
+              f"{sim_summary['final_pitch']:.4f} rad, {'FELL' if sim_summary['fell'] else 'upright'}, "
+              f"frames over the limit {sim_summary['over_limit']}")
+    code = 0
     if res.fault:
-        print(f"FAULT {FAULT_NAMES.get(res.fault, res.fault)} at {res.fault_time:.3f} s: {res.fault_detail}")
-        return 1
-    if not dry and sim and res.armed_at != res.armed_at:  # never armed
+        print(f"FAULT {FAULT_NAMES.get(res.fault, res.fault)} at {res.fault_time - res.t_start:.3f} s: "
+              f"{res.fault_detail}")
+        code = 1
+    elif res.degraded:
+        print(f"DEGRADED {res.degraded_name} at {res.degraded_time - res.t_start:.3f} s: {res.degraded_detail} "
+              f"(the fallback balancer kept control)")
+        code = 3
+    elif not dry and sim and res.armed_at != res.armed_at:  # never armed
         print("run ended without arming", file=sys.stderr)
-        return 1
-    return 0
+        code = 1
+    if a.summary:
+        with open(a.summary, "w") as f:
+            json.dump({"exit": code, "state": res.state, "fault": res.fault_name, "degraded": res.degraded_name,
+                       "armed_at": res.armed_at - res.t_start, "cycles": res.cycles, "overruns": res.overruns,
+                       "missed": res.missed, "late_max_ms": res.late_max_ms, "gaps": res.gaps, **pst,
+                       "fifo": fifo_granted(), "policy_cpu_us": res.policy_cpu_us, "sim": sim_summary}, f)
+    return code
 
 
 if __name__ == "__main__":

@@ -20,7 +20,8 @@ configuration is refused.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from odd_gym.errors import PolicyMismatchError
@@ -48,32 +49,80 @@ class Calibration:
     notes: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if any(s not in (1, -1) for s in self.esc_signs):
-            raise ValueError(f"esc_signs must be +1 or -1, got {self.esc_signs}")
+        if len(self.esc_signs) != 4 or any(isinstance(s, bool) or s not in (1, -1) for s in self.esc_signs):
+            raise ValueError(f"esc_signs must be four values, each +1 or -1, got {self.esc_signs}")
+        self.esc_signs = tuple(int(s) for s in self.esc_signs)
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(asdict(self), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | Path, params_digest: str | None = None) -> Calibration:
-        data = json.loads(Path(path).read_text())
+        """Read a calibration file. Raises ValueError (one line: the file and what is wrong) for a missing or
+        unknown key, a value of the wrong kind, an ESC sign other than +1 / -1; :class:`PolicyMismatchError` for a
+        calibration of another robot configuration."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not a calibration file (invalid JSON: {exc})") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: not a calibration file (a JSON object expected)")
         if data.get("version") != CALIBRATION_VERSION:
             raise ValueError(f"{path}: calibration version {data.get('version')!r}, expected {CALIBRATION_VERSION!r}")
-        cal = cls(
-            tilt_offset=tuple(data["tilt_offset"]),
-            gyro_bias=tuple(data["gyro_bias"]),
-            draw_wire_offset=float(data["draw_wire_offset"]),
-            encoder_offsets=tuple(int(c) for c in data["encoder_offsets"]),
-            esc_signs=tuple(int(s) for s in data["esc_signs"]),
-            params_digest=str(data.get("params_digest", "")),
-            notes=dict(data.get("notes", {})),
-        )
+        names = [f.name for f in fields(cls)]
+        required = ("tilt_offset", "gyro_bias", "draw_wire_offset", "encoder_offsets", "esc_signs")
+        missing = [k for k in required if k not in data]
+        unknown = sorted(set(data) - set(names))
+        if missing or unknown:
+            what = "; ".join(([f"missing {', '.join(missing)}"] if missing else [])
+                             + ([f"unknown {', '.join(unknown)}"] if unknown else []))
+            raise ValueError(f"{path}: calibration keys: {what} (recalibrate: python -m deploy --calibrate {path})")
+        try:
+            cal = cls(
+                tilt_offset=_numbers(data["tilt_offset"], 2, "tilt_offset"),
+                gyro_bias=_numbers(data["gyro_bias"], 3, "gyro_bias"),
+                draw_wire_offset=_numbers([data["draw_wire_offset"]], 1, "draw_wire_offset")[0],
+                encoder_offsets=tuple(_whole(c, "encoder_offsets") for c in _numbers(data["encoder_offsets"], 4,
+                                                                                       "encoder_offsets")),
+                esc_signs=tuple(_whole(s, "esc_signs") for s in _numbers(data["esc_signs"], 4, "esc_signs")),
+                params_digest=str(data.get("params_digest", "")),
+                notes=dict(data.get("notes", {})),
+            )
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: {exc}") from None
         if params_digest is not None and cal.params_digest and cal.params_digest != params_digest:
             raise PolicyMismatchError(
                 f"{path}: calibration was taken on robot configuration {cal.params_digest[:12]}, "
                 f"this runtime runs {params_digest[:12]}: recalibrate (python -m deploy --calibrate {path})"
             )
         return cal
+
+
+def _numbers(v, n: int, name: str) -> tuple[float, ...]:
+    """``v`` as ``n`` finite numbers (bools refused)."""
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ValueError(f"{name} must be a list of {n} numbers, got {v!r}")
+    if any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in v):
+        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
+    return tuple(float(x) for x in v)
+
+
+def _whole(x: float, name: str) -> int:
+    if x != int(x):
+        raise ValueError(f"{name} must be whole numbers, got {x!r}")
+    return int(x)
+
+
+def parse_esc_signs(text: str) -> tuple[int, int, int, int]:
+    """"1,-1,1,-1" -> (1, -1, 1, -1); ValueError unless exactly four values, each +1 or -1 (1.5 is refused, not
+    truncated)."""
+    try:
+        vals = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"need four values +1 / -1, got {text!r}") from None
+    if len(vals) != 4 or any(v not in (1.0, -1.0) for v in vals):
+        raise ValueError(f"need four values, each +1 or -1, got {text!r}")
+    return tuple(int(v) for v in vals)
 
 
 def compute_calibration(samples: dict, d_ref: float | None, params_digest: str,

@@ -346,6 +346,7 @@ class RunResult:
     gaps: dict = field(default_factory=dict)
     late_max_ms: float = 0.0
     policy_cpu_us: dict = field(default_factory=dict)
+    t_start: float = 0.0
 
 
 class Runtime:
@@ -655,7 +656,7 @@ class Runtime:
                     self.counters["console_suppressed"] += 1
                     continue
                 lines.append(ev.t)
-            print(f"[{ev.t:9.3f} s] {STATE_NAMES[sup.state]:8s} {ev.text()}", flush=True)
+            print(f"[{ev.t - self.t_start:9.3f} s] {STATE_NAMES[sup.state]:8s} {ev.text()}", flush=True)
 
     def _log(self, t: float, n_frames: int) -> None:
         st, sup = self.state, self.supervisor
@@ -668,6 +669,8 @@ class Runtime:
     # ------------------------------------------------------------------------------------------
     _deadline: float | None = None
     _wall0: float | None = None
+    t_start: float = 0.0
+    """the clock's time when :meth:`run` started (console lines count from it)"""
     #: cycle start times kept by an open-ended run (the newest ones; 10 min at 1 kHz)
     STARTS_RING = 600_000
 
@@ -699,7 +702,7 @@ class Runtime:
         if cfg.auto_arm:
             sup.request_arm()
         period = cfg.period
-        t_start = clock.now()
+        t_start = self.t_start = clock.now()
         k = 1
         self.running = True
         perf = time.perf_counter
@@ -775,7 +778,7 @@ class Runtime:
                          stats, degraded=sup.degraded, degraded_name=DEGRADE_NAMES.get(sup.degraded, "?"),
                          degraded_time=sup.degraded_time, degraded_detail=sup.degraded_detail,
                          state=STATE_NAMES[sup.state], gaps={k: v for k, v in sup.gaps.items() if v},
-                         late_max_ms=sup.late_max * 1e3, policy_cpu_us=pcs)
+                         late_max_ms=sup.late_max * 1e3, policy_cpu_us=pcs, t_start=self.t_start)
 
 
 def print_status(every_s: float = 0.5):

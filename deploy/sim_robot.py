@@ -115,6 +115,7 @@ class SimRobot:
         self._seq = 0
         self.rx_commands: list[tuple[float, tuple[float, float, float, float]]] = []
         self.rx_bad = 0
+        self.bus_errors = 0
         self.truth: dict[str, list] = {k: [] for k in ("t", "command", "velocity", "d", "pitch", "B", "L", "R",
                                                         "current", "wheel_speed")}
         self.push_at: tuple[float, np.ndarray] | None = None
@@ -151,8 +152,9 @@ class SimRobot:
         while True:
             try:
                 msg = self.bus.recv(0.0)
-            except can.CanError:
-                continue
+            except can.CanError:  # a bus error ends this pass (a closed peer would otherwise spin here forever)
+                self.bus_errors += 1
+                return
             if msg is None:
                 return
             if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id != P.C620_COMMAND_ID:
@@ -284,56 +286,129 @@ class SimRobot:
         return yaw_pitch_roll(self.data.xquat[self.index.platform_body])[1]
 
     # ------------------------------------------------------------------------------------------
-    def run_realtime(self, seconds: float, stop: threading.Event | None = None, spin_s: float = 2e-4) -> None:
-        """Run in real time from this thread / process: one slot per wall-clock millisecond (sleep then spin
-        with ``time.sleep(0)``); late slots are caught up at once (the physics never skips time)."""
+    def run_realtime(self, seconds: float, stop: threading.Event | None = None, spin_s: float = 2e-4,
+                     yield_spin: bool = True) -> dict:
+        """Run in real time from this thread / process: one slot per wall-clock millisecond (sleep until ``spin_s``
+        before it, then spin: with ``time.sleep(0)`` turns when sharing the process with the runtime's thread, a
+        bare busy-wait in its own process); late slots are caught up at once (the physics never skips time).
+        Returns timing figures: slots, how many started > 1 ms late, the largest lateness (ms)."""
         now = time.perf_counter
         t0 = now()
+        late_n, late_max = 0, 0.0
         while self.ms * 1e-3 < seconds and not (stop is not None and stop.is_set()):
             target = t0 + (self.ms + 1) * 1e-3
             rest = target - now() - spin_s
             if rest > 0:
                 time.sleep(rest)
-            while now() < target:
-                time.sleep(0)
-            self.advance_to(now() - t0)
+            if yield_spin:
+                while now() < target:
+                    time.sleep(0)
+            else:
+                while now() < target:
+                    pass
+            t = now() - t0
+            lag = t - (self.ms + 1) * 1e-3
+            if lag > 1e-3:
+                late_n += 1
+            late_max = max(late_max, lag)
+            self.advance_to(t)
+            if getattr(self.bus, "peer_closed", False):  # the runtime ended: so does the robot
+                break
+        return {"slots": self.ms, "late_slots": late_n, "late_max_ms": late_max * 1e3}
+
+    def summary(self, current_limit: float = 20.0) -> dict:
+        """What the runtime's process needs to judge a run: max / final |pitch| after release, fell, frames over
+        ``current_limit`` (A)."""
+        pitch = np.abs(np.asarray(self.truth["pitch"], dtype=float))
+        over = sum(1 for _, c in self.rx_commands if any(abs(i) > current_limit for i in c))
+        return {"released": self.release_t is not None, "release_t": self.release_t,
+                "max_pitch": float(pitch.max()) if pitch.size else 0.0,
+                "final_pitch": float(pitch[-1]) if pitch.size else 0.0,
+                "fell": bool(pitch.size and pitch.max() > 0.6), "rx_commands": len(self.rx_commands),
+                "over_limit": over, "rx_bad": self.rx_bad,
+                "final_B": self.truth["B"][-1][:2] if self.truth["B"] else None}
+
+
+def parse_command(text: str) -> tuple[float, float, float, float]:
+    """"xdot,ydot,phidot,ddot" as four finite numbers; ValueError with the reason otherwise."""
+    try:
+        vals = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"--command needs 4 numbers xdot,ydot,phidot,ddot, got {text!r}") from None
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"--command needs 4 finite numbers xdot,ydot,phidot,ddot, got {text!r}")
+    return tuple(vals)
 
 
 def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript:
-    """A named ``eval.scenarios`` scenario, or a constant command "xdot,ydot,phidot,ddot"."""
+    """A named ``eval.scenarios`` scenario, or a constant command "xdot,ydot,phidot,ddot" (ValueError otherwise)."""
     if scenario:
         from eval.scenarios import SCENARIOS
 
+        if scenario not in SCENARIOS:
+            raise ValueError(f"--scenario {scenario!r} is not one of {', '.join(SCENARIOS)}")
         return scenario_command(SCENARIOS[scenario])
-    vals = [float(x) for x in command.split(",")]
-    if len(vals) != 4:
-        raise ValueError(f"--command needs 4 numbers, got {command!r}")
-    return constant_command(vals)
+    return constant_command(parse_command(command))
 
 
-def main(argv: list[str] | None = None) -> None:
-    """``python -m deploy.sim_robot --interface udp_multicast --channel GROUP --seconds S``: the robot as its own
-    process (the runtime in another)."""
+def main(argv: list[str] | None = None) -> int:
+    """``python -m deploy.sim_robot``: the robot as its own process, the runtime in another -- over the file
+    descriptor of a :class:`deploy.pipe_bus.PipeBus` pair (``--fd``, what ``python -m deploy --sim`` uses) or a
+    python-can interface (``--interface udp_multicast --channel GROUP``)."""
     import argparse
+    import json
 
     ap = argparse.ArgumentParser(description="simulated ODD robot on a CAN bus")
+    ap.add_argument("--fd", type=int, default=None, help="file descriptor of a PipeBus socket (from the runtime)")
     ap.add_argument("--interface", default="udp_multicast")
     ap.add_argument("--channel", default="239.74.163.2")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--scenario", default=None, help="an eval.scenarios name (e.g. stand, a_square)")
     ap.add_argument("--command", default="0,0,0,0")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--init-pitch", type=float, default=0.0)
+    ap.add_argument("--params", default=None, help="robot parameters YAML (default: the package's)")
+    ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO 70 + mlockall where permitted")
+    ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
+    ap.add_argument("--summary", default=None, help="write a JSON summary of the run here")
+    ap.add_argument("--current-limit", type=float, default=20.0, help="A: frames above this are counted")
     a = ap.parse_args(argv)
-    bus = can.Bus(interface=a.interface, channel=a.channel, receive_own_messages=False)
     script = make_script(a.scenario, a.command)
+    params = RobotParams.from_yaml(a.params) if a.params else RobotParams.default()
+    if a.fd is not None:
+        from deploy.pipe_bus import PipeBus
+
+        bus = PipeBus(a.fd)
+    else:
+        bus = can.Bus(interface=a.interface, channel=a.channel, receive_own_messages=False)
+    timing: dict = {}
+    robot = None
     try:
-        SimRobot(bus, seed=a.seed, script=script).run_realtime(a.seconds + 0.5)
+        robot = SimRobot(bus, params, seed=a.seed, script=script, init_pitch=a.init_pitch)
+        from deploy.rt import fifo_granted, pin_cpu, realtime_setup
+
+        notes = realtime_setup(70) if a.realtime else []
+        if a.cpu is not None and (fifo_granted() or not a.realtime):  # pinned without FIFO only on request
+            notes += pin_cpu(a.cpu)
+        import gc
+
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        if a.fd is not None and not bus.ready_and_wait():
+            return 1
+        timing = robot.run_realtime(a.seconds + 0.5, yield_spin=False)
+        timing["notes"] = notes
     finally:
+        if a.summary and robot is not None:
+            with open(a.summary, "w") as f:
+                json.dump({**robot.summary(a.current_limit), **timing}, f)
         bus.shutdown()
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
 
 
 _RUN_ID = [0]
