@@ -62,8 +62,15 @@ def _finite(name: str, lo: float | None = None):
     return conv
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one line (no usage block): ``error: ... (python -m deploy --help)``."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {message} ({self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m deploy", description="ODD robot runtime (docs/deploy.md)")
+    ap = _Parser(prog="python -m deploy", description="ODD robot runtime (docs/deploy.md)")
     src = ap.add_argument_group("bus")
     src.add_argument("--sim", action="store_true",
                      help="run against the simulated robot (needs the sim extra: MuJoCo); real clock: in its own "

@@ -11,7 +11,10 @@ code the training env runs. A file of the older format ``odd-policy-v1`` (the ma
 graph) is refused with the command that upgrades it (``python -m train.export --upgrade FILE``).
 
 Loading checks the metadata against the env/robot it is given (see :func:`check_metadata`): observation version
-and size, control period, action mode, and the digest of the robot parameters. The digest is compared with the
+and size, control period, action mode, and the digest of the robot parameters; and the graph against its metadata:
+the file's SHA-256 against ``onnx_sha256`` (:func:`check_file_digest`), the graph's input and output widths
+against ``obs_size`` and the action map's ``output_size``, and the shape of its answer to one observation -- so a
+policy file that does not match is refused before the runtime arms. The digest of the parameters is compared with the
 *nominal* robot the caller passes (the benchmark passes the nominal robot also when it runs randomised ones);
 ``allow_param_mismatch=True`` accepts another robot (sim-to-sim evaluation on purpose) with a warning.
 """
@@ -85,6 +88,23 @@ def check_metadata(meta: dict[str, Any], params: Any, dt: float, action_mode: st
         warnings.warn(msg + " (allowed: allow_param_mismatch=True)", stacklevel=3)
 
 
+def file_sha256(path: str | Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_file_digest(meta: dict[str, Any], path: str | Path) -> None:
+    """Refuse a graph whose bytes are not the ones its metadata was written for (``onnx_sha256``)."""
+    sha = meta.get("onnx_sha256")
+    if not sha:
+        raise PolicyMismatchError(f"{path}: the metadata has no onnx_sha256 (re-export with train/export.py)")
+    actual = file_sha256(path)
+    if sha != actual:
+        raise PolicyMismatchError(f"{path}: the file's SHA-256 {actual[:12]} != the metadata's onnx_sha256 "
+                                  f"{str(sha)[:12]} (the .onnx and its .json do not belong together)")
+
+
 class _Base:
     """The graph (``act_batch``: obs [N, OBS_SIZE] -> network output u [N, output_size]) behind the shared
     :class:`policies.action_map.NetworkPolicy` (decision hold + :class:`policies.action_map.ActionMap`)."""
@@ -99,6 +119,7 @@ class _Base:
         self.meta = load_metadata(self.path)
         check_metadata(self.meta, params, dt, action_mode, allow_param_mismatch=allow_param_mismatch,
                        source=str(self.path))
+        check_file_digest(self.meta, self.path)
         self.dt = float(self.meta["dt"])
         self.action_mode = str(self.meta["action_mode"])
         self.obs_version = str(self.meta["obs_version"])
@@ -116,6 +137,24 @@ class _Base:
         if n != self.action_spec.output_size:
             raise PolicyMismatchError(f"{self.path}: the graph has {n} outputs, its metadata's action map takes "
                                       f"{self.action_spec.output_size}")
+
+    def _check_input_size(self, n: Any) -> None:
+        """Refuse a graph whose input width (when known) is not the metadata's ``obs_size``."""
+        if isinstance(n, int) and n != self.meta.get("obs_size"):
+            raise PolicyMismatchError(f"{self.path}: the graph's input width {n} != obs_size "
+                                      f"{self.meta.get('obs_size')}")
+
+    def _check_probe(self) -> None:
+        """Run one zero observation: the graph must answer with shape (1, output_size)."""
+        try:
+            out = self.act_batch(np.zeros((1, layout.OBS_SIZE), dtype=np.float32))
+        except Exception as exc:  # noqa: BLE001 - a graph that cannot run one observation is refused
+            raise PolicyMismatchError(f"{self.path}: the graph fails on one observation: {type(exc).__name__}: "
+                                      f"{exc}") from None
+        want = (1, self.action_spec.output_size)
+        if tuple(np.shape(out)) != want:
+            raise PolicyMismatchError(f"{self.path}: the graph answers one observation with shape "
+                                      f"{tuple(np.shape(out))}, expected {want}")
 
     def _network(self, observation: np.ndarray) -> np.ndarray:
         return self.act_batch(np.asarray(observation, dtype=np.float32).reshape(1, layout.OBS_SIZE))[0]
@@ -151,7 +190,12 @@ class OnnxPolicy(_Base):
         outs = {o.name: o.shape for o in self._sess.get_outputs()}
         if self._out[0] not in outs:
             raise PolicyMismatchError(f"{self.path}: the graph has no output {self._out[0]!r} (has {sorted(outs)})")
+        ins = {i.name: i.shape for i in self._sess.get_inputs()}
+        if self._in not in ins or len(ins) != 1:
+            raise PolicyMismatchError(f"{self.path}: the graph's inputs {sorted(ins)} are not [{self._in!r}]")
+        self._check_input_size(ins[self._in][-1] if ins[self._in] else None)
         self._check_output_size(outs[self._out[0]][-1])
+        self._check_probe()
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         return self._sess.run(self._out, {self._in: np.asarray(obs, dtype=np.float32)})[0]
@@ -182,6 +226,24 @@ class NumpyMlpPolicy(_Base):
             self._check_output_size(None)
         self._act = {"Tanh": np.tanh, "Relu": lambda x: np.maximum(x, 0, dtype=np.float32),
                      "Elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0))).astype(np.float32)}
+        self._check_input_size(self._input_width())
+        self._check_probe()
+
+    def _input_width(self) -> int | None:
+        """The observation width the graph's first operation on its input implies (a Gemm's weight, or the
+        normalisation's constant), None if it cannot tell."""
+        name = self.meta.get("input", "obs")
+        for n in self._nodes:
+            if name not in n.inputs:
+                continue
+            if n.op_type == "Gemm" and n.inputs[0] == name and len(n.inputs) > 1 and n.inputs[1] in self._w:
+                w = self._w[n.inputs[1]]
+                return int(w.shape[1] if n.attrs.get("transB", 0) else w.shape[0])
+            consts = [self._w[x] for x in n.inputs if x in self._w and np.ndim(self._w[x]) >= 1]
+            if n.op_type in ("Sub", "Mul", "Add") and consts and consts[0].shape[-1] > 1:
+                return int(consts[0].shape[-1])
+            return None
+        return None
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         v = dict(self._w)

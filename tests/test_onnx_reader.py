@@ -3,6 +3,7 @@ runner working where neither ``onnx`` nor onnxruntime can be imported (the robot
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -130,6 +131,8 @@ def test_unsupported_op_is_refused(tmp_path):
                               [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", layout.OBS_SIZE])])
     path = tmp_path / "p.onnx"
     path.write_bytes(helper.make_model(graph).SerializeToString())
-    learned.metadata_path(path).write_text(learned.metadata_path(learned.SHIPPED_PATH).read_text())
+    meta = json.loads(learned.metadata_path(learned.SHIPPED_PATH).read_text())
+    meta["onnx_sha256"] = learned.file_sha256(path)  # this graph's metadata: only the op is wrong
+    learned.metadata_path(path).write_text(json.dumps(meta))
     with pytest.raises(PolicyMismatchError, match="unsupported ONNX op Sigmoid"):
         learned.NumpyMlpPolicy(path, RobotParams.default(), 0.005)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import subprocess
 import sys
@@ -297,6 +298,19 @@ def test_calibration_round_trip(tmp_path):
     st.ingest(P.IMU_ATTITUDE_ID, P.encode_imu_attitude(0.01, -0.02, 0.0, 1), 0.0)
     st.ingest(P.DRAW_WIRE_ID, P.encode_draw_wire(0.318, 1), 0.0)
     assert abs(st.tilt[0]) < 1e-4 and abs(st.spacing - 0.32) < 1e-5
+
+
+def test_cli_sim_real_clock_runs_the_robot_in_its_own_process(tmp_path):
+    """The README's first command, shortened: real clock, the simulated robot in a child process over the pipe bus
+    (this process never imports MuJoCo). Timing figures are the benchmark's (python -m deploy.bench), not asserted."""
+    summ = tmp_path / "s.json"
+    r = subprocess.run([sys.executable, "-m", "deploy", "--sim", "--policy", "pid", "--seconds", "2", "--log",
+                        str(tmp_path / "run.csv"), "--summary", str(summ)], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode in (0, 3), r.stdout + r.stderr  # 3: ended DEGRADED (e.g. a loaded machine), still upright
+    s = json.loads(summ.read_text())
+    assert s["sim"]["released"] and not s["sim"]["fell"] and s["sim"]["over_limit"] == 0
+    assert s["cycles"] > 1500 and (tmp_path / "run.csv").exists() and (tmp_path / "run.events.csv").exists()
 
 
 @pytest.mark.slow

@@ -1,0 +1,111 @@
+"""``python -m deploy``: every refused start is one clear line on stderr and exit 2, never a traceback."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from deploy.calibration import Calibration
+from odd_gym.params import RobotParams
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "deploy", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _one_line_refusal(r, *words):
+    err = r.stderr.strip()
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and len(err.splitlines()) == 1, err
+    for w in words:
+        assert w in err, (w, err)
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--sim", "--seconds", "nan"], ["--seconds", "finite"]),
+    (["--sim", "--seconds", "-1"], ["--seconds"]),
+    (["--sim", "--current-limit", "nan"], ["--current-limit"]),
+    (["--interface", "nosuch"], ["nosuch", "cannot open"]),
+    (["--interface", "socketcan", "--channel", "odd-no-such-can"], ["socketcan", "odd-no-such-can"]),
+    (["--sim", "--params", "/nonexistent/robot.yaml"], ["--params", "no such file"]),
+    (["--sim", "--command", "1,2"], ["--command", "4"]),
+    (["--sim", "--command", "a,b,c,d"], ["--command"]),
+    (["--sim", "--scenario", "nosuch"], ["--scenario", "a_square"]),
+    (["--sim", "--current-limit", "25"], ["current_limit"]),
+    (["--sim", "--inject", "nosuch=1"], ["--inject"]),
+    (["--sim", "--policy", "no_such_policy"], ["refused"]),
+    (["--sim", "--fallback", "nosuch"], ["fallback balancer 'nosuch'"]),
+    (["--sim", "--interface", "socketcan"], ["not both"]),
+    ([], ["--sim"]),
+    (["--interface", "virtual", "--channel", "x", "--calibrate", "c.json", "--esc-signs", "1.5,1,1,1"],
+     ["--esc-signs", "+1 or -1"]),
+])
+def test_refused_starts_are_one_line(args, words):
+    _one_line_refusal(_cli(*args), *words)
+
+
+@pytest.mark.parametrize("text,words", [("wheel_radius: [1, 2\n", ["--params"]), ("no_such_key: 1\n", ["no_such_key"]),
+                                        ("- 1\n- 2\n", ["--params"])])
+def test_invalid_params_file_is_one_line(tmp_path, text, words):
+    p = tmp_path / "robot.yaml"
+    p.write_text(text)
+    _one_line_refusal(_cli("--sim", "--params", str(p)), *words)
+
+
+def test_calibration_file_problems_are_one_line(tmp_path):
+    good = tmp_path / "c.json"
+    Calibration().save(good)
+    data = json.loads(good.read_text())
+    for change, words in [(lambda d: d.pop("gyro_bias"), ["missing gyro_bias"]),
+                          (lambda d: d.update(extra=1), ["unknown extra"]),
+                          (lambda d: d.update(esc_signs=[1, 1.5, 1, 1]), ["esc_signs"]),
+                          (lambda d: d.update(tilt_offset=[0.0]), ["tilt_offset"]),
+                          (lambda d: d.update(esc_signs=[True, 1, 1, 1]), ["esc_signs"])]:
+        bad = dict(data)
+        change(bad)
+        path = tmp_path / "bad.json"
+        path.write_text(json.dumps(bad))
+        _one_line_refusal(_cli("--sim", "--calibration", str(path)), *words)
+    Calibration(params_digest="0" * 64).save(tmp_path / "other.json")
+    _one_line_refusal(_cli("--sim", "--calibration", str(tmp_path / "other.json")), "recalibrate")
+
+
+def test_esc_signs_are_exactly_plus_or_minus_one():
+    from deploy.calibration import parse_esc_signs
+
+    assert parse_esc_signs("1,-1,1,-1") == (1, -1, 1, -1)
+    for bad in ("1.5,1,1,1", "1,1,1", "1,1,1,0", "2,1,1,1", "x,1,1,1"):
+        with pytest.raises(ValueError):
+            parse_esc_signs(bad)
+    with pytest.raises(ValueError):
+        Calibration(esc_signs=(1.5, 1, 1, 1))
+
+
+def test_sim_without_mujoco_names_the_missing_extra(monkeypatch, capsys):
+    """The robot install (``.[robot]``) has no MuJoCo: --sim says which extra to install, no traceback."""
+    import importlib.util
+
+    import deploy.__main__ as cli
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(cli.importlib.util, "find_spec", lambda name, *a: None if name == "mujoco" else real(name, *a))
+    for args in (["--sim"], ["--sim", "--clock", "virtual"], ["--sim", "--sim-thread"]):
+        assert cli.main(args + ["--seconds", "0.1"]) == 2
+        err = capsys.readouterr().err
+        assert 'pip install ".[sim]"' in err and len(err.strip().splitlines()) == 1
+
+
+def test_seconds_nan_never_reaches_the_loop():
+    from deploy.runtime import Runtime, RuntimeConfig, VirtualClock
+    from tests.test_supervisor import FakeBus, ScriptedPolicy
+
+    rt = Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), RobotParams.default(), RuntimeConfig(), clock=VirtualClock())
+    with pytest.raises(ValueError):
+        rt.run(seconds=float("nan"))
