@@ -1,8 +1,13 @@
 """The deployment goal figures (a benchmark that prints, not a timed test): ``python -m deploy.bench``.
 
-1. **Policy inference** -- ``policy.act(obs)`` on observations logged from a CAN-loop run: p50 / p99 / max (us).
-2. **Cycle period** -- the runtime in real time against the in-process simulated robot (its thread), SCHED_FIFO
-   when permitted: p99 and max of |period - 1 ms|, overruns, and the runtime's own compute time per cycle.
+1. **Real-time runs** -- ``--runs`` (20) runs of the README's first command,
+   ``python -m deploy --sim --policy pid --seconds 10 --log run.csv`` (real clock, the simulated robot in its own
+   process), each as a fresh process: how many end with the robot upright and no fault latched (and how many of
+   those ended DEGRADED, i.e. the fallback took over), and the cycle period's deviation from 1 ms -- p99 per run and
+   pooled over every cycle of every run (from the logs' ``t`` column), max, overruns. Targets: >= 19 of 20 upright
+   with no fault; p99 <= 0.2 ms. The load average before and after each run is printed: the dev VM's 2 cores are
+   shared with other engineers, whose jobs contaminate the figures (rerun when it is quieter).
+2. **Policy inference** -- ``policy.act(obs)`` on observations logged from a CAN-loop run: p50 / p99 / max (us).
 3. **CAN loop vs env** -- the standing and square scenarios (``eval.scenarios.STAND`` / ``SQUARE``) run by the same
    policy through the CAN loop (virtual time) and in ``ODD-v0``; the metrics of ``eval.metrics.evaluate``.
 """
@@ -10,25 +15,31 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
-import threading
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-from deploy.runtime import RealClock, RobotLike, Runtime, RuntimeConfig
+from deploy.runtime import RobotLike
 from odd_gym.params import RobotParams
 
 METRICS = ("pitch_rms", "rmse_xdot", "rmse_ydot", "path_err_mean", "closure_err", "peak_current")
+README_COMMAND = ["--sim", "--policy", "pid", "--seconds", "10"]
 
 
 def inference(policy_name: str = "pid", n: int = 20000) -> dict:
     import policies
+    from deploy.runtime import RuntimeConfig
     from deploy.sim_robot import run_virtual
 
     p = RobotParams.default()
-    res, rt, robot, _ = run_virtual(1.0, policy=policy_name)
+    res, rt, robot, _ = run_virtual(1.0, policy=policy_name, config=RuntimeConfig(console=False))
     obs = rt.obs.copy()
     pol = policies.make(policy_name, RobotLike(p, 0.005))
     times = np.empty(n)
@@ -41,47 +52,69 @@ def inference(policy_name: str = "pid", n: int = 20000) -> dict:
     return {"p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)), "max_us": float(us.max())}
 
 
-def cycle_period(seconds: float = 10.0, policy_name: str = "pid", fifo: bool = True) -> dict:
-    import can
+def one_run(workdir: Path, k: int, seconds: float = 10.0, extra: list[str] | None = None) -> dict:
+    """One run of the README's command as its own process; its JSON summary plus the cycle periods from its log."""
+    log, summ = workdir / f"run{k}.csv", workdir / f"run{k}.json"
+    args = [sys.executable, "-m", "deploy", *README_COMMAND[:-1], repr(float(seconds)), "--log", str(log),
+            "--summary", str(summ), "--quiet", *(extra or [])]
+    load0 = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    r = subprocess.run(args, capture_output=True, text=True, timeout=seconds + 120,
+                       cwd=Path(__file__).resolve().parents[1])
+    out = {"exit": r.returncode, "wall_s": time.perf_counter() - t0, "load_before": load0,
+           "load_after": os.getloadavg()[0], "stderr": r.stderr.strip()[-300:]}
+    if summ.exists():
+        out.update(json.loads(summ.read_text()))
+    if log.exists():
+        t = np.loadtxt(log, delimiter=",", skiprows=1, usecols=0)
+        out["periods"] = np.diff(t) if t.size > 2 else np.empty(0)
+        log.unlink()
+        ev = log.with_name(log.stem + ".events.csv")
+        if ev.exists():
+            ev.unlink()
+    return out
 
-    import policies
-    from deploy.__main__ import realtime_setup
-    from deploy.sim_robot import SimRobot
 
-    p = RobotParams.default()
-    notes = realtime_setup() if fifo else ["not requested"]
-    ch = f"odd-bench-{os.getpid()}"
-    nb = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
-    rb = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
-    robot = SimRobot(rb, p)
-    stop = threading.Event()
-    th = threading.Thread(target=robot.run_realtime, args=(seconds + 1.0, stop), daemon=True)
-    cfg = RuntimeConfig()
-    pol = policies.make(policy_name, RobotLike(p, cfg.policy_dt))
-    rt = Runtime(nb, pol, p, cfg, clock=RealClock())
-    comp = []
-    t_start = [0.0]
-
-    def printer(r, t):
-        comp.append(time.perf_counter() - r._wall0)
-
-    rt.printer = printer
-    th.start()
-    try:
-        t_start[0] = time.perf_counter()
-        res = rt.run(seconds=seconds)
-    finally:
-        stop.set()
-        th.join(5.0)
-        nb.shutdown()
-        rb.shutdown()
-    c = np.asarray(comp) * 1e6
-    return {**res.period_stats, "overruns": res.overruns, "missed": res.missed, "fault": res.fault_name,
-            "compute_p50_us": float(np.percentile(c, 50)), "compute_p99_us": float(np.percentile(c, 99)),
-            "fifo": not notes, "notes": notes}
+def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = None, verbose: bool = True) -> dict:
+    """``n`` runs of the README's command; the counts and the period figures (see the module docstring)."""
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="odd-bench-") as d:
+        for k in range(n):
+            r = one_run(Path(d), k, seconds, extra)
+            sim = r.get("sim", {})
+            r["upright"] = bool(sim.get("released")) and not sim.get("fell", True)
+            r["clean"] = r["upright"] and r.get("fault") == "none"
+            rows.append(r)
+            if verbose:
+                print(f"  run {k + 1:2d}: exit {r['exit']} {r.get('state', '?'):8s} fault {r.get('fault', '?'):12s} "
+                      f"degraded {r.get('degraded', '?'):10s} upright {'yes' if r['upright'] else 'NO '} "
+                      f"max|pitch| {sim.get('max_pitch', float('nan')):.4f} p99 "
+                      f"{r.get('period_p99_dev_ms', float('nan')):.3f} ms max "
+                      f"{r.get('period_max_dev_ms', float('nan')):6.2f} ms overruns {r.get('overruns', '?'):>3} "
+                      f"gaps {sum((r.get('gaps') or {}).values()):>3} FIFO {r.get('fifo')} load "
+                      f"{r['load_before']:.2f}->{r['load_after']:.2f}"
+                      + (f" [{r['stderr']}]" if r["exit"] == 2 else ""), flush=True)
+    periods = np.concatenate([r["periods"] for r in rows if "periods" in r] or [np.empty(0)])
+    dev = np.abs(periods - 1e-3) * 1e3
+    p99s = [r["period_p99_dev_ms"] for r in rows if "period_p99_dev_ms" in r]
+    return {"runs": n, "upright_no_fault": sum(r["clean"] for r in rows),
+            "upright_no_fault_no_fallback": sum(r["clean"] and r.get("degraded") == "none" for r in rows),
+            "faults": [r.get("fault") for r in rows if r.get("fault") not in ("none", None)],
+            "degraded": [r.get("degraded") for r in rows if r.get("degraded") not in ("none", None)],
+            "pooled_p99_ms": float(np.percentile(dev, 99)) if dev.size else float("nan"),
+            "pooled_p999_ms": float(np.percentile(dev, 99.9)) if dev.size else float("nan"),
+            "max_ms": float(dev.max()) if dev.size else float("nan"),
+            "median_run_p99_ms": float(np.median(p99s)) if p99s else float("nan"),
+            "worst_run_p99_ms": float(max(p99s)) if p99s else float("nan"),
+            "overruns": int(sum(r.get("overruns", 0) for r in rows)),
+            "fifo_runs": sum(bool(r.get("fifo")) for r in rows),
+            "load_mean": float(np.mean([0.5 * (r["load_before"] + r["load_after"]) for r in rows])),
+            "policy_cpu_p99_us": float(np.median([r["policy_cpu_us"]["p99"] for r in rows if r.get("policy_cpu_us")]
+                                                 or [float("nan")]))}
 
 
 def scenario_comparison(policy_name: str = "pid", seed: int = 0) -> dict:
+    from deploy.runtime import RuntimeConfig
     from deploy.sim_robot import run_virtual, scenario_command
     from eval.metrics import evaluate
     from eval.runner import make_env, make_policy, run_episode
@@ -94,43 +127,53 @@ def scenario_comparison(policy_name: str = "pid", seed: int = 0) -> dict:
         env_log = run_episode(env, make_policy(policy_name, env.dt, p), sc, seed)
         m_env = evaluate(env_log, sc, env.dt, p.phase_resistance, p.back_emf_constant)
         env.close()
-        res, rt, robot, _ = run_virtual(sc.duration + 0.5, policy=policy_name, script=scenario_command(sc), seed=seed)
+        res, rt, robot, _ = run_virtual(sc.duration + 0.5, policy=policy_name, script=scenario_command(sc), seed=seed,
+                                        config=RuntimeConfig(console=False))
         log = robot.log()
         n = int(sum(sc.step_counts(0.005))) + 1
         log = {k: (v[:n] if getattr(v, "ndim", 0) else v) for k, v in log.items()}
         m_can = evaluate(log, sc, 0.005, p.phase_resistance, p.back_emf_constant)
         out[sc.name] = {"env": {k: m_env[k] for k in METRICS}, "can": {k: m_can[k] for k in METRICS},
-                        "can_fault": res.fault_name}
+                        "can_fault": res.fault_name, "can_degraded": res.degraded_name}
     return out
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="pid")
-    ap.add_argument("--seconds", type=float, default=10.0, help="real-time run for the cycle period")
+    ap.add_argument("--policy", default="pid", help="for the inference and scenario figures")
+    ap.add_argument("--runs", type=int, default=20, help="real-time runs of the README's command")
+    ap.add_argument("--seconds", type=float, default=10.0, help="length of each real-time run")
+    ap.add_argument("--only-realtime", action="store_true", help="skip the inference and scenario figures")
     ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--extra", default="", help="more CLI arguments for each run, e.g. '--no-realtime'")
     a = ap.parse_args(argv)
-    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cpus, "
-          f"python {platform.python_version()}, load {os.getloadavg()[0]:.2f}")
-    inf = inference(a.policy)
-    print(f"policy {a.policy!r} inference: p50 {inf['p50_us']:.1f} us, p99 {inf['p99_us']:.1f} us, "
-          f"max {inf['max_us']:.1f} us (goal p99 <= 50 us)")
-    cmp_ = scenario_comparison(a.policy)
-    for name, r in cmp_.items():
-        print(f"scenario {name} (CAN-loop fault: {r['can_fault']}):")
-        for k in METRICS:
-            e, c = r["env"][k], r["can"][k]
-            rel = (c - e) / e * 100 if e else float("nan")
-            print(f"  {k:14s} env {e:9.4f}   CAN loop {c:9.4f}   {rel:+6.1f} %")
-    if not a.skip_realtime:
-        cp = cycle_period(a.seconds, a.policy)
-        print(f"cycle period ({a.seconds:.0f} s real time, sim robot in-process, SCHED_FIFO {cp['fifo']}): "
-              f"p99 |dev| {cp.get('period_p99_dev_ms', float('nan')):.3f} ms, max |dev| "
-              f"{cp.get('period_max_dev_ms', float('nan')):.3f} ms, overruns {cp['overruns']} (missed {cp['missed']}), "
-              f"compute p50 {cp['compute_p50_us']:.0f} us p99 {cp['compute_p99_us']:.0f} us, fault {cp['fault']} "
-              f"(goal: p99 within 0.2 ms) {'; '.join(cp['notes'])}")
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cpus, python {platform.python_version()}, "
+          f"load {os.getloadavg()[0]:.2f} (shared with other engineers' jobs), {time.strftime('%Y-%m-%d %H:%M')}")
+    if not a.only_realtime:
+        inf = inference(a.policy)
+        print(f"policy {a.policy!r} inference: p50 {inf['p50_us']:.1f} us, p99 {inf['p99_us']:.1f} us, "
+              f"max {inf['max_us']:.1f} us (goal p99 <= 50 us)")
+        for name, r in scenario_comparison(a.policy).items():
+            print(f"scenario {name} (CAN-loop fault: {r['can_fault']}, fallback: {r['can_degraded']}):")
+            for k in METRICS:
+                e, c = r["env"][k], r["can"][k]
+                rel = (c - e) / e * 100 if e else float("nan")
+                print(f"  {k:14s} env {e:9.4f}   CAN loop {c:9.4f}   {rel:+6.1f} %")
+    if not a.skip_realtime and a.runs > 0:
+        print(f"real time: {a.runs} runs of python -m deploy {' '.join(README_COMMAND[:-1])} {a.seconds:g} "
+              f"--log run.csv {a.extra}".rstrip())
+        r = realtime_runs(a.runs, a.seconds, a.extra.split() if a.extra else None)
+        print(f"upright with no fault latched: {r['upright_no_fault']} / {r['runs']} (target >= 19 / 20); of them "
+              f"with no fallback either: {r['upright_no_fault_no_fallback']}; faults {r['faults'] or 'none'}; "
+              f"fallbacks {r['degraded'] or 'none'}")
+        print(f"cycle period |dev from 1 ms|: pooled p99 {r['pooled_p99_ms']:.3f} ms (target <= 0.2 ms), p99.9 "
+              f"{r['pooled_p999_ms']:.3f} ms, max {r['max_ms']:.2f} ms; per run p99 median "
+              f"{r['median_run_p99_ms']:.3f} ms, worst {r['worst_run_p99_ms']:.3f} ms; overruns {r['overruns']}; "
+              f"SCHED_FIFO in {r['fifo_runs']} runs; policy CPU p99 {r['policy_cpu_p99_us']:.0f} us; "
+              f"mean load {r['load_mean']:.2f}")
     print(f"load at the end {os.getloadavg()[0]:.2f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

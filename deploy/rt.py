@@ -67,13 +67,19 @@ def fifo_granted() -> bool:
         return False
 
 
-def two_cpus() -> tuple[int, int] | None:
-    """(runtime's CPU, simulated robot's CPU): the last two this process may use, or None with fewer than two."""
+def two_cpus(env: str = "ODD_RT_CPUS") -> tuple[int, int] | None:
+    """(runtime's CPU, simulated robot's CPU): the last two usable CPUs, or ``$ODD_RT_CPUS`` = "R,S"; None with
+    fewer than two. (Which two made no measurable difference on the dev VM.)"""
     try:
         cpus = sorted(os.sched_getaffinity(0))
     except (OSError, AttributeError):
         return None
-    return (cpus[-1], cpus[-2]) if len(cpus) >= 2 else None
+    if len(cpus) < 2:
+        return None
+    if os.environ.get(env):
+        r, s = (int(x) for x in os.environ[env].split(","))
+        return r, s
+    return cpus[-1], cpus[-2]
 
 
 __all__ = ["realtime_setup", "pin_cpu", "fifo_granted", "two_cpus"]

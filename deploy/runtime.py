@@ -36,7 +36,9 @@ from __future__ import annotations
 import csv
 import gc
 import math
+import os
 import queue
+import subprocess
 import sys
 import threading
 import time
@@ -67,6 +69,8 @@ from odd_gym import layout
 from odd_gym.actuators import SpeedLoop, SpeedLoopGains
 from odd_gym.errors import InvalidActionError, PolicyMismatchError
 from odd_gym.params import RobotParams
+
+_PKG_ROOT = str(Path(__file__).resolve().parents[1])
 
 try:  # python-can is the robot extra; the runtime only needs its Message class
     import can
@@ -262,14 +266,21 @@ def events_path(log_path: str | Path) -> Path:
 
 
 class CsvLog:
-    """Rows go into preallocated float blocks; full blocks are formatted and written by a writer thread."""
+    """Rows go into preallocated float blocks; a thread hands full blocks to a writer process
+    (:mod:`deploy.log_writer`) through a pipe -- ``os.write`` releases the GIL, so formatting never delays the loop.
+    The supervisor's events go to ``<log>.events.csv`` from the same thread."""
 
     def __init__(self, path: str, block: int = 2000) -> None:
         self.columns = log_columns()
         self.n = len(self.columns)
         self.block = int(block)
-        self._f = open(path, "w", buffering=1 << 20)  # noqa: SIM115 (closed in close())
-        self._f.write(",".join(self.columns) + "\n")
+        with open(path, "w") as f:
+            f.write(",".join(self.columns) + "\n")
+        env = dict(os.environ)
+        env["PYTHONPATH"] = _PKG_ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self._proc = subprocess.Popen([sys.executable, "-m", "deploy.log_writer", str(path), str(self.n)],
+                                      stdin=subprocess.PIPE, env=env)
+        self._fd = self._proc.stdin.fileno()
         self._ev = open(events_path(path), "w", newline="")  # noqa: SIM115 (closed in close())
         self._evw = csv.writer(self._ev)
         self._evw.writerow(EVENT_COLUMNS)
@@ -283,6 +294,12 @@ class CsvLog:
         self.rows = 0
         self.events = 0
 
+    def _write(self, arr: np.ndarray) -> None:
+        view = memoryview(np.ascontiguousarray(arr, dtype="<f8")).cast("B")
+        while view:
+            n = os.write(self._fd, view)
+            view = view[n:]
+
     def _writer(self) -> None:
         while True:
             item = self._q.get()
@@ -291,7 +308,10 @@ class CsvLog:
             if isinstance(item, tuple):
                 self._evw.writerow(item)
                 continue
-            np.savetxt(self._f, item, delimiter=",", fmt="%.6g")
+            try:
+                self._write(item)
+            except OSError:  # the writer process died: keep the loop running, lose the log
+                pass
             if item.shape[0] == self.block:
                 self._free.put(item)
 
@@ -307,10 +327,10 @@ class CsvLog:
                 self._buf = self._spare.pop() if self._spare else np.empty((self.block, self.n))
             self._k = 0
 
-    def event(self, cycle: int, state: int, ev: Event) -> None:
-        """One supervisor event (written in order with the blocks by the writer thread)."""
+    def event(self, cycle: int, state: int, t: float, ev: Event) -> None:
+        """One supervisor event at ``t`` (s since the run started; written in order by the writer thread)."""
         self.events += 1
-        self._q.put((f"{ev.t:.6f}", cycle, STATE_NAMES[state], ev.kind, ev.name, ev.detail))
+        self._q.put((f"{t:.6f}", cycle, STATE_NAMES[state], ev.kind, ev.name, ev.detail))
 
     def close(self) -> None:
         if self._k:
@@ -318,7 +338,8 @@ class CsvLog:
             self._k = 0
         self._q.put(None)
         self._thread.join()
-        self._f.close()
+        self._proc.stdin.close()
+        self._proc.wait(timeout=60)
         self._ev.close()
 
 
@@ -645,7 +666,7 @@ class Runtime:
         self._n_events = len(sup.log)
         for ev in new:
             if self.log is not None:
-                self.log.event(self.cycle, sup.state, ev)
+                self.log.event(self.cycle, sup.state, ev.t - self.t_start, ev)
             if not self.cfg.console:
                 continue
             if ev.kind in ("GAP", "GAP_END"):
@@ -662,8 +683,8 @@ class Runtime:
         st, sup = self.state, self.supervisor
         late = (t - self._deadline) * 1e6 if self._deadline is not None else 0.0
         comp = (time.perf_counter() - self._wall0) * 1e6 if self._wall0 is not None else 0.0
-        self.log.row([t, self.cycle, sup.state, sup.fault, sup.degraded, float(self.using_fallback), st.tilt[0],
-                      st.tilt[1], *self.i_cmd, late, comp, self.overruns, n_frames, *st.wheel_angle,
+        self.log.row([t - self.t_start, self.cycle, sup.state, sup.fault, sup.degraded, float(self.using_fallback),
+                      st.tilt[0], st.tilt[1], *self.i_cmd, late, comp, self.overruns, n_frames, *st.wheel_angle,
                       *self.obs.tolist(), *self.prev_action])
 
     # ------------------------------------------------------------------------------------------
