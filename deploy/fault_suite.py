@@ -1,6 +1,6 @@
 """``python -m deploy.fault_suite``: every fault class against the simulated robot, on the virtual clock.
 
-Each case runs the runtime (tuned PID, fallback = the PID with its 10 Hz speed loop) against
+Each case runs the runtime (tuned PID, fallback = the PID with its 6 Hz speed loop) against
 :class:`deploy.sim_robot.SimRobot` over a python-can virtual bus in deterministic virtual time, with the robot
 driving at ``xdot = 0.3 m/s`` (so a fallback's ramp of the command to zero is visible), the fault starting at
 ``ONSET`` = 1.5 s and the run ending 3 s later. Faults come from four places:
@@ -312,7 +312,9 @@ def run_case(case: Case, seed: int = 1) -> Row:
     else:
         reaction, reason, t_r = "tolerate", "-", math.nan
         gaps = [f"{k} x{v}" for k, v in res.gaps.items()]
-        if gaps:
+        if len(gaps) > 3:
+            reason = f"gaps in {len(gaps)} sources"
+        elif gaps:
             reason = "gaps: " + ", ".join(gaps)
     zero_after = burst_after = math.nan
     if res.fault:

@@ -143,9 +143,10 @@ class RuntimeConfig:
     """supervisor limits; None -> ``Limits.for_params(params)``."""
     fallback: str = "pid"
     """the fallback balancer, a name ``policies.make`` takes (numpy only; "lqr" once it exists)."""
-    fallback_speed_hz: float = 10.0
-    """Hz: crossover of the fallback's speed loop (``SpeedLoopGains.design``): the nominal 25 Hz loop oscillates at
-    the current limit with 3 ms of feedback delay, 10 Hz balances with 10 ms (``deploy.fault_suite``)."""
+    fallback_speed_hz: float = 6.0
+    """Hz: crossover of the fallback's speed loop (``SpeedLoopGains.design``). The nominal 25 Hz loop (the env's)
+    oscillates at the current limit with 2 ms of added feedback delay while driving; at 6 Hz the robot balances
+    with 10 ms and survives the same pushes as at 10 Hz (``deploy.fault_suite``, docs/deploy.md)."""
     require_cmd_input: bool = True
     """arming needs the remote's enable toggle and a fresh command frame (False: arm via ``auto_arm``)."""
     auto_arm: bool = False

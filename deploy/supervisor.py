@@ -133,8 +133,8 @@ class Limits:
     """s: an ESC frame older than this (2 frames missed) freezes that wheel's current and speed-loop integrator
     until the ESC reports again (the speed loop must not integrate a frozen speed)."""
     max_mean_late_s: float = 0.001
-    """s: mean cycle lateness (EMA over ``late_window_s``) above this is lasting degraded timing -> fallback
-    (half the 2 ms of added delay the nominal speed loop tolerates, measured by ``deploy.fault_suite``)."""
+    """s: mean cycle lateness (EMA over ``late_window_s``) above this is lasting degraded timing -> fallback: the
+    nominal speed loop tolerates 1 ms of added feedback delay and oscillates with 2 ms (``deploy.fault_suite``)."""
     late_window_s: float = 0.5
     policy_cpu_budget_s: float = 1e-3
     """s: CPU time of one ``policy.act`` call (thread time: preemption is not the policy's fault) above which it
@@ -149,7 +149,8 @@ class Limits:
     """share of ``current_limit`` (at least 2 A): a sign reversal of a wheel's current between +-this counts."""
     oscillation_reversals: float = 8.0
     """reversals (leaky count, time constant ``oscillation_window_s``) above which the currents oscillate:
-    -> fallback (its speed loop tolerates 10 ms of delay); still above this ``oscillation_fault_s`` later -> FAULT."""
+    -> fallback (its 6 Hz speed loop tolerates 10 ms of delay); still above this ``oscillation_fault_s`` later, and
+    still reversing -> FAULT."""
     oscillation_window_s: float = 0.2
     oscillation_fault_s: float = 1.0
     oscillation_active_s: float = 0.03

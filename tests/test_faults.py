@@ -93,7 +93,7 @@ def test_fallback_faults_switch_to_the_fallback_and_keep_the_robot_up(inject):
 
 def test_the_delay_oscillation_stops_in_the_fallback():
     """``--inject delay=0.004``: the nominal speed loop oscillates at the current limit (80 % of cycles >= 10 A);
-    the fallback's 10 Hz speed loop does not."""
+    the fallback's 6 Hz speed loop does not."""
     cur = []
 
     def hook(rt, robot, t):
