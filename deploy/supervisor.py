@@ -415,8 +415,12 @@ class Supervisor:
         return None
 
     def _check_sources(self, st: RobotState, t: float) -> None:
-        """Gaps (tolerated, logged) and lost sources (critical: trip; auxiliary: degrade)."""
+        """Gaps (tolerated, logged: one GAP / GAP_END event per cycle for every source starting / ending one) and
+        lost sources (critical: trip; auxiliary: degrade)."""
         lr = st.last_rx
+        started: list[str] = []
+        ended: list[str] = []
+        longest = 0.0
         for s in self._sources:
             last = lr[s]
             age = t - last
@@ -425,7 +429,7 @@ class Supervisor:
                     self._in_gap[s] = True
                     self._gap_t0[s] = last
                     self.gaps[s] += 1
-                    self._event(t, "GAP", s, f"no fresh frame for {age * 1e3:.1f} ms: holding the last values")
+                    started.append(s)
                 lost = self.lost_after[s]
                 if age > lost:
                     if s in CRITICAL_SOURCES:
@@ -439,7 +443,14 @@ class Supervisor:
                 self._in_gap[s] = False
                 dur = last - self._gap_t0[s]
                 self.gap_max[s] = max(self.gap_max[s], dur)
-                self._event(t, "GAP_END", s, f"fresh again after {dur * 1e3:.1f} ms")
+                longest = max(longest, dur)
+                ended.append(s)
+        if started:
+            ages = [t - lr[s] for s in started]
+            self._event(t, "GAP", "+".join(started), f"no fresh frame for {max(ages) * 1e3:.1f} ms: holding the "
+                                                      "last values")
+        if ended:
+            self._event(t, "GAP_END", "+".join(ended), f"fresh again, {longest * 1e3:.1f} ms between frames")
 
     def _check_active(self, st: RobotState, t: float) -> None:
         """The checks while currents flow (ARMED / DEGRADED)."""
