@@ -338,3 +338,25 @@ def test_no_current_beyond_the_limit_whatever_the_inputs(outputs, limit, mode, p
         cur = P.decode_currents(data)
         assert all(abs(i) <= limit for i in cur), (cur, limit)
     assert bus.sent[-1] == P.ZERO_CURRENTS
+
+
+def test_sustained_saturation_degrades_then_trips():
+    """A wheel at the current limit (turning, its feedback as expected: no stall, no mismatch) for 1 s: fallback
+    (the command ramps to zero); for 3 s: zero current."""
+    state, sup, k = armed_pair()
+    t = _actuate(sup, state, k + 1, 1005, 20.0, rpm=3000)
+    assert t is None and sup.state == DEGRADED and sup.degraded == DEGRADES["saturation"]
+    assert 1.0 - 1e-9 <= sup.degraded_time - (k + 1) * 1e-3 <= 1.0 + 2e-3
+    t = _actuate(sup, state, k + 1006, 2500, 20.0, rpm=3000)
+    assert sup.fault == FAULTS["saturation"] and 3.0 - 1e-9 <= t - (k + 1) * 1e-3 <= 3.0 + 2e-3
+
+
+def test_rearm_from_degraded_returns_to_armed_and_from_fault_to_disarmed():
+    state, sup, k = armed_pair()
+    assert feed(state, sup, k + 1, d=0.199) == DEGRADED
+    assert sup.rearm(0.5) and sup.state == ARMED and sup.degraded == 0
+    assert feed(state, sup, k + 2, pitch=0.7) == FAULT
+    assert sup.rearm(0.6) and sup.state == DISARMED and sup.fault == 0
+    assert not sup.rearm(0.7)
+    kinds = [e.kind for e in sup.log]
+    assert kinds.count("STATE") >= 4 and "DEGRADED" in kinds and "FAULT" in kinds
