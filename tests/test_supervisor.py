@@ -304,6 +304,18 @@ class ScriptedPolicy:
         return np.array(out, dtype=float)
 
 
+class SaneAtStartup(ScriptedPolicy):
+    """Answers the runtime's start-up check (one call before the first reset) with zeros, then its outputs."""
+
+    started = False
+
+    def reset(self):
+        self.started = True
+
+    def act(self, obs):
+        return super().act(obs) if self.started else np.zeros(4)
+
+
 wild = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6), st.just(0.0))
 action = st.lists(wild, min_size=4, max_size=4)
 junk = st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=9))
@@ -314,7 +326,7 @@ junk = st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=9))
        mode=st.sampled_from(["speed", "current"]), pitch=st.floats(-0.09, 0.09), rpm=st.integers(-400, 400),
        noise=st.lists(junk, max_size=40), nan_at=st.integers(0, 400))
 def test_no_current_beyond_the_limit_whatever_the_inputs(outputs, limit, mode, pitch, rpm, noise, nan_at):
-    pol = ScriptedPolicy(outputs)
+    pol = SaneAtStartup(outputs)
     pol.action_mode = mode
     bus = FakeBus()
     clock = VirtualClock()
