@@ -69,6 +69,7 @@ from odd_gym import layout
 from odd_gym.actuators import SpeedLoop, SpeedLoopGains
 from odd_gym.errors import InvalidActionError, PolicyMismatchError
 from odd_gym.params import RobotParams
+from policies.base import Policy
 
 _PKG_ROOT = str(Path(__file__).resolve().parents[1])
 
@@ -375,9 +376,9 @@ class Runtime:
     """The loop. ``bus``: a python-can bus (or anything with ``recv(timeout)`` / ``send(msg)``). ``fallback``: the
     fallback balancer (default ``policies.make(config.fallback, ...)``)."""
 
-    def __init__(self, bus: Any, policy: Any, params: RobotParams, config: RuntimeConfig | None = None,
+    def __init__(self, bus: Any, policy: Policy, params: RobotParams, config: RuntimeConfig | None = None,
                  clock: Any = None, calibration: Calibration | None = None, log_path: str | None = None,
-                 printer: Any = None, fallback: Any = None) -> None:
+                 printer: Any = None, fallback: Policy | None = None) -> None:
         self.cfg = cfg = config if config is not None else RuntimeConfig()
         if cfg.action_mode not in layout.ACTION_MODES:
             raise ValueError(f"action_mode must be one of {layout.ACTION_MODES}")
