@@ -242,9 +242,10 @@ class HoldingSpeedLoop(SpeedLoop):
     """The env's :class:`SpeedLoop` whose integrators can be preloaded (bumpless hand-over between two loops)."""
 
     def preload(self, integral) -> None:
-        """Set the integral terms (A), clamped to +-max_current."""
+        """Set the integral terms (A, one per motor), clamped to +-max_current."""
         m = self.max_current
-        self._integral = [max(-m, min(m, float(x))) for x in integral]
+        vals = np.clip(np.asarray(integral, dtype=np.float64).reshape(-1), -m, m)
+        self._integral[...] = vals.reshape(np.shape(self._integral))
 
 
 # =============================================================================================
@@ -407,6 +408,7 @@ class Runtime:
         self._fb_mode = fallback.action_mode
         self._fb_scale = layout.action_scale(self._fb_mode, params.max_current)
         self._check_outputs()  # before anything is armed: both controllers must answer with an action
+        self._warm_up()
         self.log = CsvLog(log_path, cfg.log_block) if log_path else None
         self.printer = printer
         self.prev_action = [0.0, 0.0, 0.0, 0.0]
@@ -452,6 +454,22 @@ class Runtime:
                     pol.reset()
                 except Exception as exc:  # noqa: BLE001
                     raise PolicyMismatchError(f"{who}.reset() fails: {type(exc).__name__}: {exc}") from None
+
+    def _warm_up(self) -> None:
+        """Run every numeric kernel of the loop once before the loop (numba compiles -- or loads from its cache --
+        at the first call: seconds that must not fall into a cycle), then reset what was touched."""
+        z = [0.0, 0.0, 0.0, 0.0]
+        for loop in (self.speed_loop, self.fallback_loop):
+            loop.call_list(z, z, self.cfg.period)
+            loop.reset()
+        self.supervisor.warm_up()
+        st = RobotState(self.params, self.state.cal)
+        for k in range(3):
+            for i in range(4):
+                st.ingest(0x201 + i, P.encode_feedback(100 * k, 10, 0.5, 30), k * 1e-3)
+            st.ingest(P.DRAW_WIRE_ID, P.encode_draw_wire(self.params.d_init, k), k * 1e-3)
+            st.end_of_drain()
+        st.observation(z, 0.0)
 
     @staticmethod
     def _msg(data: bytes):

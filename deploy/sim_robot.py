@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -384,6 +385,11 @@ def main(argv: list[str] | None = None) -> int:
     timing: dict = {}
     robot = None
     try:
+        warm = can.Bus(interface="virtual", channel=f"odd-warm-{os.getpid()}", receive_own_messages=False)
+        try:  # a throwaway robot runs every kernel once: numba compiles (or loads) them before the clock starts
+            SimRobot(warm, params, seed=a.seed).advance_to(0.02)
+        finally:
+            warm.shutdown()
         robot = SimRobot(bus, params, seed=a.seed, script=script, init_pitch=a.init_pitch)
         from deploy.rt import fifo_granted, pin_cpu, realtime_setup
 

@@ -330,6 +330,11 @@ class Supervisor:
             return True
         return False
 
+    def warm_up(self) -> None:
+        """Run the expected-current model once (its kernel compiles at the first call), then reset it."""
+        self._expect.step_list([0.0] * 4, [0.0] * 4, self.period)
+        self.reset_actuation()
+
     def reset_actuation(self) -> None:
         """Clear the actuation checks' memory (on arming and on a change of controller)."""
         self._osc_sign = [0, 0, 0, 0]

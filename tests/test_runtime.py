@@ -321,3 +321,13 @@ def test_cli_sim_real_time_exits_zero(tmp_path):
                         "--log", str(tmp_path / "rt.csv")], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert time.perf_counter() - t0 >= 10.0
+
+
+def test_the_fallback_speed_loop_takes_over_bumplessly():
+    """Preloaded with the nominal loop's integrators, the fallback's first output at zero speed error is them."""
+    from deploy.runtime import HoldingSpeedLoop
+
+    loop = HoldingSpeedLoop(PARAMS)
+    loop.preload([1.5, -2.0, 30.0, 0.0])
+    out = loop.call_list([3.0] * 4, [3.0] * 4, 1e-3)
+    assert out == pytest.approx([1.5, -2.0, PARAMS.max_current, 0.0])
