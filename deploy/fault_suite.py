@@ -49,10 +49,10 @@ class FaultyPolicy:
 
     KINDS = ("raises", "nan", "inf", "str", "dict", "object", "complex", "shape", "slow_once", "slow")
 
-    def __init__(self, policy, kind: str, onset: float, now: Callable[[], float]) -> None:
+    def __init__(self, policy, kind: str, onset: float, now: Callable[[], float], once_s: float = 0.03) -> None:
         if kind not in self.KINDS:
             raise ValueError(f"kind must be one of {self.KINDS}")
-        self.policy, self.kind, self.onset, self.now = policy, kind, onset, now
+        self.policy, self.kind, self.onset, self.now, self.once_s = policy, kind, onset, now, once_s
         self.dt, self.action_mode, self.obs_version = policy.dt, policy.action_mode, policy.obs_version
         self._slowed = False
 
@@ -82,7 +82,7 @@ class FaultyPolicy:
             return a[:3]
         if k == "slow" or not self._slowed:
             self._slowed = True
-            _burn(3e-3 if k == "slow_once" else 1.2e-3)
+            _burn(self.once_s if k == "slow_once" else 1.2e-3)
         return a
 
 
@@ -182,6 +182,7 @@ class Case:
     clock: Callable[[], VirtualClock] | None = None
     hook: Callable | None = None
     limit: float | None = None
+    policy_once_s: float = 0.03
     unreachable: bool = False
     """the fault takes the bus itself (bus off, failed sends): the burst is sent in the cycle of detection, but
     whether a zero frame reaches the ESCs is out of the runtime's hands (the C620's reaction to silence on the
@@ -205,6 +206,7 @@ CASES: list[Case] = [
     Case("one loop stall of 30 ms", "tolerate", clock=lambda: StallClock(T, 0.03)),
     Case("cycles late by 0..1.5 ms", "tolerate", clock=lambda: LateClock(T, 0.0015)),
     Case("ESC at 70 degC", "tolerate", inject=f"hot=esc1@{T}:70"),
+    Case("policy uses 3 ms CPU once", "tolerate", policy="slow_once", policy_once_s=3e-3),
     # --- fallback: policy faults, lasting degraded timing, auxiliary sources lost ----------------
     Case("policy raises", "fallback", policy="raises"),
     Case("policy returns NaN", "fallback", policy="nan"),
@@ -214,7 +216,7 @@ CASES: list[Case] = [
     Case("policy returns an object", "fallback", policy="object"),
     Case("policy returns complex", "fallback", policy="complex"),
     Case("policy returns 3 values", "fallback", policy="shape"),
-    Case("policy uses 3 ms CPU once", "fallback", policy="slow_once"),
+    Case("policy uses 30 ms CPU once", "fallback", policy="slow_once"),
     Case("policy uses 1.2 ms CPU per call", "fallback", policy="slow"),
     Case("one loop stall of 80 ms", "fallback", clock=lambda: StallClock(T, 0.08)),
     Case("cycles late by 0..3 ms", "fallback", clock=lambda: LateClock(T, 0.003)),
@@ -288,7 +290,7 @@ def run_case(case: Case, seed: int = 1) -> Row:
     limits = Limits.for_params(params, **({} if case.limit is None else {"current_limit": case.limit}))
     cfg = RuntimeConfig(auto_arm=True, limits=limits, console=False)
     clock = case.clock() if case.clock else VirtualClock()
-    wrap = (lambda pol: FaultyPolicy(pol, case.policy, ONSET, clock.now)) if case.policy else None
+    wrap = (lambda pol: FaultyPolicy(pol, case.policy, ONSET, clock.now, case.policy_once_s)) if case.policy else None
     bursts: list[float] = []
 
     def hook(rt, robot, t):

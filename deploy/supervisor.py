@@ -141,8 +141,10 @@ class Limits:
     counts as over budget (a call longer than the 1 ms cycle makes the loop miss a deadline);
     ``policy_overtime_max`` such calls within 1 s -> fallback."""
     policy_overtime_max: int = 3
-    policy_cpu_hard_s: float = 2.5e-3
-    """s: one call using this much CPU -> fallback at once (the loop missed two cycles)."""
+    policy_cpu_hard_s: float = 0.025
+    """s: one call using this much CPU -> fallback at once (half the gap budget: a call that blocks the loop this
+    long is a danger by itself; a single call of a few ms is a tolerated late cycle, and a VM's host can stretch
+    any call's measured CPU time by milliseconds)."""
     command_ramp_s: float = 1.0
     """s: in DEGRADED the operator command ramps linearly from its last value to zero over this long."""
     oscillation_amplitude: float = 0.25

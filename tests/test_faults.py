@@ -174,7 +174,8 @@ def test_policy_faults_hand_over_to_the_fallback():
         assert res.fault == 0, (kind, res.fault_name)
         want = {"raises": "policy_error", "slow_once": "policy_overtime", "slow": "policy_overtime"}
         assert res.degraded_name == want.get(kind, "policy_output"), (kind, res.degraded_name)
-        assert res.degraded_time - ONSET <= (0.02 if kind == "slow" else 0.006), (kind, res.degraded_time)
+        bound = {"slow": 0.02, "slow_once": 0.04}.get(kind, 0.006)
+        assert res.degraded_time - ONSET <= bound, (kind, res.degraded_time)
         assert _pitch(robot)[-20:].max() < 0.05, kind
 
 

@@ -177,7 +177,9 @@ def test_policy_cpu_budget():
     sup.note_policy_time(1.1e-3, 2.8)
     assert sup.state == DEGRADED and sup.degraded == DEGRADES["policy_overtime"]
     state, sup, k = armed_pair()
-    sup.note_policy_time(2.6e-3, 1.0)
+    sup.note_policy_time(3e-3, 1.0)  # one slow call: a late cycle, tolerated
+    assert sup.state == ARMED
+    sup.note_policy_time(0.026, 1.0)  # one call blocking the loop for half the gap budget
     assert sup.state == DEGRADED
 
 
