@@ -354,7 +354,8 @@ def _main(argv: list[str] | None) -> int:
             json.dump({"exit": code, "state": res.state, "fault": res.fault_name, "degraded": res.degraded_name,
                        "armed_at": res.armed_at - res.t_start, "cycles": res.cycles, "overruns": res.overruns,
                        "missed": res.missed, "late_max_ms": res.late_max_ms, "gaps": res.gaps, **pst,
-                       "fifo": fifo_granted(), "policy_cpu_us": res.policy_cpu_us, "sim": sim_summary}, f)
+                       "fifo": fifo_granted(), "policy_cpu_us": res.policy_cpu_us, "sim": sim_summary,
+                       "events": [[round(t - res.t_start, 6), e] for t, e in res.events[:50]]}, f)
     return code
 
 

@@ -94,6 +94,9 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
                       f"gaps {sum((r.get('gaps') or {}).values()):>3} FIFO {r.get('fifo')} load "
                       f"{r['load_before']:.2f}->{r['load_after']:.2f}"
                       + (f" [{r['stderr']}]" if r["exit"] == 2 else ""), flush=True)
+                if not r["clean"] or r.get("degraded") not in ("none", None):
+                    notes = [f"{t:.3f} s {e}" for t, e in r.get("events", []) if not e.startswith("GAP")]
+                    print(f"          events: {'; '.join(notes[:8]) or '-'}; stderr: {r['stderr'][-200:] or '-'}")
     periods = np.concatenate([r["periods"] for r in rows if "periods" in r] or [np.empty(0)])
     dev = np.abs(periods - 1e-3) * 1e3
     p99s = [r["period_p99_dev_ms"] for r in rows if "period_p99_dev_ms" in r]

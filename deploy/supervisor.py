@@ -117,6 +117,9 @@ class Limits:
     """rad/s: arming needs every wheel slower than this."""
     arm_hold_s: float = 0.1
     """s: the arming checks must pass continuously this long before currents are enabled."""
+    arm_grace_s: float = 0.5
+    """s: an enable toggle refused by a check (a source late for a moment) keeps asking this long while the enable
+    stays on; after that the operator toggles again."""
     max_bus_errors: int = 20
     """error frames / recv errors within ``bus_error_window_s`` that trip (bus off)."""
     bus_error_window_s: float = 0.1
@@ -223,6 +226,7 @@ class Supervisor:
         self._arming_since = math.nan
         self._enable_prev = True  # an enable switch already on at start-up does not arm: it must be toggled
         self._arm_request = False
+        self._arm_until = -math.inf
         self._err_times: list[float] = []
         self._malformed_times: list[float] = []
         self.send_failures = 0
@@ -319,6 +323,7 @@ class Supervisor:
             self.fault_detail = ""
             self._enable_prev = True
             self._arming_since = math.nan
+            self._arm_until = -math.inf
             self._event(t, "STATE", "REARM", "fault cleared, DISARMED")
             return True
         if self.state == DEGRADED:
@@ -521,18 +526,28 @@ class Supervisor:
             return self.state
         # DISARMED / ARMING
         p = self._arm_problem(st, t)
+        if rising:  # the operator's request stands for arm_grace_s while the enable stays on
+            self._arm_until = t + self.limits.arm_grace_s
+        if not enable:
+            self._arm_until = -math.inf
+        pending = t <= self._arm_until
         if self.state == DISARMED:
-            if (rising or self._arm_request) and p is None:
+            if (rising or pending or self._arm_request) and p is None:
                 self.state = ARMING
                 self._arming_since = t
                 self._event(t, "STATE", "ARMING")
             elif (rising or self._arm_request) and p is not None:
-                self._event(t, "INFO", "arming refused", p)
+                self._event(t, "INFO", "arming refused", p + (f" (retrying for {self.limits.arm_grace_s:.1f} s)"
+                                                               if rising else ""))
+            elif self._arm_until != -math.inf and not pending:
+                self._arm_until = -math.inf
+                self._event(t, "INFO", "arming given up", f"{p}: toggle enable to try again")
             self._arm_request = False
         elif self.state == ARMING:
             if p is not None or (self.require_cmd_input and not enable):
                 self.state = DISARMED
-                self._event(t, "INFO", "arming aborted", p or "enable released")
+                self._event(t, "INFO", "arming aborted", (p or "enable released")
+                            + (" (retrying)" if pending and p is not None else ""))
             elif t - self._arming_since >= self.limits.arm_hold_s:
                 self.state = ARMED
                 self.armed_at = t

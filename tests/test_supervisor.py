@@ -374,3 +374,19 @@ def test_rearm_from_degraded_returns_to_armed_and_from_fault_to_disarmed():
     assert not sup.rearm(0.7)
     kinds = [e.kind for e in sup.log]
     assert kinds.count("STATE") >= 4 and "DEGRADED" in kinds and "FAULT" in kinds
+
+
+def test_an_enable_toggle_refused_for_a_moment_keeps_asking_for_the_grace_time():
+    state, sup = RobotState(PARAMS), Supervisor(PARAMS)
+    for k in range(1, 10):
+        feed(state, sup, k, enable=False)
+    assert feed(state, sup, 10, pitch=0.3) == DISARMED  # toggled while tilted: refused ...
+    for k in range(11, 250):
+        feed(state, sup, k, pitch=0.3 if k < 100 else 0.0)
+    assert sup.state == ARMED  # ... armed once upright, within 0.5 s, without a second toggle
+    state, sup = RobotState(PARAMS), Supervisor(PARAMS)
+    for k in range(1, 10):
+        feed(state, sup, k, enable=False)
+    for k in range(10, 800):  # tilted for longer than the grace: never armed
+        feed(state, sup, k, pitch=0.3 if k < 700 else 0.0)
+    assert sup.state == DISARMED and any(e.name == "arming given up" for e in sup.log)
