@@ -216,6 +216,18 @@ def test_the_fallback_is_pluggable_and_checked():
         Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), PARAMS, RuntimeConfig(), clock=VirtualClock(), fallback=bad)
 
 
+def test_the_lqr_can_be_the_fallback():
+    """``--fallback lqr``: the LQR (policies.make("lqr")) takes over from a failing policy and balances."""
+    from deploy import fault_suite as fs
+    from deploy.sim_robot import run_virtual
+
+    clock = VirtualClock()
+    res, rt, robot, _ = run_virtual(1.6, seed=1, config=RuntimeConfig(console=False, fallback="lqr"), clock=clock,
+                                    wrap_policy=lambda p: fs.FaultyPolicy(p, "raises", 0.8, clock.now))
+    assert type(rt.fallback).__name__ == "LqrPolicy" and res.degraded_name == "policy_error" and res.fault == 0
+    assert np.abs(robot.truth["pitch"]).max() < 0.05
+
+
 def test_run_refuses_a_non_finite_duration():
     rt = Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), PARAMS, RuntimeConfig(), clock=VirtualClock())
     for bad in (math.nan, math.inf, -1.0):
