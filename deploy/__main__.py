@@ -174,7 +174,7 @@ def _main(argv: list[str] | None) -> int:
     in_process = virtual or a.sim_thread
     if sim:
         _need_sim_extra()
-        from deploy.sim_robot import parse_command
+        from deploy.sim_process import parse_command
 
         try:
             parse_command(a.command)
@@ -355,7 +355,8 @@ def _main(argv: list[str] | None) -> int:
                        "armed_at": res.armed_at - res.t_start, "cycles": res.cycles, "overruns": res.overruns,
                        "missed": res.missed, "late_max_ms": res.late_max_ms, "gaps": res.gaps, **pst,
                        "fifo": fifo_granted(), "policy_cpu_us": res.policy_cpu_us, "sim": sim_summary,
-                       "events": [[round(t - res.t_start, 6), e] for t, e in res.events[:50]]}, f)
+                       "events": [[round(t - res.t_start, 6), e] for t, e in res.events[:50]],
+                       "runtime_imported_mujoco": "mujoco" in sys.modules}, f)
     return code
 
 

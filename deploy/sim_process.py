@@ -10,6 +10,7 @@ summary (max / final |pitch|, fell, frames over the limit, its own slot timing).
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -19,6 +20,17 @@ from pathlib import Path
 from deploy.pipe_bus import PipeBus
 
 _PKG_ROOT = str(Path(__file__).resolve().parents[1])
+
+
+def parse_command(text: str) -> tuple[float, float, float, float]:
+    """"xdot,ydot,phidot,ddot" as four finite numbers; ValueError with the reason otherwise."""
+    try:
+        vals = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"--command needs 4 numbers xdot,ydot,phidot,ddot, got {text!r}") from None
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"--command needs 4 finite numbers xdot,ydot,phidot,ddot, got {text!r}")
+    return tuple(vals)
 
 
 class SimProcess:
@@ -98,4 +110,4 @@ class SimProcess:
             pass
 
 
-__all__ = ["SimProcess"]
+__all__ = ["SimProcess", "parse_command"]

@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from deploy import protocol as P
+from deploy.sim_process import parse_command
 from odd_gym.actuators import MotorModel
 from odd_gym.conventions import yaw_pitch_roll
 from odd_gym.model import ModelIndex, build_model
@@ -328,17 +329,6 @@ class SimRobot:
                 "fell": bool(pitch.size and pitch.max() > 0.6), "rx_commands": len(self.rx_commands),
                 "over_limit": over, "rx_bad": self.rx_bad,
                 "final_B": self.truth["B"][-1][:2] if self.truth["B"] else None}
-
-
-def parse_command(text: str) -> tuple[float, float, float, float]:
-    """"xdot,ydot,phidot,ddot" as four finite numbers; ValueError with the reason otherwise."""
-    try:
-        vals = [float(x) for x in str(text).split(",")]
-    except ValueError:
-        raise ValueError(f"--command needs 4 numbers xdot,ydot,phidot,ddot, got {text!r}") from None
-    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
-        raise ValueError(f"--command needs 4 finite numbers xdot,ydot,phidot,ddot, got {text!r}")
-    return tuple(vals)
 
 
 def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript:

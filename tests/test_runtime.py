@@ -38,6 +38,8 @@ PARAMS = RobotParams.default()
 
 def test_runtime_imports_neither_mujoco_nor_torch():
     code = ("import deploy.runtime, deploy.supervisor, deploy.state, deploy.faults, deploy.calibration, policies; "
+            "import deploy.budgets, deploy.pipe_bus, deploy.sim_process, deploy.rt, deploy.log_writer; "
+            "import deploy.fault_suite, deploy.bench, deploy.__main__; "
             "import sys; bad = [m for m in ('mujoco', 'torch') if m in sys.modules]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
@@ -322,6 +324,7 @@ def test_cli_sim_real_clock_runs_the_robot_in_its_own_process(tmp_path):
     assert r.returncode in (0, 3), r.stdout + r.stderr  # 3: ended DEGRADED (e.g. a loaded machine), still upright
     s = json.loads(summ.read_text())
     assert s["sim"]["released"] and not s["sim"]["fell"] and s["sim"]["over_limit"] == 0
+    assert s["runtime_imported_mujoco"] is False  # MuJoCo lives in the robot's process only
     assert s["cycles"] > 1500 and (tmp_path / "run.csv").exists() and (tmp_path / "run.events.csv").exists()
 
 
