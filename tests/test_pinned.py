@@ -186,14 +186,18 @@ def test_a_source_goes_stale_exactly_at_its_bound(source):
 
 
 def test_silent_esc_stops_the_robot_at_its_bound():
-    """An ESC falls silent at 1.5 s: the runtime's fault comes 5 ms later (+ at most two 1 ms cycles: the last
-    frame's age and the detecting cycle), not earlier and not later."""
+    """An ESC falls silent at 1.5 s: a tolerated gap starts at its stale bound, 5 ms later; the zero-current fault
+    comes at the gap budget, 49.7 ms later (tau ln 1.25 = 0.2227 s x 0.2231, docs/deploy.md "Budgets"; + at most two
+    1 ms cycles: the last frame's age and the detecting cycle), not earlier and not later."""
     pytest.importorskip("mujoco")
+    from deploy.runtime import RuntimeConfig
     from deploy.sim_robot import run_virtual
 
-    res, _rt, _robot, _fb = run_virtual(2.0, inject="silence=esc2@1.5", seed=1)
+    res, rt, _robot, _fb = run_virtual(2.0, inject="silence=esc2@1.5", seed=1, config=RuntimeConfig(console=False))
+    gap = next(e for e in rt.supervisor.log if e.kind == "GAP" and "esc2" in e.name)
+    assert 1.5 + 0.005 - 1e-3 <= gap.t <= 1.5 + 0.005 + 2e-3 + 1e-9, gap.t
     assert res.fault_name == "stale_esc2"
-    assert 1.5 + 0.005 - 1e-3 <= res.fault_time <= 1.5 + 0.005 + 2e-3 + 1e-9, res.fault_time
+    assert 1.5 + 0.0497 - 1e-3 <= res.fault_time <= 1.5 + 0.0497 + 2e-3 + 1e-9, res.fault_time
 
 
 # ---------------------------------------------------------------------------------------------
