@@ -235,7 +235,7 @@ def _main(argv: list[str] | None) -> int:
         bus = simproc.bus
         clock = RealClock()
     elif sim:
-        from deploy.sim_robot import SimRobot, make_script
+        from simrobot import SimRobot, make_script
 
         channel = f"{SIM_CHANNEL}-{os.getpid()}"
         bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)

@@ -36,7 +36,7 @@ README_COMMAND = ["--sim", "--policy", "pid", "--seconds", "10"]
 def inference(policy_name: str = "pid", n: int = 20000) -> dict:
     import policies
     from deploy.runtime import RuntimeConfig
-    from deploy.sim_robot import run_virtual
+    from simrobot import run_virtual
 
     p = RobotParams.default()
     res, rt, robot, _ = run_virtual(1.0, policy=policy_name, config=RuntimeConfig(console=False))
@@ -118,10 +118,10 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
 
 def scenario_comparison(policy_name: str = "pid", seed: int = 0) -> dict:
     from deploy.runtime import RuntimeConfig
-    from deploy.sim_robot import run_virtual, scenario_command
     from eval.metrics import evaluate
     from eval.runner import make_env, make_policy, run_episode
     from eval.scenarios import SQUARE, STAND
+    from simrobot import run_virtual, scenario_command
 
     p = RobotParams.default()
     out = {}

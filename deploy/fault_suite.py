@@ -1,7 +1,7 @@
 """``python -m deploy.fault_suite``: every fault class against the simulated robot, on the virtual clock.
 
 Each case runs the runtime (tuned PID, fallback = the PID with its 6 Hz speed loop) against
-:class:`deploy.sim_robot.SimRobot` over a python-can virtual bus in deterministic virtual time, with the robot
+:class:`simrobot.SimRobot` over a python-can virtual bus in deterministic virtual time, with the robot
 driving at ``xdot = 0.3 m/s`` (so a fallback's ramp of the command to zero is visible), the fault starting at
 ``ONSET`` = 1.5 s and the run ending 3 s later. Faults come from four places:
 
@@ -140,12 +140,12 @@ def _block_wheel(k: int, t0: float) -> Callable:
     def hook(rt, robot, t):
         if t < t0:
             return
-        idx, d = robot.index, robot.data
+        idx = robot.index
         q, v = idx.wheel_qpos[k], idx.wheel_qvel[k]
         if not held:
-            held.append(float(d.qpos[q]))
-        d.qpos[q] = held[0]
-        d.qvel[v] = 0.0
+            held.append(float(robot.qpos[q]))
+        robot.qpos[q] = held[0]
+        robot.qvel[v] = 0.0
 
     return hook
 
@@ -163,7 +163,7 @@ def _release_enable(rt, robot) -> None:
 
 def _push(impulse_x: float) -> Callable:
     def act(rt, robot):
-        robot.push_at = (robot.t, np.array([impulse_x, 0.0, 0.0]))
+        robot.push([impulse_x, 0.0, 0.0])
 
     return act
 
@@ -282,9 +282,9 @@ class Row:
 
 def run_case(case: Case, seed: int = 1) -> Row:
     """Run one case (``ONSET + AFTER`` s of virtual time) and measure it."""
-    from deploy.sim_robot import constant_command, run_virtual
     from deploy.supervisor import Limits
     from odd_gym.params import RobotParams
+    from simrobot import constant_command, run_virtual
 
     params = RobotParams.default()
     limits = Limits.for_params(params, **({} if case.limit is None else {"current_limit": case.limit}))

@@ -107,7 +107,7 @@ class RealClock:
 
 class VirtualClock:
     """Simulated time for deterministic runs: ``sleep_until(t)`` advances every registered participant
-    (e.g. :class:`deploy.sim_robot.SimRobot`) to ``t`` and then sets the time. Never waits."""
+    (e.g. :class:`simrobot.SimRobot`) to ``t`` and then sets the time. Never waits."""
 
     def __init__(self, t0: float = 0.0) -> None:
         self.t = float(t0)

@@ -1,7 +1,7 @@
 """The simulated robot in its own process (``python -m deploy --sim`` with the real clock), over a
 :class:`deploy.pipe_bus.PipeBus`. This module does not import MuJoCo: only the child process does.
 
-``SimProcess(...)`` starts ``python -m deploy.sim_robot --fd N ...`` (the same ``deploy`` package as this one),
+``SimProcess(...)`` starts ``python -m simrobot --fd N ...`` (the simulated robot package beside this one),
 :meth:`SimProcess.start` waits until the child has built its model and starts both clocks together,
 :meth:`SimProcess.finish` waits for the child to end (it runs 0.5 s longer than the runtime) and returns its JSON
 summary (max / final |pitch|, fell, frames over the limit, its own slot timing).
@@ -43,7 +43,7 @@ class SimProcess:
         tmp = tempfile.NamedTemporaryFile(prefix="odd-sim-", suffix=".json", delete=False)  # noqa: SIM115
         tmp.close()
         self.summary_path = tmp.name
-        cmd = [sys.executable, "-m", "deploy.sim_robot", "--fd", str(fd), "--seconds", repr(float(seconds)),
+        cmd = [sys.executable, "-m", "simrobot", "--fd", str(fd), "--seconds", repr(float(seconds)),
                "--seed", str(int(seed)), "--command", command, "--init-pitch", repr(float(init_pitch)),
                "--summary", self.summary_path, "--current-limit", repr(float(current_limit))]
         if scenario:

@@ -1,6 +1,6 @@
 """The simulated ODD plant for N robots at once: MuJoCo physics, the M3508/C620 motors, the wheel-speed loop, the
 sensors, pushes and the true body state. ``ODD-v0`` (N = 1), the vector env (N > 1) and the simulated CAN robot
-(``deploy/sim_robot.py``) all drive this one plant.
+(``simrobot/robot.py``) all drive this one plant.
 
 One physics substep (:meth:`Plant.substep`) runs, for every robot, in one compiled kernel (numba, see
 :mod:`odd_gym._jit`): wheel speeds from the physics state -> encoder quantisation -> speed PI
@@ -290,10 +290,11 @@ class Plant:
         self.held[:] = held
         be.forward([robot])
 
-    def hold(self, robot: int, on: bool = True) -> None:
-        """Hold robot ``robot``'s root pose (from now) and zero its root velocity after every substep, or let go."""
+    def hold(self, robot: int, on: bool = True, root: np.ndarray | None = None) -> None:
+        """Hold robot ``robot``'s root pose (its pose now, or ``root``: the free joint's 7 qpos) and zero its root
+        velocity after every substep, or let go."""
         rq = self.index.root_qpos
-        self._held_root[robot] = self.backend.qpos[robot, rq:rq + 7]
+        self._held_root[robot] = self.backend.qpos[robot, rq:rq + 7] if root is None else root
         self.held[robot] = bool(on)
         self._any_held = bool(self.held.any())
 

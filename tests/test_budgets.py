@@ -41,7 +41,7 @@ def test_tau_against_the_simulated_fall_at_zero_current():
     pytest.importorskip("mujoco")
     import can
 
-    from deploy.sim_robot import SimRobot
+    from simrobot import SimRobot
 
     bus = can.Bus(interface="virtual", channel="budget-fall", receive_own_messages=False)
     try:

@@ -15,7 +15,7 @@ import pytest
 from deploy import fault_suite as fs
 from deploy.faults import FaultSpec, FaultyBus
 from deploy.runtime import RuntimeConfig, VirtualClock
-from deploy.sim_robot import constant_command, run_virtual
+from simrobot import constant_command, run_virtual
 
 pytest.importorskip("mujoco")
 

@@ -194,7 +194,7 @@ def test_coerce_action_accepts_real_arrays_and_lists():
 @pytest.mark.parametrize("kind", ["str", "dict", "object", "complex", "None", "nan", "shape"])
 def test_a_policy_turning_odd_while_armed_hands_over_to_the_fallback(kind):
     """No traceback out of Runtime.run, no truncated complex: DEGRADED, the fallback balances."""
-    from deploy.sim_robot import run_virtual
+    from simrobot import run_virtual
 
     res, rt, robot, _ = run_virtual(1.5, config=RuntimeConfig(console=False),
                                     wrap_policy=lambda p: OddOutput(BAD_OUTPUTS[kind], after=150, inner=p))
@@ -221,7 +221,7 @@ def test_the_fallback_is_pluggable_and_checked():
 def test_the_lqr_can_be_the_fallback():
     """``--fallback lqr``: the LQR (policies.make("lqr")) takes over from a failing policy and balances."""
     from deploy import fault_suite as fs
-    from deploy.sim_robot import run_virtual
+    from simrobot import run_virtual
 
     clock = VirtualClock()
     res, rt, robot, _ = run_virtual(1.6, seed=1, config=RuntimeConfig(console=False, fallback="lqr"), clock=clock,
@@ -238,7 +238,7 @@ def test_run_refuses_a_non_finite_duration():
 
 
 def test_every_transition_is_a_log_row_and_a_console_line(tmp_path, capsys):
-    from deploy.sim_robot import run_virtual
+    from simrobot import run_virtual
 
     log = tmp_path / "ev.csv"
     res, rt, robot, _ = run_virtual(1.2, log_path=str(log), inject="silence=heartbeat@0.7",
@@ -257,7 +257,7 @@ def test_every_transition_is_a_log_row_and_a_console_line(tmp_path, capsys):
 
 
 def test_virtual_sim_run_balances_and_logs_csv(tmp_path):
-    from deploy.sim_robot import run_virtual
+    from simrobot import run_virtual
 
     log = tmp_path / "run.csv"
     res, rt, robot, _ = run_virtual(2.0, log_path=str(log))
@@ -274,7 +274,7 @@ def test_virtual_sim_run_balances_and_logs_csv(tmp_path):
 
 
 def test_dry_run_never_sends():
-    from deploy.sim_robot import run_virtual
+    from simrobot import run_virtual
 
     res, rt, robot, _ = run_virtual(0.5, config=RuntimeConfig(dry_run=True))
     assert robot.rx_commands == [] and rt.counters["sent"] == 0 and rt.counters["frames"] > 2000

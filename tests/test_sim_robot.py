@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from deploy import protocol as P
-from deploy.sim_robot import SimRobot, constant_command
+from simrobot import SimRobot, constant_command
 
 pytest.importorskip("mujoco")
 

@@ -25,7 +25,6 @@ arrives -- the arming sequence on the real robot -- then lets go.
 from __future__ import annotations
 
 import heapq
-import math
 import os
 import threading
 import time
@@ -38,11 +37,9 @@ import numpy as np
 
 from deploy import protocol as P
 from deploy.sim_process import parse_command
-from odd_gym.actuators import MotorModel
-from odd_gym.conventions import yaw_pitch_roll
-from odd_gym.model import ModelIndex, build_model
 from odd_gym.params import RobotParams
-from odd_gym.sensors import DrawWire, Imu, SensorNoise, WheelEncoders
+from odd_gym.plant import T_D, T_IMU, T_PITCH, T_VEL, T_YAW, Plant
+from odd_gym.sensors import SensorNoise
 
 CommandScript = Callable[[float], tuple[float, float, float, float]]
 """The operator's command as a function of the time since the robot was released (s)."""
@@ -85,33 +82,32 @@ class SimRobot:
                  d0: float | None = None, hold: bool = True, heartbeat_status: int | None = None) -> None:
         self.bus = bus
         self.params = p = params if params is not None else RobotParams.default()
-        self.model = build_model(p, contact=contact, timestep=physics_dt)
-        self.data = mujoco.MjData(self.model)
-        self.index = ModelIndex.from_model(self.model)
-        self.dt = float(self.model.opt.timestep)
+        self.noise = noise if noise is not None else SensorNoise()
+        self.plant = Plant(p, 1, contact=contact, timestep=physics_dt, noise=self.noise, imu_period=0.005)
+        self.model = self.plant.model
+        self.index = self.plant.index
+        self.dt = self.plant.dt
         self.tick_ms = int(round(1e-3 / self.dt))  # physics steps per 1 ms slot
         if abs(self.tick_ms * self.dt - 1e-3) > 1e-9:
             raise ValueError("physics_dt must divide 1 ms")
-        self.motor = MotorModel(p)
-        self.noise = noise if noise is not None else SensorNoise()
-        self.imu = Imu(self.noise, sample_period=0.005)
-        self.encoders = WheelEncoders(p)
-        self.draw_wire = DrawWire(self.noise)
+        self.encoders = self.plant.encoders[0]
+        self._rows = np.zeros(1, dtype=np.int64)
+        self._imu_out = np.zeros((1, 8))
+        self._dw_out = np.zeros((1, 2))
+        self._t1 = np.zeros(1)
         self.script = script if script is not None else constant_command()
         self.enable_at = float(enable_at)
         self.release_t: float | None = None
         self.latency = latency if latency is not None else Latency()
         self.status = (P.STATUS_IMU_OK | P.STATUS_DRAW_WIRE_OK | P.STATUS_REMOTE_OK
                        if heartbeat_status is None else heartbeat_status)
-        rng = np.random.default_rng(seed)
-        self.imu.reset(rng)
-        self.draw_wire.reset(rng)
+        self._rng = np.random.default_rng(seed)
         self._set_initial_state(p.d_init if d0 is None else d0, init_pitch)
-        self._qpos0 = self.data.qpos.copy()
+        rq = self.index.root_qpos
+        self._root0 = self.qpos[rq:rq + 7].copy()
         self.held = hold
         self.ms = 0  # whole milliseconds simulated
         self.t = 0.0
-        self.i_cmd = [0.0, 0.0, 0.0, 0.0]
         self._pending: list[tuple[float, int, tuple[float, float, float, float]]] = []  # (apply time, seq, amps)
         self._outbox: list[tuple[float, int, int, bytes]] = []
         self._seq = 0
@@ -120,22 +116,59 @@ class SimRobot:
         self.bus_errors = 0
         self.truth: dict[str, list] = {k: [] for k in ("t", "command", "velocity", "d", "pitch", "B", "L", "R",
                                                         "current", "wheel_speed")}
-        self.push_at: tuple[float, np.ndarray] | None = None
 
     # ------------------------------------------------------------------------------------------
+    # The robot's state (the plant's robot 0)
+    # ------------------------------------------------------------------------------------------
+    @property
+    def qpos(self) -> np.ndarray:
+        """The robot's qpos, live: a write is the state of the next physics step (then call :meth:`forward`
+        if derived values must follow at once)."""
+        return self.plant.backend.qpos[0]
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """The robot's qvel, live (see :attr:`qpos`)."""
+        return self.plant.backend.qvel[0]
+
+    def forward(self) -> None:
+        """``mj_forward`` of the robot: derived values (attitude, sites, sensors) follow the state."""
+        self.plant.backend.forward([0])
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """A snapshot of the robot's state as an ``MjData`` (derived fields computed); writing to it changes nothing."""
+        return self.plant.data(0)
+
+    @property
+    def held(self) -> bool:
+        """The operator holds the robot: its root pose is the settled start pose after every physics step."""
+        return bool(self.plant.held[0])
+
+    @held.setter
+    def held(self, on: bool) -> None:
+        self.plant.hold(0, bool(on), root=self._root0)
+
+    @property
+    def i_cmd(self) -> list[float]:
+        """A: the current commands the ESCs apply now."""
+        return self.plant.target[0].tolist()
+
+    @property
+    def motor_current(self) -> np.ndarray:
+        """A: each motor's actual torque current (what the C620 reports)."""
+        return self.plant.current[0].copy()
+
+    def push(self, impulse, duration: float = 0.01) -> None:
+        """Push the body: a world-frame impulse (N s, [x, y] or [x, y, z]) over ``duration`` s, from the next
+        physics step on (:meth:`odd_gym.plant.Plant.push`)."""
+        self.plant.push(0, impulse, duration)
+
     def _set_initial_state(self, d: float, pitch: float) -> None:
-        m, dd, idx = self.model, self.data, self.index
-        mujoco.mj_resetData(m, dd)
-        idx.set_pose(m, dd, d, pitch)
-        # settle the suspension with the body held, so release starts from rest
-        r = idx.root_qpos
-        root = dd.qpos[r: r + 7].copy()
-        for _ in range(300):
-            mujoco.mj_step(m, dd)
-            dd.qpos[r: r + 7] = root
-            dd.qvel[idx.root_qvel: idx.root_qvel + 6] = 0.0
-        dd.qvel[:] = 0.0
-        mujoco.mj_forward(m, dd)
+        """Reset to spacing ``d`` and ``pitch``, then settle the suspension with the body held, so release starts
+        from rest."""
+        self.plant.reset(0, self._rng, d, pitch)
+        self.plant.settle(0, 300)
 
     def _send(self, due: float, frame_id: int, data: bytes) -> None:
         self._seq += 1
@@ -175,7 +208,7 @@ class SimRobot:
         pend = self._pending
         while pend and pend[0][0] <= t + 5e-4:
             _, _, cur = heapq.heappop(pend)
-            self.i_cmd = list(cur)
+            self.plant.target[0] = cur
             if self.held and any(c != 0.0 for c in cur):
                 self.held = False
             if self.release_t is None and any(c != 0.0 for c in cur):
@@ -191,44 +224,32 @@ class SimRobot:
 
     def _slot(self) -> None:
         """One millisecond: take commands, step the physics, emit the slot's frames."""
-        m, d, idx = self.model, self.data, self.index
+        plant, idx = self.plant, self.index
         t0 = self.ms * 1e-3
         self._receive(t0)
         self._flush(t0)
         self._apply_commands(t0)
-        wq = idx.wheel_qvel
-        r, rv = idx.root_qpos, idx.root_qvel
-        for _ in range(self.tick_ms):
-            w = d.qvel[wq].tolist()
-            d.ctrl[idx.motor_actuators] = self.motor.step(self.i_cmd, w, self.dt)
-            if self.push_at is not None and self.push_at[0] <= self.t < self.push_at[0] + 0.01:
-                d.xfrc_applied[idx.platform_body, :3] = self.push_at[1] / 0.01
-            else:
-                d.xfrc_applied[idx.platform_body, :3] = 0.0
-            mujoco.mj_step(m, d)
-            if self.held:
-                d.qpos[r: r + 7] = self._qpos0[r: r + 7]
-                d.qvel[rv: rv + 6] = 0.0
+        for _ in range(self.tick_ms):  # the ESCs apply currents: no speed loop on the robot's side of the bus
+            plant.substep(speed_mode=False)
             self.t += self.dt
         self.ms += 1
         t = self.ms * 1e-3
         due = t + self.latency.tx_latency
+        truth = plant.read_truth()[0]
         # ESC feedback, all four every ms
-        angles = d.qpos[idx.wheel_qpos]
-        speeds = d.qvel[wq]
-        counts, rpm = self.encoders.measure(angles, speeds)
-        cur = self.motor.current
+        counts, rpm = self.encoders.measure(self.qpos[idx.wheel_qpos], self.qvel[idx.wheel_qvel])
+        cur = plant.current[0]
         for i in range(4):
             self._send(due, 0x201 + i, P.encode_feedback(int(counts[i]), int(rpm[i]), float(cur[i]), 30))
         # STM32 slots
         slot = self.ms % 5
-        yaw, pitch, roll = yaw_pitch_roll(d.xquat[idx.platform_body])
-        if slot == 0:  # new IMU sample (the Imu model applies the 5 ms sensor delay)
-            g, a = idx.gyro_adr, idx.accel_adr
-            self._imu = self.imu.measure_list(pitch, roll, d.sensordata[g: g + 3], d.sensordata[a: a + 3], t)
+        yaw = float(truth[T_YAW])
+        if slot == 0:  # new IMU sample (the IMU model applies the 5 ms sensor delay)
+            self._t1[0] = t
+            x = plant.imu.measure(self._rows, plant.truth[0:1, T_IMU], self._t1, self._imu_out)[0].tolist()
+            self._imu = x
             self._imu_yaw = yaw
             self._imu_counter = (self.ms // 5) & 0xFF
-            x = self._imu
             self._send(due, P.IMU_RATES_ID, P.encode_imu_rates(x[2], x[3], x[4], self._imu_counter))
         elif slot == 1 and hasattr(self, "_imu"):
             x = self._imu
@@ -237,7 +258,7 @@ class SimRobot:
             x = self._imu
             self._send(due, P.IMU_ACCEL_ID, P.encode_imu_accel(x[5], x[6], x[7], self._imu_counter))
         elif slot == 3 and self.ms % 10 == 3:
-            dm, _ = self.draw_wire.measure(idx.spacing(d), 0.01)
+            dm = float(plant.draw_wire.measure(self._rows, plant.truth[0:1, T_D], 0.01, self._dw_out)[0, 0])
             self._send(due, P.DRAW_WIRE_ID, P.encode_draw_wire(dm, (self.ms // 10) & 0xFF))
         elif slot == 4:
             if self.ms % 20 == 4:
@@ -248,7 +269,7 @@ class SimRobot:
             elif self.ms % 50 == 9:
                 self._send(due, P.HEARTBEAT_ID, P.encode_heartbeat(self.status, (self.ms // 50) & 0xFF))
         if self.ms % 5 == 0 and self.release_t is not None:
-            self._record(t, yaw, pitch)
+            self._record(t, truth)
 
     def command_at(self, t: float) -> tuple[float, float, float, float]:
         """The operator's command at robot time ``t``: zero until release, then the script."""
@@ -256,25 +277,20 @@ class SimRobot:
             return (0.0, 0.0, 0.0, 0.0)
         return self.script(t - self.release_t)
 
-    def _record(self, t: float, yaw: float, pitch: float) -> None:
+    def _record(self, t: float, truth: np.ndarray) -> None:
         """One row of :attr:`truth` (every 5 ms after release), in the fields of ``eval.runner.run_episode``."""
-        d, idx = self.data, self.index
-        rv = idx.root_qvel
-        vx, vy, _, wx, wy, wz = d.qvel[rv: rv + 6].tolist()
-        m = d.xmat[idx.platform_body]
-        c, s = math.cos(yaw), math.sin(yaw)
+        b, left, right = self.plant.positions(0)
         tr = self.truth
         tr["t"].append(t - self.release_t)
         tr["command"].append(self.script(t - self.release_t - 0.005))
-        tr["velocity"].append((c * vx + s * vy, -s * vx + c * vy, float(m[6] * wx + m[7] * wy + m[8] * wz),
-                               idx.spacing_rate(d)))
-        tr["d"].append(idx.spacing(d))
-        tr["pitch"].append(pitch)
-        tr["B"].append(d.site_xpos[idx.site_B].tolist())
-        tr["L"].append(d.site_xpos[idx.site_L].tolist())
-        tr["R"].append(d.site_xpos[idx.site_R].tolist())
-        tr["current"].append(self.motor.current.tolist())
-        tr["wheel_speed"].append(d.qvel[idx.wheel_qvel].tolist())
+        tr["velocity"].append(tuple(truth[T_VEL:T_VEL + 4].tolist()))
+        tr["d"].append(float(truth[T_D]))
+        tr["pitch"].append(float(truth[T_PITCH]))
+        tr["B"].append(b.tolist())
+        tr["L"].append(left.tolist())
+        tr["R"].append(right.tolist())
+        tr["current"].append(self.plant.current[0].tolist())
+        tr["wheel_speed"].append(self.qvel[self.index.wheel_qvel].tolist())
 
     def log(self) -> dict:
         """:attr:`truth` as arrays (the log format of ``eval.runner.run_episode``; ``eval.metrics.evaluate``)."""
@@ -285,7 +301,8 @@ class SimRobot:
 
     @property
     def pitch(self) -> float:
-        return yaw_pitch_roll(self.data.xquat[self.index.platform_body])[1]
+        """rad: the robot's pitch now (before the last physics step's integration, as every reading here)."""
+        return float(self.plant.read_truth()[0, T_PITCH])
 
     # ------------------------------------------------------------------------------------------
     def run_realtime(self, seconds: float, stop: threading.Event | None = None, spin_s: float = 2e-4,
@@ -343,7 +360,7 @@ def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m deploy.sim_robot``: the robot as its own process, the runtime in another -- over the file
+    """``python -m simrobot``: the robot as its own process, the runtime in another -- over the file
     descriptor of a :class:`deploy.pipe_bus.PipeBus` pair (``--fd``, what ``python -m deploy --sim`` uses) or a
     python-can interface (``--interface udp_multicast --channel GROUP``)."""
     import argparse
@@ -401,10 +418,6 @@ def main(argv: list[str] | None = None) -> int:
                 json.dump({**robot.summary(a.current_limit), **timing}, f)
         bus.shutdown()
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 
 
 _RUN_ID = [0]
