@@ -139,22 +139,6 @@ def _terminate(truth: np.ndarray, max_pitch: float, d_lo: np.ndarray, d_hi: np.n
         terminated[r] = fell[r] or end_stop[r]
 
 
-def check_actions(actions: Any, n: int) -> np.ndarray:
-    """Validate normalised actions of ``n`` robots: shape ``(n, 4)``, finite. Returns them as float64 clipped to
-    [-1, 1]. Raises :class:`InvalidActionError` on NaN/inf, a non-numeric type or a wrong shape."""
-    try:
-        a = np.array(actions, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidActionError(f"actions must be numbers of shape ({n}, {layout.ACTION_SIZE}): {exc}") from None
-    if a.shape != (n, layout.ACTION_SIZE):
-        raise InvalidActionError(f"actions must have shape ({n}, {layout.ACTION_SIZE}), got {a.shape}")
-    if not np.isfinite(a).all():
-        raise InvalidActionError(f"action contains NaN or inf: {a.tolist()}")
-    np.minimum(a, 1.0, out=a)
-    np.maximum(a, -1.0, out=a)
-    return a
-
-
 class OddTask:
     """``ODD-v0`` for N robots on one :class:`Plant`. See the module docstring.
 
