@@ -28,6 +28,10 @@ import yaml
 from odd_gym.errors import InvalidParamsError
 
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("data") / "robot_default.yaml"
+#: The "realistic" profile: the default robot with the imperfections of a built one (docs/parameters.md).
+REALISTIC_PARAMS_PATH = Path(__file__).with_name("data") / "robot_realistic.yaml"
+#: Named robot profiles (:meth:`RobotParams.load`).
+PROFILES = {"default": DEFAULT_PARAMS_PATH, "ideal": DEFAULT_PARAMS_PATH, "realistic": REALISTIC_PARAMS_PATH}
 
 #: |det| of the normalised drive matrix below which a roller pattern counts as singular.
 SINGULAR_TOL = 1e-6
@@ -40,7 +44,7 @@ C620_MAX_CURRENT_A = 20.0
 DIGEST_DIGITS = 12
 
 #: The tuple-valued fields and their lengths.
-_TUPLE_FIELDS = {"roller_angles": 4, "payload_inertia": 3}
+_TUPLE_FIELDS = {"roller_angles": 4, "payload_inertia": 3, "wheel_radius_offsets": 4}
 
 
 @dataclass(frozen=True)
@@ -95,6 +99,25 @@ class RobotParams:
     """N: Coulomb friction of each of the two passive linear slides, acting on d."""
     slide_damping: float = 2.0
     """N s/m: viscous friction of each slide."""
+    slide_stiction: float = 0.0
+    """N: breakaway force of each slide above its Coulomb level (static friction = slide_friction + slide_stiction);
+    the friction falls linearly from breakaway to Coulomb over ``slide_stribeck_velocity`` (a Stribeck curve).
+    0 = no stiction (the ideal robot)."""
+    slide_stribeck_velocity: float = 0.005
+    """m/s: slide speed at which the friction has fallen from breakaway to Coulomb (used when slide_stiction > 0)."""
+    slide_asymmetry: float = 0.0
+    """-: left/right asymmetry a of the slides' friction: the left slide's Coulomb, stiction and viscous terms are
+    x (1 + a), the right slide's x (1 - a); |a| < 1. 0 = equal slides."""
+    # --- self-centering platform (rack and pinion) ----------------------------------------------------
+    centering_backlash: float = 0.0
+    """m: total free play of the rack and pinion in q_left - q_right (the platform can sit up to half of it off the
+    midpoint of L and R without a centering force). Needs centering_stiffness > 0. 0 = no play."""
+    centering_stiffness: float = 0.0
+    """N/m: stiffness of the rack and pinion against q_left - q_right beyond the play (a spring with a dead band).
+    0 = rigid (the joint equality q_left = q_right of the ideal robot)."""
+    # --- per-wheel geometry -----------------------------------------------------------------------------
+    wheel_radius_offsets: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """m: per-wheel deviation of the rolling radius from wheel_radius (tolerance, wear, tyre load), wheels 1..4."""
     # --- ground ---------------------------------------------------------------------------------
     ground_friction: float = 0.9
     """-: Coulomb friction coefficient of the roller rubber on the floor, along the driven direction."""
@@ -122,6 +145,11 @@ class RobotParams:
     """N m: gearbox + bearing Coulomb friction at the output shaft."""
     motor_viscous_friction: float = 2.0e-3
     """N m s/rad: viscous friction at the output shaft."""
+    # --- contact solver -----------------------------------------------------------------------------------
+    noslip_iterations: int = 0
+    """-: MuJoCo noslip iterations (a post-pass of the constraint solver that removes the soft contacts' and the
+    slides' creep: rolling error along the driven direction and slip of stuck slides). 0 = today's solver
+    (docs/model.md, "Creep")."""
 
     extra: dict[str, Any] = field(default_factory=dict, compare=False, hash=False, repr=False)
     """Unused keys are refused; this stays empty (reserved for forward-compatible YAML)."""
@@ -141,6 +169,19 @@ class RobotParams:
         self.validate()
 
     # ------------------------------------------------------------------------------------------
+    @property
+    def wheel_radii(self) -> tuple[float, float, float, float]:
+        """m: rolling radius of wheels 1..4 (``wheel_radius + wheel_radius_offsets``)."""
+        r = self.wheel_radius
+        return tuple(r + dr for dr in self.wheel_radius_offsets)  # type: ignore[return-value]
+
+    @property
+    def slide_sides(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(Coulomb N, stiction N, viscous N s/m) of the left and of the right slide (``slide_asymmetry`` applied)."""
+        a = self.slide_asymmetry
+        return tuple((self.slide_friction * s, self.slide_stiction * s, self.slide_damping * s)  # type: ignore[return-value]
+                     for s in (1.0 + a, 1.0 - a))
+
     @property
     def total_mass(self) -> float:
         """kg: mass of the whole robot."""
@@ -203,9 +244,22 @@ class RobotParams:
             if getattr(self, name) <= 0:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("suspension_damping", "slide_friction", "slide_damping", "motor_coulomb_friction",
-                     "motor_viscous_friction"):
+                     "motor_viscous_friction", "slide_stiction", "centering_backlash", "centering_stiffness",
+                     "noslip_iterations"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.slide_stribeck_velocity <= 0:
+            problems.append(f"slide_stribeck_velocity must be > 0, got {self.slide_stribeck_velocity}")
+        if not abs(self.slide_asymmetry) < 1:
+            problems.append(f"slide_asymmetry must satisfy |a| < 1, got {self.slide_asymmetry}")
+        if self.centering_backlash > 0 and self.centering_stiffness == 0:
+            problems.append("centering_backlash > 0 needs centering_stiffness > 0 (a rigid rack and pinion has no play)")
+        if float(self.noslip_iterations) != int(self.noslip_iterations):
+            problems.append(f"noslip_iterations must be a whole number, got {self.noslip_iterations}")
+        if len(self.wheel_radius_offsets) != 4:
+            problems.append(f"wheel_radius_offsets needs 4 values (wheels 1..4), got {len(self.wheel_radius_offsets)}")
+        elif any(abs(dr) >= 0.2 * self.wheel_radius for dr in self.wheel_radius_offsets):
+            problems.append(f"wheel_radius_offsets {self.wheel_radius_offsets} must stay within 20 % of wheel_radius")
         if any(v <= 0 for v in self.payload_inertia):
             problems.append(f"payload_inertia must be > 0, got {self.payload_inertia}")
         if len(self.roller_angles) != 4:
@@ -271,15 +325,17 @@ class RobotParams:
 
         Every value is written with :data:`DIGEST_DIGITS` significant digits before hashing, so the same robot
         gives the same digest however its numbers were typed (``20`` or ``20.0``, ``0.3`` or ``0.1 + 0.2``); a
-        change in the 12th significant digit or above is another robot."""
-        canon = {k: [_canon(x) for x in v] if isinstance(v, list) else _canon(v) for k, v in self.to_dict().items()}
+        change in the 12th significant digit or above is another robot. Fields added for a built robot's
+        imperfections (:data:`ADDED_FIELDS`) enter the hash only when they differ from their default (the ideal
+        robot), so a robot described before they existed keeps its digest."""
+        canon = {k: [_canon(x) for x in v] if isinstance(v, list) else _canon(v) for k, v in self._digest_items()}
         blob = json.dumps(canon, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def legacy_digest(self) -> str:
         """The digest odd-gym 0.1.0 recorded for this robot (it hashed the exact float text): policy and calibration
-        files written by it carry this one."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), default=float)
+        files written by it carry this one (the added fields as in :meth:`digest`)."""
+        blob = json.dumps(dict(self._digest_items()), sort_keys=True, separators=(",", ":"), default=float)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def replace(self, **changes: Any) -> RobotParams:
@@ -343,6 +399,39 @@ class RobotParams:
         """The shipped default robot (``odd_gym/data/robot_default.yaml``; the same values as ``RobotParams()``)."""
         return cls.from_yaml(DEFAULT_PARAMS_PATH)
 
+    @classmethod
+    def realistic(cls) -> RobotParams:
+        """The default robot with a built robot's imperfections (``odd_gym/data/robot_realistic.yaml``)."""
+        return cls.from_yaml(REALISTIC_PARAMS_PATH)
+
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> RobotParams:
+        """A named profile (:data:`PROFILES`: ``default`` = ``ideal``, ``realistic``) or a YAML file."""
+        key = str(name_or_path)
+        if key in PROFILES:
+            return cls.from_yaml(PROFILES[key])
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise InvalidParamsError(f"robot {key!r} is neither a profile ({', '.join(PROFILES)}) nor a YAML file")
+        return cls.from_yaml(path)
+
+    def _digest_items(self) -> list[tuple[str, Any]]:
+        """The (name, value) pairs the digests hash: every field, but an added one only off its default."""
+        return [(k, v) for k, v in self.to_dict().items() if k not in ADDED_FIELDS or v != _field_default(k)]
+
+
+#: Fields added after the first release (0.1.0) for a built robot's imperfections: at their defaults they describe
+#: the ideal robot of that release (same model, same trajectories) and stay out of :meth:`RobotParams.digest`.
+ADDED_FIELDS = frozenset({
+    "slide_stiction", "slide_stribeck_velocity", "slide_asymmetry", "centering_backlash", "centering_stiffness",
+    "wheel_radius_offsets", "noslip_iterations",
+})
+
+
+def _field_default(name: str) -> Any:
+    f = RobotParams.__dataclass_fields__[name]
+    v = f.default
+    return [float(x) for x in v] if isinstance(v, tuple) else float(v)
 
 def _as_float(name: str, value: Any, length: int | None) -> Any:
     """``value`` as a float (or a tuple of ``length`` floats); refuses booleans, strings and wrong lengths."""

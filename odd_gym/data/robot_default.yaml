@@ -20,6 +20,12 @@ suspension_damping: 120.0     # N s/m per wheel
 suspension_travel: 0.015      # m each way
 slide_friction: 3.0           # N Coulomb, per slide
 slide_damping: 2.0            # N s/m, per slide
+slide_stiction: 0.0           # N breakaway above Coulomb, per slide (0: none)
+slide_stribeck_velocity: 0.005  # m/s, breakaway -> Coulomb (used with stiction)
+slide_asymmetry: 0.0          # -, left x (1 + a), right x (1 - a)
+centering_backlash: 0.0       # m, free play in q_left - q_right (0: none)
+centering_stiffness: 0.0      # N/m, rack and pinion (0: rigid joint equality)
+wheel_radius_offsets: [0.0, 0.0, 0.0, 0.0]   # m, per wheel, added to wheel_radius
 ground_friction: 0.9          # -, rubber rollers on a hard floor
 roller_friction: 0.015        # -, along a roller's free direction
 gear_ratio: 19.203208556      # 3591/187 to 11 digits, M3508 P19 (RobotParams() has the same value)
@@ -32,3 +38,4 @@ supply_voltage: 24.0          # V
 current_loop_tau: 0.6e-3      # s, C620 closed current loop (estimate)
 motor_coulomb_friction: 0.13  # N m at the output, fits the 0.78 A no-load current (docs/hardware.md)
 motor_viscous_friction: 2.0e-3  # N m s/rad at the output
+noslip_iterations: 0          # MuJoCo noslip post-pass (0: the solver's soft contacts, with creep)

@@ -159,7 +159,7 @@ def _add_world(spec: mujoco.MjSpec, params: RobotParams) -> None:
 def _wheel_visual(spec: mujoco.MjSpec, hub: mujoco.MjsBody, params: RobotParams, alpha: float, i: int,
                   with_rollers_mesh: bool) -> None:
     """Hub disc, roller ring (a mesh: one geom) and two bright spin marks."""
-    r, wd = params.wheel_radius, params.wheel_width
+    r, wd = params.wheel_radii[i - 1], params.wheel_width
     _visual(hub, name=f"hub{i}_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.62 * r, 0.5 * wd, 0],
             quat=_Y_TO_Z, material="hub")
     for side in (-1.0, 1.0):
@@ -167,18 +167,18 @@ def _wheel_visual(spec: mujoco.MjSpec, hub: mujoco.MjsBody, params: RobotParams,
                 size=[0.55 * r, 0.002, 0.010], pos=[0.0, side * (0.5 * wd + 0.0015), 0.0],
                 material="mark" if side > 0 else "mark2")
     if with_rollers_mesh:
-        mesh = _roller_ring_mesh(spec, params, alpha)
+        mesh = _roller_ring_mesh(spec, params, alpha, r)
         _visual(hub, name=f"hub{i}_rollers", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh, material="roller")
 
 
-def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float) -> str:
-    """A mesh of the 12 barrel rollers of a wheel with roller angle ``alpha`` (visual only)."""
+def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float, radius: float) -> str:
+    """A mesh of the 12 barrel rollers of a wheel with roller angle ``alpha`` and radius ``radius`` (visual only)."""
     from odd_gym.model.contact_rollers import roller_layout
 
-    name = f"roller_ring_{alpha:+.6f}"
+    name = f"roller_ring_{alpha:+.6f}" + ("" if radius == params.wheel_radius else f"_{radius:.6f}")
     if any(m.name == name for m in spec.meshes):
         return name
-    lay = roller_layout(params, alpha, n_rollers=12)
+    lay = roller_layout(params, alpha, n_rollers=12, radius=radius)
     nu, nv = 7, 10  # stacks along the roller axis, slices around it
     verts, faces = [], []
     a_len, b_rad = lay.semi_axes
@@ -216,16 +216,24 @@ def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float) ->
     return name
 
 
-def _add_group(spec: mujoco.MjSpec, platform: mujoco.MjsBody, params: RobotParams, side: int) -> mujoco.MjsBody:
+def _add_group(spec: mujoco.MjSpec, platform: mujoco.MjsBody, params: RobotParams, side: int,
+               dt: float) -> mujoco.MjsBody:
     """Group body (side +1 = left, -1 = right), its slide, frame, motors, slide rail, rack."""
     name = "left_group" if side > 0 else "right_group"
     r, w, wd = params.wheel_radius, params.wheel_spacing, params.wheel_width
     body = platform.add_body(name=name, pos=[0.0, side * params.d_init / 2, 0.0])
     q_lo, q_hi = (params.d_min - params.d_init) / 2, (params.d_max - params.d_init) / 2
-    body.add_joint(name="slide_left" if side > 0 else "slide_right", type=mujoco.mjtJoint.mjJNT_SLIDE,
-                   axis=[0.0, float(side), 0.0], range=[q_lo, q_hi], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                   frictionloss=params.slide_friction, damping=params.slide_damping, armature=0.0,
-                   solref_limit=[0.005, 1.0], solimp_limit=[0.95, 0.99, 0.001, 0.5, 2.0])
+    coulomb, stiction, viscous = params.slide_sides[0 if side > 0 else 1]
+    # frictionloss is the breakaway force: the constraint holds the slide up to it; the Stribeck actuator
+    # (_add_slide_friction) takes the excess off again once the slide moves
+    slide = body.add_joint(name="slide_left" if side > 0 else "slide_right", type=mujoco.mjtJoint.mjJNT_SLIDE,
+                           axis=[0.0, float(side), 0.0], range=[q_lo, q_hi], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                           frictionloss=coulomb + stiction, damping=viscous, armature=0.0,
+                           solref_limit=[0.005, 1.0], solimp_limit=[0.95, 0.99, 0.001, 0.5, 2.0])
+    if stiction > 0:
+        # MuJoCo's friction constraint creeps in proportion to the force (its regularisation, ~0.7 N s/mm at the
+        # default solref); stiffest allowed (2 dt) so that creep stays far below the Stribeck slope stiction / v_s
+        slide.solref_friction = [2.0 * dt, 1.0]
     frame_size = [0.11, w + wd + 0.01, 0.03]  # full lengths
     frame_z = r + 0.012 + frame_size[2] / 2
     _set_inertial(body, params.group_mass, [0.0, 0.0, params.group_com_height],
@@ -314,7 +322,7 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
     _visual(payload, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.035, 0.025, 0],
             pos=[0.0, 0.0, box[2] / 2 + 0.025], material="sensor")
 
-    groups = {+1: _add_group(spec, platform, params, +1), -1: _add_group(spec, platform, params, -1)}
+    groups = {+1: _add_group(spec, platform, params, +1, dt), -1: _add_group(spec, platform, params, -1, dt)}
 
     y = wheel_lateral_offsets(params.d_init, params.wheel_spacing)
     springref = suspension_springref(params)
@@ -347,10 +355,8 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
                           gear=[1, 0, 0, 0, 0, 0], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
                           ctrlrange=[-2.0 * params.max_wheel_torque, 2.0 * params.max_wheel_torque])
 
-    # rack and pinion: both groups move out (or in) by the same amount
-    spec.add_equality(name="centering", type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
-                      name1="slide_left", name2="slide_right", data=[0, 1, 0, 0, 0] + [0] * 7,
-                      solref=[2 * dt, 1.0], solimp=[0.95, 0.99, 0.001, 0.5, 2])
+    _add_centering(spec, params, dt)
+    _add_slide_friction(spec, params)
 
     spec.add_sensor(name="imu_gyro", type=mujoco.mjtSensor.mjSENS_GYRO, objtype=mujoco.mjtObj.mjOBJ_SITE,
                     objname="imu")
@@ -366,7 +372,61 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
     groups[-1].add_site(name="R", pos=[0.0, 0.0, 0.0], size=[0.01, 0, 0], rgba=[1, 0, 0, 1], group=4)
 
     module.configure_options(spec, params, dt)
+    spec.option.noslip_iterations = int(params.noslip_iterations)
     return spec
+
+
+#: Names of the two Stribeck actuators (left, right slide) and of the centering spring's tendon.
+STRIBECK_ACTUATORS = ("stribeck_left", "stribeck_right")
+CENTERING_TENDON = "centering_spring"
+#: Damping ratio of the centering spring (rack and pinion with backlash) on the groups' relative mode.
+CENTERING_DAMPING_RATIO = 0.3
+
+
+def _add_centering(spec: mujoco.MjSpec, params: RobotParams, dt: float) -> None:
+    """The self-centering rack and pinion between the groups.
+
+    Rigid (``centering_stiffness == 0``, the ideal robot): the joint equality ``centering`` forces
+    ``q_left = q_right``, so B stays at the midpoint of L and R. Compliant: that equality is built inactive and
+    the fixed tendon ``centering_spring`` (length ``q_left - q_right``) carries a spring of stiffness
+    ``centering_stiffness`` with a dead band ``+-centering_backlash / 2`` (MuJoCo's two-value springlength),
+    damped at :data:`CENTERING_DAMPING_RATIO` of the groups' relative mode. Both elements always exist, so every
+    robot's model has the same sizes (a batch can mix them); the unused one exerts no force."""
+    eq = spec.add_equality(name="centering", type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                           name1="slide_left", name2="slide_right", data=[0, 1, 0, 0, 0] + [0] * 7,
+                           solref=[2 * dt, 1.0], solimp=[0.95, 0.99, 0.001, 0.5, 2])
+    k = float(params.centering_stiffness)
+    eq.active = k == 0.0
+    ten = spec.add_tendon(name=CENTERING_TENDON)
+    ten.wrap_joint("slide_left", 1.0)
+    ten.wrap_joint("slide_right", -1.0)
+    half = 0.5 * float(params.centering_backlash)
+    ten.springlength = [-half, half]
+    ten.stiffness = [k, 0.0, 0.0]  # linear; MuJoCo's two higher-order terms unused
+    # relative mode of the two groups (each group_mass + 2 wheels) along q_left - q_right: m_eff = m_group / 2
+    m_eff = 0.5 * (params.group_mass + 2 * params.wheel_mass)
+    ten.damping = [2.0 * CENTERING_DAMPING_RATIO * math.sqrt(k * m_eff), 0.0, 0.0]
+
+
+def _add_slide_friction(spec: mujoco.MjSpec, params: RobotParams) -> None:
+    """Stribeck friction of the slides: one actuator per slide that pushes *with* the slide's motion,
+    ``min(stiction / v_s * |v|, stiction)``, so that with the joint's frictionloss at the breakaway force the net
+    friction falls linearly from breakaway (at rest) to Coulomb (``|v| >= slide_stribeck_velocity``).
+
+    The actuator's gain is affine in the joint velocity (``gainprm[2]``) and its control is pinned at 1 by its
+    control range, so it is no input (writing ``ctrl`` for it changes nothing); ``forcerange`` clamps it at the
+    stiction. With ``slide_stiction == 0`` its gain is 0: no force. Always built (same model sizes)."""
+    for name, joint, (_, stiction, _) in zip(STRIBECK_ACTUATORS, ("slide_left", "slide_right"), params.slide_sides,
+                                              strict=True):
+        a = spec.add_actuator(name=name, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.gaintype = mujoco.mjtGain.mjGAIN_AFFINE
+        a.gainprm = [0.0, 0.0, float(stiction) / float(params.slide_stribeck_velocity)] + [0.0] * 7
+        a.biastype = mujoco.mjtBias.mjBIAS_NONE
+        a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        a.ctrlrange = [1.0, 1.0 + 1e-9]
+        if stiction > 0:
+            a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            a.forcerange = [-float(stiction), float(stiction)]
 
 
 def build_model(params: RobotParams, contact: str = "virtual", timestep: float | None = None) -> mujoco.MjModel:

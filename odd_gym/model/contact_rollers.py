@@ -59,12 +59,14 @@ def _lowest_point(c: float, a_len: float, b: float, alpha: float, n_rollers: int
     return best
 
 
-def roller_layout(params: RobotParams, alpha: float, n_rollers: int = N_ROLLERS) -> RollerLayout:
-    """Geometry of the rollers of a wheel with ground-roller angle ``alpha`` (see the module docstring).
+def roller_layout(params: RobotParams, alpha: float, n_rollers: int = N_ROLLERS,
+                  radius: float | None = None) -> RollerLayout:
+    """Geometry of the rollers of a wheel with ground-roller angle ``alpha`` and rolling radius ``radius`` (default
+    ``params.wheel_radius``; see the module docstring).
 
     The centre distance is then nudged so that the mean rolling radius over a roller pitch is exactly ``r``.
     """
-    r = params.wheel_radius
+    r = params.wheel_radius if radius is None else float(radius)
     b = ROLLER_RADIUS_FRACTION * r
     c = r - b
     a_len = math.sqrt(b * b + c * b / math.cos(alpha) ** 2)
@@ -79,9 +81,10 @@ def roller_layout(params: RobotParams, alpha: float, n_rollers: int = N_ROLLERS)
     return RollerLayout(np.array(centres), np.array(axes), (a_len, b))
 
 
-def envelope_radius(params: RobotParams, alpha: float, n_rollers: int = N_ROLLERS, samples: int = 721) -> np.ndarray:
+def envelope_radius(params: RobotParams, alpha: float, n_rollers: int = N_ROLLERS, samples: int = 721,
+                    radius: float | None = None) -> np.ndarray:
     """Rolling radius (lowest roller point below the axle, m) over one roller pitch of wheel rotation."""
-    lay = roller_layout(params, alpha, n_rollers)
+    lay = roller_layout(params, alpha, n_rollers, radius)
     a_len, b = lay.semi_axes
     c = float(np.linalg.norm(lay.centres[0]))
     return _lowest_point(c, a_len, b, alpha, n_rollers, samples)
@@ -92,7 +95,7 @@ def add_wheel_contact(spec: mujoco.MjSpec, carrier: mujoco.MjsBody, hub: mujoco.
     """Add wheel ``k``'s (0-based) rollers to its hub; return (their mass, their share of the axle inertia)."""
     i = k + 1
     alpha = params.roller_angles[k]
-    lay = roller_layout(params, alpha)
+    lay = roller_layout(params, alpha, radius=params.wheel_radii[k])
     a_len, b = lay.semi_axes
     n = len(lay.centres)
     m_r = ROLLER_MASS_FRACTION * params.wheel_mass / n

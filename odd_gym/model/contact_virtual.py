@@ -68,7 +68,7 @@ def add_wheel_contact(spec: mujoco.MjSpec, carrier: mujoco.MjsBody, hub: mujoco.
                       k: int) -> tuple[float, float]:
     """Add wheel ``k``'s (0-based) contact body; return (its mass, its share of the axle inertia)."""
     i = k + 1
-    r = params.wheel_radius
+    r = params.wheel_radii[k]
     a = params.roller_angles[k]
     _, m_dir = roller_directions(a)
     axis = math.cos(AXIS_TILT) * m_dir + math.sin(AXIS_TILT) * np.array([0.0, 0.0, 1.0])
