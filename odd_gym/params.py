@@ -110,11 +110,12 @@ class RobotParams:
     x (1 + a), the right slide's x (1 - a); |a| < 1. 0 = equal slides."""
     # --- self-centering platform (rack and pinion) ----------------------------------------------------
     centering_backlash: float = 0.0
-    """m: total free play of the rack and pinion in q_left - q_right (the platform can sit up to half of it off the
-    midpoint of L and R without a centering force). Needs centering_stiffness > 0. 0 = no play."""
+    """m: total free play of the rack and pinion in s = q_left - q_right (the platform can sit up to a quarter of it
+    off the midpoint of L and R, s / 2, without a centering force). 0 = no play."""
     centering_stiffness: float = 0.0
-    """N/m: stiffness of the rack and pinion against q_left - q_right beyond the play (a spring with a dead band).
-    0 = rigid (the joint equality q_left = q_right of the ideal robot)."""
+    """N/m: stiffness of the rack and pinion against s beyond the play (an explicit spring with a dead band; the
+    builder refuses one too stiff for the timestep). 0 = rigid (the solver's constraint: the joint equality
+    q_left = q_right of the ideal robot, or a limit at the ends of the play)."""
     # --- per-wheel geometry -----------------------------------------------------------------------------
     wheel_radius_offsets: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     """m: per-wheel deviation of the rolling radius from wheel_radius (tolerance, wear, tyre load), wheels 1..4."""
@@ -252,8 +253,6 @@ class RobotParams:
             problems.append(f"slide_stribeck_velocity must be > 0, got {self.slide_stribeck_velocity}")
         if not abs(self.slide_asymmetry) < 1:
             problems.append(f"slide_asymmetry must satisfy |a| < 1, got {self.slide_asymmetry}")
-        if self.centering_backlash > 0 and self.centering_stiffness == 0:
-            problems.append("centering_backlash > 0 needs centering_stiffness > 0 (a rigid rack and pinion has no play)")
         if float(self.noslip_iterations) != int(self.noslip_iterations):
             problems.append(f"noslip_iterations must be a whole number, got {self.noslip_iterations}")
         if len(self.wheel_radius_offsets) != 4:

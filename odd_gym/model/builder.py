@@ -373,39 +373,55 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
 
     module.configure_options(spec, params, dt)
     spec.option.noslip_iterations = int(params.noslip_iterations)
+    if params.centering_backlash > 0 or params.slide_stiction > 0:
+        # the play's limit constraint switching on and off (and the Stribeck actuators) want a longer line search:
+        # capped at 8, a randomised robot with 0.4 mm play went into a balance limit cycle at 2.5 ms (xdot RMSE
+        # 0.81 m/s in the square; 0.15 with 20, as at 1 ms; measured 2026-12-15). The ideal robot keeps its cap.
+        spec.option.ls_iterations = max(spec.option.ls_iterations, LS_ITERATIONS_IMPERFECT)
     return spec
+
+
+#: Line-search iterations of the constraint solver for robots with centering play or slide stiction.
+LS_ITERATIONS_IMPERFECT = 20
 
 
 #: Names of the two Stribeck actuators (left, right slide) and of the centering spring's tendon.
 STRIBECK_ACTUATORS = ("stribeck_left", "stribeck_right")
 CENTERING_TENDON = "centering_spring"
-#: Damping ratio of the centering spring (rack and pinion with backlash) on the groups' relative mode.
-CENTERING_DAMPING_RATIO = 0.3
-
-
 def _add_centering(spec: mujoco.MjSpec, params: RobotParams, dt: float) -> None:
-    """The self-centering rack and pinion between the groups.
+    """The self-centering rack and pinion between the groups, on ``s = q_left - q_right`` (0: B at the midpoint of L
+    and R; the platform sits ``s / 2`` off it).
 
-    Rigid (``centering_stiffness == 0``, the ideal robot): the joint equality ``centering`` forces
-    ``q_left = q_right``, so B stays at the midpoint of L and R. Compliant: that equality is built inactive and
-    the fixed tendon ``centering_spring`` (length ``q_left - q_right``) carries a spring of stiffness
-    ``centering_stiffness`` with a dead band ``+-centering_backlash / 2`` (MuJoCo's two-value springlength),
-    damped at :data:`CENTERING_DAMPING_RATIO` of the groups' relative mode. Both elements always exist, so every
-    robot's model has the same sizes (a batch can mix them); the unused one exerts no force."""
+    * rigid, no play (``centering_stiffness == 0``, ``centering_backlash == 0``; the ideal robot): the joint
+      equality ``centering`` holds ``s = 0`` (solref 2 dt: as stiff as the solver allows, ~1.5e4 N/m on ``s`` for
+      the default robot at 2.5 ms);
+    * rigid beyond a play (``centering_backlash > 0``, stiffness 0): the equality is built inactive and the fixed
+      tendon ``centering_spring`` (length ``s``) is limited to ``+-centering_backlash / 2``: free inside, a limit
+      constraint as stiff as the equality at the ends (solved implicitly: stable at any step);
+    * compliant (``centering_stiffness > 0``): that tendon carries a spring of that stiffness with the dead band
+      ``+-centering_backlash / 2`` (MuJoCo's two-value springlength). The spring is explicit under the Euler
+      integrator; :func:`build_model` refuses one too stiff to be integrated accurately
+      (:data:`CENTERING_OMEGA_DT_MAX`). It has no damper of its own (an explicit tendon damper of 0.1-0.6 of
+      critical blew the 2.5 ms step up when the slides broke away, measured): the slides' friction damps it.
+
+    Both elements always exist, so every robot's model has the same sizes (a batch can mix them); the unused one
+    exerts no force."""
     eq = spec.add_equality(name="centering", type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
                            name1="slide_left", name2="slide_right", data=[0, 1, 0, 0, 0] + [0] * 7,
                            solref=[2 * dt, 1.0], solimp=[0.95, 0.99, 0.001, 0.5, 2])
     k = float(params.centering_stiffness)
-    eq.active = k == 0.0
+    half = 0.5 * float(params.centering_backlash)
+    eq.active = k == 0.0 and half == 0.0
     ten = spec.add_tendon(name=CENTERING_TENDON)
     ten.wrap_joint("slide_left", 1.0)
     ten.wrap_joint("slide_right", -1.0)
-    half = 0.5 * float(params.centering_backlash)
     ten.springlength = [-half, half]
     ten.stiffness = [k, 0.0, 0.0]  # linear; MuJoCo's two higher-order terms unused
-    # relative mode of the two groups (each group_mass + 2 wheels) along q_left - q_right: m_eff = m_group / 2
-    m_eff = 0.5 * (params.group_mass + 2 * params.wheel_mass)
-    ten.damping = [2.0 * CENTERING_DAMPING_RATIO * math.sqrt(k * m_eff), 0.0, 0.0]
+    if k == 0.0 and half > 0.0:
+        ten.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        ten.range = [-half, half]
+        ten.solref_limit = [2 * dt, 1.0]
+        ten.solimp_limit = [0.95, 0.99, 0.001, 0.5, 2.0]
 
 
 def _add_slide_friction(spec: mujoco.MjSpec, params: RobotParams) -> None:
@@ -436,4 +452,34 @@ def build_model(params: RobotParams, contact: str = "virtual", timestep: float |
     (explicit passive rollers, for validation). ``timestep`` defaults to 2.5 ms (virtual) / 0.5 ms (rollers).
     Unknown ``contact`` raises :class:`ValueError`.
     """
-    return build_spec(params, contact, timestep).compile()
+    model = build_spec(params, contact, timestep).compile()
+    if params.centering_stiffness > 0:
+        k_max = centering_stiffness_limit(model)
+        if params.centering_stiffness > k_max:
+            raise ValueError(f"centering_stiffness {params.centering_stiffness:.4g} N/m is too stiff for a "
+                             f"{model.opt.timestep * 1e3:g} ms step (at most {k_max:.4g} N/m: the explicit spring "
+                             f"oscillates at {CENTERING_OMEGA_DT_MAX} / dt there); lower it or the timestep, or give "
+                             f"centering_stiffness 0 (rigid beyond the backlash)")
+    return model
+
+
+#: Largest omega * dt of the centering spring (omega = sqrt(k / m_eff) of the platform-vs-groups mode) that
+#: :func:`build_model` accepts. The spring is explicit in MuJoCo's semi-implicit Euler step: unstable beyond
+#: omega dt = 2 (2.6e5 N/m blew up at 2.5 ms, omega dt 2.1) and far from converged at 1.4 (a randomised robot
+#: with 1.1e5 N/m tracked xdot with 0.74 m/s RMSE at 2.5 ms, 0.15 at 1 and 0.5 ms; measured 2026-12-15).
+CENTERING_OMEGA_DT_MAX = 0.5
+
+
+def centering_stiffness_limit(model: mujoco.MjModel) -> float:
+    """N/m: the stiffest centering spring ``model``'s timestep integrates accurately (:data:`CENTERING_OMEGA_DT_MAX`),
+    from the effective mass of ``q_left - q_right`` at the reference pose (0.36 kg for the default robot: 1.4e4
+    N/m at 2.5 ms, 3.6e5 N/m at 0.5 ms)."""
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    jac = np.zeros((1, model.nv))
+    for name, sign in (("slide_left", 1.0), ("slide_right", -1.0)):
+        jac[0, model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)]] = sign
+    x = np.zeros((1, model.nv))
+    mujoco.mj_solveM(model, d, x, jac)
+    m_eff = 1.0 / float(jac[0] @ x[0])
+    return m_eff * (CENTERING_OMEGA_DT_MAX / float(model.opt.timestep)) ** 2
