@@ -46,6 +46,10 @@ class BenchmarkConfig:
     quick: bool = False
     plots: bool = True
     progress: bool = True
+    robot: str | None = None
+    """the simulated robot: a profile (``default``, ``realistic``) or a params YAML; None: the default robot."""
+    randomization: str = "default"
+    """``default`` (the benchmark's ranges) or ``extended`` (plus the built robot's imperfections)."""
 
 
 def _default_policies() -> tuple[str, ...]:
@@ -81,16 +85,25 @@ def build_tasks(cfg: BenchmarkConfig) -> tuple[list, list, list]:
     """(nominal, randomised, push) task lists of ``(kind, spec)``."""
     scen = _scenarios.get(list(cfg.scenarios))
     rscen = [s for s in _scenarios.get(list(cfg.robust_scenarios)) if s in scen]
-    ranges = Randomization()
-    nominal = [("run", RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True)) for s in scen for p in cfg.policies]
-    robust = [("run", RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact))
+    ranges = _ranges(cfg.randomization)
+    nominal = [("run", RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True, robot=cfg.robot))
+               for s in scen for p in cfg.policies]
+    robust = [("run", RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact, robot=cfg.robot))
               for s in rscen for i in range(cfg.seeds) for p in cfg.policies]
     pushes = []
     if cfg.push:
         kw = {"step": 2.0, "refine": 1, "observe_s": 2.0} if cfg.quick else {}
-        pushes = [("push", PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, **kw))
+        pushes = [("push", PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, robot=cfg.robot, **kw))
                   for p in cfg.policies for d in DIRECTIONS]
     return nominal, robust, pushes
+
+
+def _ranges(name: str) -> Randomization:
+    if name == "default":
+        return Randomization()
+    if name == "extended":
+        return Randomization.extended()
+    raise ValueError(f"randomization must be 'default' or 'extended', got {name!r}")
 
 
 def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
@@ -128,6 +141,8 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
         "policies": ", ".join(cfg.policies),
         "scenarios": ", ".join(s.name for s in scen),
         "contact model": cfg.contact,
+        **({"robot": cfg.robot} if cfg.robot is not None else {}),
+        **({"randomisation": cfg.randomization} if cfg.randomization != "default" else {}),
         "nominal seed": cfg.seed,
         "randomised seeds per scenario": (f"{cfg.seeds} ({cfg.seed + 1} .. {cfg.seed + cfg.seeds})"
                                           if robust else "none"),
@@ -136,7 +151,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
         "runtime": f"{elapsed:.0f} s on {cfg.workers} worker(s)",
     }
     path = write_report(out, list(cfg.policies), scen, nom_res, rob_res, push_res, dt, meta,
-                        ranges_table=Randomization().table(), plots=cfg.plots, push_series=series)
+                        ranges_table=_ranges(cfg.randomization).table(), plots=cfg.plots, push_series=series)
     return path
 
 
@@ -159,6 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("out/benchmark"), help="report folder (default out/benchmark)")
     ap.add_argument("--contact", default="virtual", choices=["virtual", "rollers"])
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--robot", default=None,
+                    help="the simulated robot: a profile (default, realistic) or a params YAML, e.g. one written by "
+                         "python -m sysid fit (default: the default robot; policies are built for the default)")
+    ap.add_argument("--randomization", default="default", choices=["default", "extended"],
+                    help="randomised robots: the benchmark's ranges, or extended with the built robot's imperfections")
     args = ap.parse_args(argv)
     seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else DEFAULT_SEEDS)
     if seeds < 0:
@@ -168,8 +188,13 @@ def main(argv: list[str] | None = None) -> int:
         rscen = () if args.robust_scenarios == "none" else tuple(s.name for s in _scenarios.get(args.robust_scenarios))
     except ValueError as exc:
         ap.error(str(exc))
-    from eval.runner import make_policy
+    from eval.runner import _nominal_params, make_policy
 
+    if args.robot is not None:
+        try:
+            _nominal_params(args.robot)
+        except (ValueError, OSError) as exc:
+            ap.error(f"--robot: {exc}")
     for name in args.policies:  # fail here, not in a worker
         try:
             make_policy(name, 0.005)
@@ -178,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = BenchmarkConfig(policies=tuple(args.policies), scenarios=scen, robust_scenarios=rscen or ("all",),
                           seeds=seeds if rscen else 0, seed=args.seed, contact=args.contact,
                           workers=max(1, args.workers), push=not args.no_push, quick=args.quick,
-                          plots=not args.no_plots, progress=not args.no_progress)
+                          plots=not args.no_plots, progress=not args.no_progress, robot=args.robot,
+                          randomization=args.randomization)
     path = run_benchmark(cfg, args.out)
     print(f"report: {path}")
     print(f"tables: {path.parent / 'summary.csv'}, {path.parent / 'results.csv'}; plots: {path.parent / 'plots'}")

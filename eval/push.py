@@ -38,6 +38,8 @@ class PushSpec:
     observe_s: float = 3.0
     duration_s: float = 0.02
     contact: str = "virtual"
+    robot: str | None = None
+    """the simulated robot (``eval.runner.RunSpec.robot``); the policy is built for the default robot."""
 
 
 @dataclass
@@ -105,9 +107,9 @@ def common_impulses(results: list[PushResult]) -> dict[str, float]:
 
 def run_push(spec: PushSpec) -> PushResult:
     """Rising impulses then bisection in one direction (see the module docstring)."""
-    from eval.runner import make_env, make_policy
+    from eval.runner import _nominal_params, make_env, make_policy
 
-    env = make_env(None, None, spec.contact)
+    env = make_env(None if spec.robot is None else _nominal_params(spec.robot), None, spec.contact)
     policy = make_policy(spec.policy, env.dt)
     u = np.asarray(DIRECTIONS[spec.direction])
     trials: list[tuple[float, bool]] = []

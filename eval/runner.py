@@ -44,6 +44,9 @@ class RunSpec:
     randomization: Randomization | None = None
     contact: str = "virtual"
     keep_log: bool = False
+    robot: str | None = None
+    """the simulated robot: a profile name or params YAML for :meth:`RobotParams.load` (None: the default robot);
+    randomised robots are drawn around it. The policy is built for the default robot either way."""
 
 
 @dataclass
@@ -58,10 +61,11 @@ class RunResult:
     wall_s: float = 0.0
 
 
-def _nominal_params():
+def _nominal_params(robot: str | None = None):
+    """The default robot, or ``robot`` (a profile name or YAML path, :meth:`RobotParams.load`)."""
     from odd_gym.params import RobotParams
 
-    return RobotParams.default()
+    return RobotParams.default() if robot is None else RobotParams.load(robot)
 
 
 def make_env(params=None, noise=None, contact: str = "virtual"):
@@ -129,14 +133,14 @@ def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndar
 def run_spec(spec: RunSpec) -> RunResult:
     """Build the env and policy for ``spec``, run it, compute its metrics."""
     t0 = time.perf_counter()
-    nominal = _nominal_params()
+    nominal = _nominal_params(spec.robot)
     if spec.randomization is None:
         params, noise, drawn = nominal, None, {}
     else:
         params, noise, drawn = sample(spec.seed, spec.randomization, nominal)
     env = make_env(params, noise, spec.contact)
     try:
-        policy = make_policy(spec.policy, env.dt, nominal)
+        policy = make_policy(spec.policy, env.dt)
         log = run_episode(env, policy, spec.scenario, spec.seed)
     finally:
         env.close()
