@@ -6,6 +6,7 @@
 * ``"lqr"`` -- a gain-scheduled LQR designed from the robot parameters alone (:mod:`policies.lqr`; the shipped
   gains for the default robot, a fresh design, which needs MuJoCo, for another);
 * ``"learned"`` -- the shipped learned policy (``policies/shipped/learned.onnx``, :mod:`policies.learned`);
+* ``"excite:<run>"`` -- a prescribed excitation run for system identification (:mod:`policies.excitation`);
 * a path of an exported policy file (``*.onnx`` with its ``*.json`` metadata beside it, ``train/export.py``).
 
 Learned policies are checked against ``env``'s robot: observation layout/version, control period, action mode and
@@ -49,10 +50,14 @@ def make(name_or_path: str, env: Any, *, allow_param_mismatch: bool = False) -> 
         from policies import lqr
 
         return lqr.make(params, dt)
+    if str(name_or_path).startswith("excite:"):
+        from policies.excitation import PREFIX, ExcitationPolicy
+
+        return ExcitationPolicy(params, dt, str(name_or_path)[len(PREFIX):])
     if name_or_path == "learned" or str(name_or_path).endswith(".onnx"):
         from policies import learned
 
         path = learned.SHIPPED_PATH if name_or_path == "learned" else name_or_path
         mode = getattr(getattr(env, "unwrapped", env), "action_mode", "speed")
         return learned.load(path, params, dt, mode, allow_param_mismatch=allow_param_mismatch)
-    raise ValueError(f"unknown policy {name_or_path!r}: expected one of {NAMES} or a policy file path")
+    raise ValueError(f"unknown policy {name_or_path!r}: expected one of {NAMES}, excite:<run> or a policy file path")

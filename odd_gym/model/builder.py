@@ -167,17 +167,17 @@ def _wheel_visual(spec: mujoco.MjSpec, hub: mujoco.MjsBody, params: RobotParams,
                 size=[0.55 * r, 0.002, 0.010], pos=[0.0, side * (0.5 * wd + 0.0015), 0.0],
                 material="mark" if side > 0 else "mark2")
     if with_rollers_mesh:
-        mesh = _roller_ring_mesh(spec, params, alpha, r)
+        mesh = _roller_ring_mesh(spec, params, alpha, r, i)
         _visual(hub, name=f"hub{i}_rollers", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh, material="roller")
 
 
-def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float, radius: float) -> str:
-    """A mesh of the 12 barrel rollers of a wheel with roller angle ``alpha`` and radius ``radius`` (visual only)."""
+def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float, radius: float, i: int) -> str:
+    """A mesh of the 12 barrel rollers of wheel ``i`` with roller angle ``alpha`` and radius ``radius`` (visual
+    only). One mesh per wheel, so that robots with other roller angles or radii have models of the same sizes
+    (a batch of randomised robots needs that)."""
     from odd_gym.model.contact_rollers import roller_layout
 
-    name = f"roller_ring_{alpha:+.6f}" + ("" if radius == params.wheel_radius else f"_{radius:.6f}")
-    if any(m.name == name for m in spec.meshes):
-        return name
+    name = f"roller_ring{i}"
     lay = roller_layout(params, alpha, n_rollers=12, radius=radius)
     nu, nv = 7, 10  # stacks along the roller axis, slices around it
     verts, faces = [], []

@@ -1,0 +1,95 @@
+"""``python -m sysid``: identify the robot's parameters from its own runtime logs (docs/deploy.md, "System
+identification").
+
+::
+
+    python -m sysid runs                                   # the prescribed runs and the commands that log them
+    python -m sysid fit --log wheels_off=wo.csv --log d_ramps=d.csv --log x_moves=x.csv ... --out out/sysid
+    python -m sysid roundtrip --out out/sysid_rt [--quick]  # validation on the simulated robot
+
+``fit`` writes ``OUT/params.yaml`` (the identified robot; ``python -m eval.benchmark --robot OUT/params.yaml``),
+``OUT/imu_bias.json`` and ``OUT/fit_report.md`` with plots of the measured against the replayed signals.
+Exit status 0, or 2 with one line for a bad argument or an unusable log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from odd_gym.errors import InvalidParamsError
+from odd_gym.params import RobotParams
+from policies.excitation import RUNS
+
+
+def _runs() -> str:
+    lines = ["Prescribed runs (policies.excitation): run each with the runtime and keep its CSV log.", ""]
+    for r in RUNS.values():
+        where = "robot ON A STAND, wheels off the ground" if r.kind == "wheels_off" else "robot balancing on the floor"
+        lines.append(f"  {r.name:11s} {r.duration:5.1f} s  {where}: {r.purpose}")
+        lines.append(f"      python -m deploy --interface socketcan --channel can0 --calibration calib.json "
+                     f"--policy excite:{r.name} --seconds {r.duration + 2:.0f} --log {r.name}.csv")
+    lines += ["", "In simulation: python -m sysid roundtrip (makes the logs with the simulated robot and fits them)."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sysid", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("runs", help="list the prescribed excitation runs")
+    f = sub.add_parser("fit", help="fit RobotParams to runtime logs of the prescribed runs")
+    f.add_argument("--log", action="append", required=True, metavar="RUN=CSV",
+                   help="a runtime log of excitation run RUN (repeatable): " + ", ".join(RUNS))
+    f.add_argument("--params", default=None, help="start values: a params YAML or profile (default: the default)")
+    f.add_argument("--fields", default=None, help="comma-separated fitted quantities to restrict the fit to")
+    f.add_argument("--out", type=Path, default=Path("out/sysid"))
+    f.add_argument("--contact", default="virtual", choices=["virtual", "rollers"])
+    f.add_argument("--max-iter", type=int, default=10, help="function evaluations per stage (default 10)")
+    f.add_argument("--no-plots", action="store_true")
+    r = sub.add_parser("roundtrip", help="validate on logs of the perturbed simulated robot")
+    r.add_argument("--out", type=Path, default=Path("out/sysid_roundtrip"))
+    r.add_argument("--quick", action="store_true", help="the test suite's small version (motor + slide friction)")
+    r.add_argument("--max-iter", type=int, default=10)
+    r.add_argument("--no-plots", action="store_true")
+    a = ap.parse_args(argv)
+    if a.cmd == "runs":
+        print(_runs())
+        return 0
+    if a.cmd == "roundtrip":
+        from sysid.roundtrip import TOLERANCE, roundtrip
+
+        t0 = time.perf_counter()
+        rt = roundtrip(a.out, quick=a.quick, plots=not a.no_plots, max_nfev=a.max_iter)
+        print(f"round trip in {time.perf_counter() - t0:.0f} s; report: {rt.result.report}")
+        for n, e in rt.errors.items():
+            flag = "ok" if e <= TOLERANCE else "MISSED"
+            print(f"  {n:28s} error {100 * e:6.2f} % of the perturbation  {flag}")
+        return 0
+    from sysid.identify import identify
+    from sysid.logs import LogError, read_log
+
+    try:
+        start = RobotParams.load(a.params) if a.params else None
+        logs = []
+        for item in a.log:
+            run, sep, path = item.partition("=")
+            if not sep or run not in RUNS:
+                print(f"error: --log wants RUN=CSV with RUN one of {', '.join(RUNS)}, got {item!r}", file=sys.stderr)
+                return 2
+            logs.append(read_log(path, run))
+    except (LogError, InvalidParamsError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    fields = [x.strip() for x in a.fields.split(",")] if a.fields else None
+    t0 = time.perf_counter()
+    res = identify(logs, start, a.out, fields, a.contact, a.max_iter, plots=not a.no_plots)
+    print(f"identified in {time.perf_counter() - t0:.0f} s: {a.out / 'params.yaml'}; report: {res.report}")
+    if res.skipped:
+        print(f"not fitted (no given run informs them): {', '.join(res.skipped)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
