@@ -8,7 +8,7 @@ policy when it arms), so a log and a replay line up by policy step.
 
 * ``wheels_off`` -- the robot **on a stand, wheels off the ground**: open-loop wheel-speed targets through the
   runtime's speed loop, a different pattern per wheel (steps and holds at several speeds both ways, ramps): the
-  motor's torque constant and friction. Every wheel keeps moving (a wheel at rest under zero current repeats its ESC
+  motor's torque constant and friction. No wheel dwells at rest, it only crosses zero (a wheel at rest repeats its ESC
   frame and trips the supervisor's frozen-ESC check).
 * ground runs -- the robot balancing with the tuned cascade PID (:mod:`policies.pid`) while this policy replaces the
   operator's command by the run's schedule: ``stand`` (IMU biases), ``d_ramps`` (slow spacing ramps at 10, 20 and

@@ -27,6 +27,7 @@ the motor's reflected rotor inertia, which is the hinge armature) is ``wheel_ine
 
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
@@ -175,10 +176,22 @@ def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float, ra
     """A mesh of the 12 barrel rollers of wheel ``i`` with roller angle ``alpha`` and radius ``radius`` (visual
     only). One mesh per wheel, so that robots with other roller angles or radii have models of the same sizes
     (a batch of randomised robots needs that)."""
+    name = f"roller_ring{i}"
+    verts, faces = _roller_ring_geometry(float(alpha), float(radius))
+    mesh = spec.add_mesh(name=name)
+    mesh.uservert = list(verts)
+    mesh.userface = list(faces)
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    return name
+
+
+@functools.lru_cache(maxsize=256)
+def _roller_ring_geometry(alpha: float, radius: float) -> tuple[tuple[float, ...], tuple[int, ...]]:
+    """Flat vertex and face lists of :func:`_roller_ring_mesh` (pure geometry of (alpha, radius): cached, since the
+    identification and the randomised robots rebuild models with the same wheels many times)."""
     from odd_gym.model.contact_rollers import roller_layout
 
-    name = f"roller_ring{i}"
-    lay = roller_layout(params, alpha, n_rollers=12, radius=radius)
+    lay = roller_layout(RobotParams(), alpha, n_rollers=12, radius=radius)  # radius given: params unused
     nu, nv = 7, 10  # stacks along the roller axis, slices around it
     verts, faces = [], []
     a_len, b_rad = lay.semi_axes
@@ -209,11 +222,8 @@ def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float, ra
                 a0 = base + iu * nv + iv
                 a1 = base + iu * nv + (iv + 1) % nv
                 faces.append((c_idx, a1, a0) if end == 0 else (c_idx, a0, a1))
-    mesh = spec.add_mesh(name=name)
-    mesh.uservert = np.asarray(verts, dtype=float).ravel().tolist()
-    mesh.userface = np.asarray(faces, dtype=int).ravel().tolist()
-    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-    return name
+    return (tuple(np.asarray(verts, dtype=float).ravel().tolist()),
+            tuple(np.asarray(faces, dtype=int).ravel().tolist()))
 
 
 def _add_group(spec: mujoco.MjSpec, platform: mujoco.MjsBody, params: RobotParams, side: int,

@@ -1,0 +1,110 @@
+"""System identification: the excitation runs, the log reader, the stand, the replays, and round trips (logs of a
+perturbed simulated robot through the real runtime, identified back): a small one in the default suite, the full one
+marked slow."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import policies  # noqa: E402
+from deploy.runtime import RobotLike  # noqa: E402
+from odd_gym import layout  # noqa: E402
+from odd_gym.params import RobotParams  # noqa: E402
+from policies.excitation import RUNS, ExcitationPolicy  # noqa: E402
+from sysid.__main__ import main as sysid_main  # noqa: E402
+from sysid.fit import get_value, set_values  # noqa: E402
+from sysid.logs import LogError, read_log  # noqa: E402
+from sysid.replay import ImuBias  # noqa: E402
+from sysid.roundtrip import TOLERANCE, perturbed, roundtrip  # noqa: E402
+
+D = RobotParams.default()
+
+
+def test_excitation_runs_are_policies():
+    for name, run in RUNS.items():
+        pol = policies.make(f"excite:{name}", RobotLike(D, 0.005))
+        assert isinstance(pol, ExcitationPolicy) and pol.action_mode == "speed"
+        obs = np.zeros(layout.OBS_SIZE, dtype=np.float32)
+        obs[layout.OBS_SLICES["spacing"]] = D.d_init
+        pol.reset()
+        a = pol.act(obs)
+        assert a.shape == (4,) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0)
+        assert run.duration > 5.0
+    w = RUNS["wheels_off"]
+    t = np.arange(0.0, w.duration, 0.005)
+    v = np.array([w.value(x) for x in t])
+    assert np.abs(v).max() < 45.0  # below the supervisor's 55 rad/s
+    slow = np.abs(v[t > 1.0]) < 0.5  # no wheel dwells near rest (a wheel at rest repeats its ESC frame)
+    for k in range(4):
+        runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], slow[:, k].astype(int), [0]]))))[::2]
+        assert runs.size == 0 or runs.max() * 0.005 < 0.2, k  # crossings of zero only, no holds at rest
+    d = RUNS["d_ramps"]
+    assert {round(abs(d.value(x)[3]), 3) for x in np.arange(0, d.duration, 0.1)} == {0.0, 0.01, 0.02, 0.04}
+    with pytest.raises(ValueError, match="unknown excitation run"):
+        policies.make("excite:nope", RobotLike(D, 0.005))
+
+
+def test_log_reader_refuses_what_it_cannot_use(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,cycle,state\n0.001,0,0\n")
+    with pytest.raises(LogError, match="missing columns"):
+        read_log(bad, "stand")
+    from deploy.runtime import log_columns
+
+    cols = log_columns()
+    never = tmp_path / "never.csv"
+    never.write_text(",".join(cols) + "\n" + "\n".join(",".join(["0"] * len(cols)) for _ in range(20)) + "\n")
+    with pytest.raises(LogError, match="never armed"):
+        read_log(never, "stand")
+    with pytest.raises(LogError, match="not a readable"):
+        read_log(tmp_path / "missing.csv", "stand")
+    assert sysid_main(["fit", "--log", f"nope={never}"]) == 2
+    assert sysid_main(["fit", "--log", f"stand={never}"]) == 2
+
+
+def test_values_and_biases_round_trip_through_set_values():
+    names = ["torque_constant", "wheel_radius_offsets[2]", "roller_angles[1]", "imu.pitch", "imu.gyro_z"]
+    p, b = set_values(D, ImuBias(), names, [0.31, 2e-4, -0.8, 0.003, -0.002])
+    assert p.wheel_radius_offsets == (0.0, 0.0, 2e-4, 0.0) and p.roller_angles[1] == -0.8
+    assert [get_value(p, b, n) for n in names] == [0.31, 2e-4, -0.8, 0.003, -0.002]
+    assert b.gyro == (0.0, 0.0, -0.002)
+
+
+def test_stand_robot_keeps_the_wheels_in_the_air():
+    from deploy.sim_stand import run_stand
+
+    res, rt, robot = run_stand(1.5, params=D)
+    assert res.fault == 0 and res.armed_at == res.armed_at
+    assert robot.held
+    d, idx = robot.data, robot.index
+    assert d.qpos[idx.root_qpos + 2] > D.wheel_radius + 0.04
+    assert np.abs(d.qvel[idx.wheel_qvel]).max() > 2.0  # the wheels spin, the robot does not move
+    assert robot.truth["B"] == [] or np.ptp(np.asarray(robot.truth["B"])[:, :2]) < 1e-9
+
+
+def test_quick_round_trip(tmp_path):
+    """Logs of a perturbed simulated robot (runtime, CAN, simulated ESCs): the motor and the slide friction back."""
+    rt = roundtrip(tmp_path, quick=True, plots=False)
+    est = {n: v for s in rt.result.stages.values() for n, v in zip(s.names, s.value, strict=True)}
+    truth = perturbed()
+    for name in ("torque_constant", "motor_coulomb_friction", "motor_viscous_friction"):
+        assert est[name] == pytest.approx(getattr(truth, name), rel=0.01), name
+    assert est["slide_friction"] == pytest.approx(truth.slide_friction, rel=0.05)
+    assert abs(est["imu.gyro_z"] - rt.bias.gyro[2]) < 5e-4
+    assert (tmp_path / "params.yaml").is_file() and (tmp_path / "fit_report.md").is_file()
+    ident = RobotParams.from_yaml(tmp_path / "params.yaml")
+    assert ident.torque_constant == pytest.approx(est["torque_constant"])
+
+
+@pytest.mark.slow
+def test_full_round_trip(tmp_path):
+    """Every run, every fitted field: the identifiable ones within 5 % of their perturbation (docs/deploy.md)."""
+    rt = roundtrip(tmp_path, quick=False, plots=True)
+    missed = {n: e for n, e in rt.errors.items() if not n.startswith("imu.") and not e <= TOLERANCE}
+    known = {"slide_asymmetry", "centering_backlash"}  # weakly identifiable from these runs (docs/deploy.md)
+    assert set(missed) <= known, missed
