@@ -250,12 +250,23 @@ def solve(problem: Problem, max_nfev: int = 12, verbose: int = 0) -> StageResult
     hi = np.array([s.hi for s in problem.specs])
     x0 = np.clip(x0, lo, hi)
     r0 = problem.fun(x0)
-    res = least_squares(problem.fun, x0, jac=problem.jac, bounds=(lo, hi), x_scale=np.array(
-        [s.scale for s in problem.specs]), method="trf", max_nfev=max_nfev, verbose=verbose, xtol=1e-4, ftol=1e-6)
-    jac = problem.jac(res.x)
-    r = problem.fun(res.x)
+    # solved in scaled variables z = (x - x0) / scale, so that the step tolerance means the same for a radius offset
+    # of 1e-4 m as for a friction of 3 N (SciPy's xtol is relative to |x| as a whole)
+    sc = np.array([s.scale for s in problem.specs])
+
+    def fun_z(z: np.ndarray) -> np.ndarray:
+        return problem.fun(x0 + sc * z)
+
+    def jac_z(z: np.ndarray) -> np.ndarray:
+        return problem.jac(x0 + sc * z) * sc
+
+    res = least_squares(fun_z, np.zeros_like(x0), jac=jac_z, bounds=((lo - x0) / sc, (hi - x0) / sc),
+                        method="trf", max_nfev=max_nfev, verbose=verbose, xtol=1e-3, ftol=1e-5)
+    x = x0 + sc * res.x
+    jac = problem.jac(x)
+    r = problem.fun(x)
     sigma = interval(r, jac) * problem.correlation
-    return StageResult(problem.names, [s.unit for s in problem.specs], x0, res.x, sigma, float(r0 @ r0),
+    return StageResult(problem.names, [s.unit for s in problem.specs], x0, x, sigma, float(r0 @ r0),
                        float(r @ r), r.size, problem.evals, time.perf_counter() - t0, str(res.message), jac)
 
 
