@@ -37,8 +37,13 @@ def test_added_fields_default_to_the_ideal_robot_and_keep_its_digest():
     import hashlib
     import json
 
+    from odd_gym.params import _canon
+
     old = {k: v for k, v in D.to_dict().items() if k not in ADDED_FIELDS}
     blob = json.dumps(old, sort_keys=True, separators=(",", ":"), default=float)
+    assert D.legacy_digest() == hashlib.sha256(blob.encode()).hexdigest()[:16]
+    canon = {k: [_canon(x) for x in v] if isinstance(v, list) else _canon(v) for k, v in old.items()}
+    blob = json.dumps(canon, sort_keys=True, separators=(",", ":"))
     assert D.digest() == hashlib.sha256(blob.encode()).hexdigest()[:16]
     for name, value in [("slide_stiction", 0.5), ("slide_asymmetry", 0.1), ("centering_backlash", 1e-4),
                         ("wheel_radius_offsets", (1e-4, 0, 0, 0)), ("noslip_iterations", 2)]:

@@ -1,42 +1,12 @@
-# "Realistic" ODD robot: the default robot (robot_default.yaml) with the imperfections of a built one,
-# each within the ranges of docs/parameters.md ("Imperfections", with sources). Only these lines differ from
-# the default: slides, centering, per-wheel radius, roller angles, the solver option. SI units; angles in degrees.
-wheel_radius: 0.0763          # m, RoboMaster-class 152.5 mm Mecanum wheel
-wheel_width: 0.045            # m
-wheel_spacing: 0.095          # m, w: W1-W2 (and W3-W4) centre distance
-roller_angles_deg: [45.5, -44.6, 44.8, -45.4]   # +-0.5 deg roller mounting tolerance
-d_min: 0.20                   # m
-d_max: 0.50                   # m
-d_init: 0.32                  # m
-wheel_mass: 0.55              # kg per wheel (rotating)
-wheel_inertia: 1.6e-3         # kg m^2 per wheel about its axle
-group_mass: 2.2               # kg per group, non-rotating
-group_com_height: 0.06        # m above the wheel axis
-platform_mass: 0.8            # kg, self-centering platform
-payload_mass: 3.5             # kg
-payload_com_height: 0.32      # m above the wheel axis
-payload_inertia: [0.045, 0.040, 0.030]   # kg m^2 about its own CoM (B_x, B_y, B_z)
-suspension_stiffness: 4000.0  # N/m per wheel
-suspension_damping: 120.0     # N s/m per wheel
-suspension_travel: 0.015      # m each way
-slide_friction: 3.0           # N Coulomb, per slide
-slide_damping: 2.0            # N s/m, per slide
-slide_stiction: 1.0           # N: breakaway 4 N = 1.33 x Coulomb (docs/parameters.md, Imperfections)
-slide_stribeck_velocity: 0.005  # m/s, breakaway -> Coulomb (used with stiction)
-slide_asymmetry: 0.2          # -: left slide 3.6 N, right 2.4 N Coulomb (seal drag 2-5 N per carriage)
-centering_backlash: 0.0005   # m: two module-1 meshes plus rack mounting tolerance
-centering_stiffness: 0.0      # N/m: rigid beyond the play (a real one, ~5e4 N/m, is stiffer than the solver)
+# "Realistic" ODD robot: the default robot (robot_default.yaml) with the imperfections of a built one, each a
+# plausible value within the ranges of docs/parameters.md ("Imperfections", with their sources), fixed before any
+# comparison was run. Only these keys differ from the default. SI units; angles in degrees.
+base: default
+roller_angles_deg: [45.5, -44.6, 44.8, -45.4]   # +-0.4..0.6 deg: rollers in stamped or printed hub plates
+slide_stiction: 1.0            # N above Coulomb: breakaway 4 N = 1.33 x (sealed carriages; paper: "greater static friction")
+slide_stribeck_velocity: 0.005 # m/s, breakaway -> Coulomb (lubricated contacts: 0.1-10 mm/s)
+slide_asymmetry: 0.2           # left slide 3.6 N, right 2.4 N Coulomb (seal drag 2-5 N per carriage)
+centering_backlash: 0.0005     # m in q_left - q_right: two module-1 meshes plus the racks' mounting tolerance
+centering_stiffness: 0.0       # rigid beyond the play (a real one, ~5e4-1e5 N/m, is stiffer than the solver's constraint)
 wheel_radius_offsets: [0.00025, -0.00015, 0.0001, -0.0002]   # m: +-0.3 % roller tolerance and wear
-ground_friction: 0.9          # -, rubber rollers on a hard floor
-roller_friction: 0.015        # -, along a roller's free direction
-gear_ratio: 19.203208556      # 3591/187, M3508 P19
-torque_constant: 0.3          # N m/A at the output (M3508 datasheet)
-rotor_inertia: 1.8e-5         # kg m^2 at the rotor (estimate)
-max_current: 20.0             # A, C620 command range
-speed_constant: 24.48         # rpm/V at the output (M3508 datasheet)
-phase_resistance: 0.194       # Ohm
-supply_voltage: 24.0          # V
-current_loop_tau: 0.6e-3      # s, C620 closed current loop (estimate)
-motor_coulomb_friction: 0.13  # N m at the output, fits the 0.78 A no-load current (docs/hardware.md)
-motor_viscous_friction: 2.0e-3  # N m s/rad at the output
-noslip_iterations: 2          # the solver creep removed (docs/model.md, Creep)
+noslip_iterations: 2           # the solver's contact creep removed (docs/model.md, "Creep")
