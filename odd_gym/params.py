@@ -428,8 +428,8 @@ ADDED_FIELDS = frozenset({
 
 
 def _field_default(name: str) -> Any:
-    f = RobotParams.__dataclass_fields__[name]
-    v = f.default
+    """The default of an added field as :meth:`RobotParams.to_dict` writes it (floats; tuples as lists)."""
+    v: Any = RobotParams.__dataclass_fields__[name].default
     return [float(x) for x in v] if isinstance(v, tuple) else float(v)
 
 def _as_float(name: str, value: Any, length: int | None) -> Any:
