@@ -70,18 +70,22 @@ MOTOR_PARAMS = (
     FitParam("motor_coulomb_friction", "N m", 2e-3, 0.02, 0.0, 1.0),
     FitParam("motor_viscous_friction", "N m s/rad", 5e-5, 5e-4, 0.0, 0.05),
 )
+#: The closed-loop replay is only piecewise smooth in the parameters (integer-rpm speed feedback, slides sticking and
+#: slipping): a change of 1e-12 m in one wheel's radius moves the residual by |dr|^2 = 3-6 where 3e-4 m moves it by
+#: ~400 (x_moves, d_ramps; a noiseless replay is worse: 24). Forward-difference steps of each quantity's typical size
+#: keep that floor below ~10 % of a derivative (secant-like steps for the Gauss-Newton model).
 GROUND_PARAMS = (
-    *(FitParam(f"wheel_radius_offsets[{i}]", "m", 5e-5, 3e-4, -5e-3, 5e-3) for i in range(4)),
-    *(FitParam(f"roller_angles[{i}]", "rad", 2e-3, 0.01, -1.5, 1.5) for i in range(4)),
-    FitParam("slide_friction", "N", 0.1, 0.5, 0.0, 20.0),
-    FitParam("slide_stiction", "N", 0.1, 0.5, 0.0, 10.0),
-    FitParam("slide_damping", "N s/m", 0.2, 1.0, 0.0, 50.0),
-    FitParam("slide_asymmetry", "-", 0.02, 0.1, -0.9, 0.9),
-    FitParam("centering_backlash", "m", 1e-4, 5e-4, 0.0, 5e-3),
-    FitParam("payload_com_height", "m", 4e-3, 0.02, 0.1, 0.8),
-    FitParam("imu.pitch", "rad", 1e-3, 3e-3, -0.1, 0.1),
-    FitParam("imu.roll", "rad", 1e-3, 3e-3, -0.1, 0.1),
-    FitParam("imu.gyro_z", "rad/s", 1e-3, 3e-3, -0.1, 0.1),
+    *(FitParam(f"wheel_radius_offsets[{i}]", "m", 3e-4, 3e-4, -5e-3, 5e-3) for i in range(4)),
+    *(FitParam(f"roller_angles[{i}]", "rad", 0.01, 0.01, -1.5, 1.5) for i in range(4)),
+    FitParam("slide_friction", "N", 0.3, 0.5, 0.0, 20.0),
+    FitParam("slide_stiction", "N", 0.5, 0.5, 0.0, 10.0),
+    FitParam("slide_damping", "N s/m", 0.5, 1.0, 0.0, 50.0),
+    FitParam("slide_asymmetry", "-", 0.1, 0.1, -0.9, 0.9),
+    FitParam("centering_backlash", "m", 4e-4, 5e-4, 0.0, 5e-3),
+    FitParam("payload_com_height", "m", 0.01, 0.02, 0.1, 0.8),
+    FitParam("imu.pitch", "rad", 2e-3, 3e-3, -0.1, 0.1),
+    FitParam("imu.roll", "rad", 2e-3, 3e-3, -0.1, 0.1),
+    FitParam("imu.gyro_z", "rad/s", 2e-3, 3e-3, -0.1, 0.1),
 )
 
 
@@ -261,7 +265,7 @@ def solve(problem: Problem, max_nfev: int = 12, verbose: int = 0) -> StageResult
         return problem.jac(x0 + sc * z) * sc
 
     res = least_squares(fun_z, np.zeros_like(x0), jac=jac_z, bounds=((lo - x0) / sc, (hi - x0) / sc),
-                        method="trf", max_nfev=max_nfev, verbose=verbose, xtol=1e-3, ftol=1e-5)
+                        method="trf", max_nfev=max_nfev, verbose=verbose, xtol=1e-6, ftol=1e-6)
     x = x0 + sc * res.x
     jac = problem.jac(x)
     r = problem.fun(x)
