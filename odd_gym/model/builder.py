@@ -27,6 +27,7 @@ the motor's reflected rotor inertia, which is the hinge armature) is ``wheel_ine
 
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
@@ -162,7 +163,7 @@ def _add_world(spec: mujoco.MjSpec, params: RobotParams) -> None:
 def _wheel_visual(spec: mujoco.MjSpec, hub: mujoco.MjsBody, params: RobotParams, alpha: float, i: int,
                   with_rollers_mesh: bool) -> None:
     """Hub disc, roller ring (a mesh: one geom) and two bright spin marks."""
-    r, wd = params.wheel_radius, params.wheel_width
+    r, wd = params.wheel_radii[i - 1], params.wheel_width
     _visual(hub, name=f"hub{i}_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.62 * r, 0.5 * wd, 0],
             quat=_Y_TO_Z, material="hub")
     for side in (-1.0, 1.0):
@@ -170,18 +171,30 @@ def _wheel_visual(spec: mujoco.MjSpec, hub: mujoco.MjsBody, params: RobotParams,
                 size=[0.55 * r, 0.002, 0.010], pos=[0.0, side * (0.5 * wd + 0.0015), 0.0],
                 material="mark" if side > 0 else "mark2")
     if with_rollers_mesh:
-        mesh = _roller_ring_mesh(spec, params, alpha)
+        mesh = _roller_ring_mesh(spec, params, alpha, r, i)
         _visual(hub, name=f"hub{i}_rollers", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh, material="roller")
 
 
-def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float) -> str:
-    """A mesh of the 12 barrel rollers of a wheel with roller angle ``alpha`` (visual only)."""
+def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float, radius: float, i: int) -> str:
+    """A mesh of the 12 barrel rollers of wheel ``i`` with roller angle ``alpha`` and radius ``radius`` (visual
+    only). One mesh per wheel, so that robots with other roller angles or radii have models of the same sizes
+    (a batch of randomised robots needs that)."""
+    name = f"roller_ring{i}"
+    verts, faces = _roller_ring_geometry(float(alpha), float(radius))
+    mesh = spec.add_mesh(name=name)
+    mesh.uservert = list(verts)
+    mesh.userface = list(faces)
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    return name
+
+
+@functools.lru_cache(maxsize=256)
+def _roller_ring_geometry(alpha: float, radius: float) -> tuple[tuple[float, ...], tuple[int, ...]]:
+    """Flat vertex and face lists of :func:`_roller_ring_mesh` (pure geometry of (alpha, radius): cached, since the
+    identification and the randomised robots rebuild models with the same wheels many times)."""
     from odd_gym.model.contact_rollers import roller_layout
 
-    name = f"roller_ring_{alpha:+.6f}"
-    if any(m.name == name for m in spec.meshes):
-        return name
-    lay = roller_layout(params, alpha, n_rollers=12)
+    lay = roller_layout(RobotParams(), alpha, n_rollers=12, radius=radius)  # radius given: params unused
     nu, nv = 7, 10  # stacks along the roller axis, slices around it
     verts, faces = [], []
     a_len, b_rad = lay.semi_axes
@@ -212,23 +225,28 @@ def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float) ->
                 a0 = base + iu * nv + iv
                 a1 = base + iu * nv + (iv + 1) % nv
                 faces.append((c_idx, a1, a0) if end == 0 else (c_idx, a0, a1))
-    mesh = spec.add_mesh(name=name)
-    mesh.uservert = np.asarray(verts, dtype=float).ravel().tolist()
-    mesh.userface = np.asarray(faces, dtype=int).ravel().tolist()
-    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-    return name
+    return (tuple(np.asarray(verts, dtype=float).ravel().tolist()),
+            tuple(np.asarray(faces, dtype=int).ravel().tolist()))
 
 
-def _add_group(spec: mujoco.MjSpec, platform: mujoco.MjsBody, params: RobotParams, side: int) -> mujoco.MjsBody:
+def _add_group(spec: mujoco.MjSpec, platform: mujoco.MjsBody, params: RobotParams, side: int,
+               dt: float) -> mujoco.MjsBody:
     """Group body (side +1 = left, -1 = right), its slide, frame, motors, slide rail, rack."""
     name = "left_group" if side > 0 else "right_group"
     r, w, wd = params.wheel_radius, params.wheel_spacing, params.wheel_width
     body = platform.add_body(name=name, pos=[0.0, side * params.d_init / 2, 0.0])
     q_lo, q_hi = (params.d_min - params.d_init) / 2, (params.d_max - params.d_init) / 2
-    body.add_joint(name="slide_left" if side > 0 else "slide_right", type=mujoco.mjtJoint.mjJNT_SLIDE,
-                   axis=[0.0, float(side), 0.0], range=[q_lo, q_hi], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                   frictionloss=params.slide_friction, damping=params.slide_damping, armature=0.0,
-                   solref_limit=[0.005, 1.0], solimp_limit=[0.95, 0.99, 0.001, 0.5, 2.0])
+    coulomb, stiction, viscous = params.slide_sides[0 if side > 0 else 1]
+    # frictionloss is the breakaway force: the constraint holds the slide up to it; the Stribeck actuator
+    # (_add_slide_friction) takes the excess off again once the slide moves
+    slide = body.add_joint(name="slide_left" if side > 0 else "slide_right", type=mujoco.mjtJoint.mjJNT_SLIDE,
+                           axis=[0.0, float(side), 0.0], range=[q_lo, q_hi], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                           frictionloss=coulomb + stiction, damping=viscous, armature=0.0,
+                           solref_limit=[0.005, 1.0], solimp_limit=[0.95, 0.99, 0.001, 0.5, 2.0])
+    if stiction > 0:
+        # MuJoCo's friction constraint creeps in proportion to the force (its regularisation, ~0.7 N s/mm at the
+        # default solref); stiffest allowed (2 dt) so that creep stays far below the Stribeck slope stiction / v_s
+        slide.solref_friction = [2.0 * dt, 1.0]
     frame_size = [0.11, w + wd + 0.01, 0.03]  # full lengths
     frame_z = r + 0.012 + frame_size[2] / 2
     _set_inertial(body, params.group_mass, [0.0, 0.0, params.group_com_height],
@@ -317,7 +335,7 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
     _visual(payload, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.035, 0.025, 0],
             pos=[0.0, 0.0, box[2] / 2 + 0.025], material="sensor")
 
-    groups = {+1: _add_group(spec, platform, params, +1), -1: _add_group(spec, platform, params, -1)}
+    groups = {+1: _add_group(spec, platform, params, +1, dt), -1: _add_group(spec, platform, params, -1, dt)}
 
     y = wheel_lateral_offsets(params.d_init, params.wheel_spacing)
     springref = suspension_springref(params)
@@ -350,10 +368,8 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
                           gear=[1, 0, 0, 0, 0, 0], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
                           ctrlrange=[-2.0 * params.max_wheel_torque, 2.0 * params.max_wheel_torque])
 
-    # rack and pinion: both groups move out (or in) by the same amount
-    spec.add_equality(name="centering", type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
-                      name1="slide_left", name2="slide_right", data=[0, 1, 0, 0, 0] + [0] * 7,
-                      solref=[2 * dt, 1.0], solimp=[0.95, 0.99, 0.001, 0.5, 2])
+    _add_centering(spec, params, dt)
+    _add_slide_friction(spec, params)
 
     spec.add_sensor(name="imu_gyro", type=mujoco.mjtSensor.mjSENS_GYRO, objtype=mujoco.mjtObj.mjOBJ_SITE,
                     objname="imu")
@@ -369,7 +385,77 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
     groups[-1].add_site(name="R", pos=[0.0, 0.0, 0.0], size=[0.01, 0, 0], rgba=[1, 0, 0, 1], group=4)
 
     module.configure_options(spec, params, dt)
+    spec.option.noslip_iterations = int(params.noslip_iterations)
+    if params.centering_backlash > 0 or params.slide_stiction > 0:
+        # the play's limit constraint switching on and off (and the Stribeck actuators) want a longer line search:
+        # capped at 8, a randomised robot with 0.4 mm play went into a balance limit cycle at 2.5 ms (xdot RMSE
+        # 0.81 m/s in the square; 0.15 with 20, as at 1 ms; measured 2026-12-15). The ideal robot keeps its cap.
+        spec.option.ls_iterations = max(spec.option.ls_iterations, LS_ITERATIONS_IMPERFECT)
     return spec
+
+
+#: Line-search iterations of the constraint solver for robots with centering play or slide stiction.
+LS_ITERATIONS_IMPERFECT = 20
+
+
+#: Names of the two Stribeck actuators (left, right slide) and of the centering spring's tendon.
+STRIBECK_ACTUATORS = ("stribeck_left", "stribeck_right")
+CENTERING_TENDON = "centering_spring"
+def _add_centering(spec: mujoco.MjSpec, params: RobotParams, dt: float) -> None:
+    """The self-centering rack and pinion between the groups, on ``s = q_left - q_right`` (0: B at the midpoint of L
+    and R; the platform sits ``s / 2`` off it).
+
+    * rigid, no play (``centering_stiffness == 0``, ``centering_backlash == 0``; the ideal robot): the joint
+      equality ``centering`` holds ``s = 0`` (solref 2 dt: as stiff as the solver allows, ~1.5e4 N/m on ``s`` for
+      the default robot at 2.5 ms);
+    * rigid beyond a play (``centering_backlash > 0``, stiffness 0): the equality is built inactive and the fixed
+      tendon ``centering_spring`` (length ``s``) is limited to ``+-centering_backlash / 2``: free inside, a limit
+      constraint as stiff as the equality at the ends (solved implicitly: stable at any step);
+    * compliant (``centering_stiffness > 0``): that tendon carries a spring of that stiffness with the dead band
+      ``+-centering_backlash / 2`` (MuJoCo's two-value springlength). The spring is explicit under the Euler
+      integrator; :func:`build_model` refuses one too stiff to be integrated accurately
+      (:data:`CENTERING_OMEGA_DT_MAX`). It has no damper of its own (an explicit tendon damper of 0.1-0.6 of
+      critical blew the 2.5 ms step up when the slides broke away, measured): the slides' friction damps it.
+
+    Both elements always exist, so every robot's model has the same sizes (a batch can mix them); the unused one
+    exerts no force."""
+    eq = spec.add_equality(name="centering", type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                           name1="slide_left", name2="slide_right", data=[0, 1, 0, 0, 0] + [0] * 7,
+                           solref=[2 * dt, 1.0], solimp=[0.95, 0.99, 0.001, 0.5, 2])
+    k = float(params.centering_stiffness)
+    half = 0.5 * float(params.centering_backlash)
+    eq.active = k == 0.0 and half == 0.0
+    ten = spec.add_tendon(name=CENTERING_TENDON)
+    ten.wrap_joint("slide_left", 1.0)
+    ten.wrap_joint("slide_right", -1.0)
+    ten.springlength = [-half, half]
+    ten.stiffness = [k, 0.0, 0.0]  # linear; MuJoCo's two higher-order terms unused
+    if k == 0.0 and half > 0.0:
+        ten.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        ten.range = [-half, half]
+        ten.solref_limit = [2 * dt, 1.0]
+        ten.solimp_limit = [0.95, 0.99, 0.001, 0.5, 2.0]
+
+
+def _add_slide_friction(spec: mujoco.MjSpec, params: RobotParams) -> None:
+    """Stribeck friction of the slides: one actuator per slide that pushes *with* the slide's motion,
+    ``min(stiction / v_s * |v|, stiction)``, so that with the joint's frictionloss at the breakaway force the net
+    friction falls linearly from breakaway (at rest) to Coulomb (``|v| >= slide_stribeck_velocity``).
+
+    The actuator's gain is affine in the joint velocity (``gainprm[2]``) and its control is pinned at 1 by its
+    control range, so it is no input (writing ``ctrl`` for it changes nothing); ``forcerange`` clamps it at the
+    stiction. With ``slide_stiction == 0`` its gain is 0: no force. Always built (same model sizes)."""
+    for name, joint, (_, stiction, _) in zip(STRIBECK_ACTUATORS, ("slide_left", "slide_right"), params.slide_sides,
+                                              strict=True):
+        a = spec.add_actuator(name=name, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.gaintype = mujoco.mjtGain.mjGAIN_AFFINE
+        a.gainprm = [0.0, 0.0, float(stiction) / float(params.slide_stribeck_velocity)] + [0.0] * 7
+        a.biastype = mujoco.mjtBias.mjBIAS_NONE
+        a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        a.ctrlrange = [1.0, 1.0 + 1e-9]
+        if stiction > 0:
+            a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            a.forcerange = [-float(stiction), float(stiction)]
 
 
 def build_model(params: RobotParams, contact: str = "virtual", timestep: float | None = None) -> mujoco.MjModel:
@@ -379,4 +465,34 @@ def build_model(params: RobotParams, contact: str = "virtual", timestep: float |
     (explicit passive rollers, for validation). ``timestep`` defaults to 2.5 ms (virtual) / 0.5 ms (rollers).
     Unknown ``contact`` raises :class:`ValueError`.
     """
-    return build_spec(params, contact, timestep).compile()
+    model = build_spec(params, contact, timestep).compile()
+    if params.centering_stiffness > 0:
+        k_max = centering_stiffness_limit(model)
+        if params.centering_stiffness > k_max:
+            raise ValueError(f"centering_stiffness {params.centering_stiffness:.4g} N/m is too stiff for a "
+                             f"{model.opt.timestep * 1e3:g} ms step (at most {k_max:.4g} N/m: the explicit spring "
+                             f"oscillates at {CENTERING_OMEGA_DT_MAX} / dt there); lower it or the timestep, or give "
+                             f"centering_stiffness 0 (rigid beyond the backlash)")
+    return model
+
+
+#: Largest omega * dt of the centering spring (omega = sqrt(k / m_eff) of the platform-vs-groups mode) that
+#: :func:`build_model` accepts. The spring is explicit in MuJoCo's semi-implicit Euler step: unstable beyond
+#: omega dt = 2 (2.6e5 N/m blew up at 2.5 ms, omega dt 2.1) and far from converged at 1.4 (a randomised robot
+#: with 1.1e5 N/m tracked xdot with 0.74 m/s RMSE at 2.5 ms, 0.15 at 1 and 0.5 ms; measured 2026-12-15).
+CENTERING_OMEGA_DT_MAX = 0.5
+
+
+def centering_stiffness_limit(model: mujoco.MjModel) -> float:
+    """N/m: the stiffest centering spring ``model``'s timestep integrates accurately (:data:`CENTERING_OMEGA_DT_MAX`),
+    from the effective mass of ``q_left - q_right`` at the reference pose (0.36 kg for the default robot: 1.4e4
+    N/m at 2.5 ms, 3.6e5 N/m at 0.5 ms)."""
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    jac = np.zeros((1, model.nv))
+    for name, sign in (("slide_left", 1.0), ("slide_right", -1.0)):
+        jac[0, model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)]] = sign
+    x = np.zeros((1, model.nv))
+    mujoco.mj_solveM(model, d, x, jac)
+    m_eff = 1.0 / float(jac[0] @ x[0])
+    return m_eff * (CENTERING_OMEGA_DT_MAX / float(model.opt.timestep)) ** 2
