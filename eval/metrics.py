@@ -16,7 +16,9 @@ Definitions (``docs/benchmark.md`` has the same text):
   NaN otherwise. ``end_err`` -- |B(end) - B_ref(end)|.
 * ``heading_err_end`` -- heading at the end minus the reference heading (deg, wrapped), the heading taken from
   the L -> R axis.
-* ``pitch_rms`` (rad), ``peak_current`` (max |i| over the four motors, A).
+* ``pitch_rms`` (rad), ``peak_current`` (max |i| over the four motors, A), ``mean_current`` (mean |i| over the
+  four motors and steps 1..n, A), ``high_current_share`` (the share of steps 1..n in which some motor draws
+  >= :data:`HIGH_CURRENT` A).
 * ``energy`` -- J drawn from the battery: ``int max(0, sum_i (R i_i + K_e w_i) i_i) dt`` with R the phase
   resistance, K_e the back-EMF constant, i the torque current and w the wheel speed relative to its group (what
   the motor turns): the DC-equivalent motor model of :class:`odd_gym.actuators.MotorModel`. Regeneration by one
@@ -40,6 +42,8 @@ import numpy as np
 from eval.scenarios import Gate, Scenario
 
 COMPONENTS = ("xdot", "ydot", "phidot", "ddot")
+#: A: the current above which a wheel counts as "high" in ``high_current_share`` (half the C620's 20 A limit).
+HIGH_CURRENT = 10.0
 
 
 def rmse(x: np.ndarray, ref: np.ndarray | float = 0.0, axis: int | None = 0) -> np.ndarray | float:
@@ -164,6 +168,9 @@ def evaluate(log: Mapping[str, Any], scenario: Scenario, dt: float, resistance: 
     cur = np.asarray(log["current"], dtype=float)
     ws = np.asarray(log["wheel_speed"], dtype=float)
     out["peak_current"] = float(np.max(np.abs(cur))) if cur.size else float("nan")
+    out["mean_current"] = float(np.mean(np.abs(cur[1:]))) if len(cur) > 1 else float("nan")
+    out["high_current_share"] = (float(np.mean(np.max(np.abs(cur[1:]), axis=1) >= HIGH_CURRENT))
+                                 if len(cur) > 1 else float("nan"))
     out["energy"] = energy(cur[1:], ws[1:], dt, resistance, back_emf)
     out["energy_net"] = energy(cur[1:], ws[1:], dt, resistance, back_emf, count_regen=True)
     out["fell"] = bool(log["fell"])

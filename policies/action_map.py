@@ -9,7 +9,24 @@ A learned policy is a network ``u = net(obs)`` (``u`` in [-1, 1]^n) followed by 
 * PID base, ``correction: full`` (4 outputs) or ``forward`` (1 output, the same on all four wheels):
   ``a = clip(pid(obs) + s u, -1, 1)`` with the tuned cascade PID (:class:`policies.pid.CascadePid`);
 * PID base, ``correction: loops`` (3 outputs): ``pid(obs, correction=loop_scale * u)``, the outputs added inside the
-  PID's loops ([rad, m/s, m/s], :data:`policies.pid.CORRECTION_NAMES`) through a washout of ``washout_s`` s.
+  PID's loops ([rad, m/s, m/s], :data:`policies.pid.CORRECTION_NAMES`) through a washout of ``washout_s`` s;
+* ``base: ik`` (4 outputs, no PID): the command's inverse kinematics as feedforward with an integrated forward speed.
+  The network outputs a forward acceleration and corrections of the other three body rates, scaled by ``ik_scale``
+  ([m/s^2, m/s, rad/s, m/s]); the map keeps the commanded forward speed ``v`` (m/s, ``v += ik_scale[0] u_0 dt``,
+  limited to +-``v_max``) and mixes ``[v, ydot_cmd + s_1 u_1, phidot_cmd + s_2 u_2, ddot_cmd + s_3 u_3]`` into wheel
+  rates with :func:`odd_gym.kinematics.wheel_rates` at the measured spacing, relative to the pitching body (minus
+  the gyro's pitch rate, as the encoders see them): a balancing robot on speed-servoed wheels leans by
+  accelerating, so the network sets the acceleration and the map integrates it (a stateless network cannot hold
+  a forward speed of its own).
+
+Extra network inputs (``inputs``, for maps without a PID base): besides the observation the network may see a few
+values the map keeps from the observations it has seen (the robot runtime feeds one observation per cycle, so they
+live inside the runtime policy and the metadata names them, :data:`INPUT_NAMES`): ``v_cmd`` (m/s, the ``ik`` map's
+forward speed before this period's update), ``x_int`` (m, the integral of the forward-speed error
+``xdot_cmd - r (mean wheel rate + pitch rate)``, limited to +-:data:`X_INT_MAX`), ``yaw_int`` (rad, the integral of
+``phidot_cmd - gyro_z``, +-:data:`YAW_INT_MAX`) and ``d_err`` (m, the integrated spacing reference
+``d_ref = d_0 + int ddot_cmd``, kept :data:`policies.pid.D_REF_MARGIN` inside the slides' range, minus the measured
+d). They are the integrals a tracking controller needs and a stateless network cannot form.
 
 The training env (:mod:`train.randomization`) applies it after SB3's action, ``train/export.py`` writes the network
 alone into the ONNX graph and :meth:`ActionMapSpec.to_metadata` beside it, and :mod:`policies.learned` rebuilds the
@@ -30,14 +47,25 @@ import numpy as np
 
 from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
+from odd_gym.kinematics import wheel_rates
 from odd_gym.params import RobotParams
-from policies.pid import CORRECTION_NAMES, CORRECTION_WASHOUT_S, TUNED_GAINS_PATH, CascadePid
+from policies.pid import CORRECTION_NAMES, CORRECTION_WASHOUT_S, D_REF_MARGIN, TUNED_GAINS_PATH, CascadePid
 
-BASES = (None, "pid")
+BASES = (None, "pid", "ik")
 CORRECTIONS = ("full", "forward", "loops")
 #: default scales of the ``loops`` correction's outputs: rad of pitch reference, m/s of ydot_B, m/s of ddot.
 LOOP_SCALE = (0.15, 0.3, 0.3)
 PREV = layout.OBS_SLICES["prev_action"]
+#: default scales of the ``ik`` map's outputs: m/s^2 of forward acceleration, m/s of ydot_B, rad/s of phidot_B, m/s
+#: of ddot.
+IK_SCALE = (40.0, 0.3, 1.0, 0.6)
+#: The extra network inputs a map without a PID base keeps (see the module docstring), in their canonical order.
+INPUT_NAMES = ("v_cmd", "x_int", "yaw_int", "d_err")
+#: m: limit of the ``x_int`` input (integral of the forward-speed error).
+X_INT_MAX = 1.0
+#: rad: limit of the ``yaw_int`` input (integral of the yaw-rate error; the PID's limit too).
+YAW_INT_MAX = 0.5
+_S = layout.OBS_SLICES
 
 
 def pid_gains_sha256(path: str | Path = TUNED_GAINS_PATH) -> str:
@@ -60,6 +88,13 @@ class ActionMapSpec:
     """``loops``: [rad, m/s, m/s] that an output of +-1 adds to the pitch reference, ydot_B and ddot."""
     washout_s: float = CORRECTION_WASHOUT_S
     """s: ``loops``: time constant of the high-pass on the correction (it holds no steady offset)."""
+    ik_scale: tuple[float, ...] = IK_SCALE
+    """``ik``: [m/s^2, m/s, rad/s, m/s] that an output of +-1 means: forward acceleration, then corrections of the
+    commanded ydot_B, phidot_B and ddot."""
+    v_max: float = 2.0
+    """m/s: ``ik``: limit of the integrated forward speed (the PID's balance-loop output limit)."""
+    inputs: tuple[str, ...] = ()
+    """extra network inputs after the observation (:data:`INPUT_NAMES`; not with a PID base)."""
 
     def __post_init__(self) -> None:
         if self.base not in BASES:
@@ -76,11 +111,38 @@ class ActionMapSpec:
                              f"got {self.loop_scale!r}")
         if not self.washout_s > 0:
             raise ValueError(f"washout_s must be > 0 s, got {self.washout_s!r}")
+        object.__setattr__(self, "ik_scale", tuple(float(v) for v in self.ik_scale))
+        object.__setattr__(self, "inputs", tuple(str(v) for v in self.inputs))
+        if self.base == "ik":
+            if self.correction != "full" or self.residual_scale != 0:
+                raise ValueError("base: ik takes neither a correction nor a residual_scale")
+            if len(self.ik_scale) != 4 or not all(v >= 0 for v in self.ik_scale) or not self.ik_scale[0] > 0:
+                raise ValueError(f"ik_scale needs 4 values >= 0 (the first > 0), got {self.ik_scale!r}")
+            if not self.v_max > 0:
+                raise ValueError(f"v_max must be > 0 m/s, got {self.v_max!r}")
+        unknown = [n for n in self.inputs if n not in INPUT_NAMES]
+        if unknown:
+            raise ValueError(f"unknown inputs {unknown}; known: {', '.join(INPUT_NAMES)}")
+        if len(set(self.inputs)) != len(self.inputs):
+            raise ValueError(f"inputs repeat a name: {list(self.inputs)}")
+        if self.inputs and self.base == "pid":
+            raise ValueError("inputs: a PID base feeds the network the observation only")
+        if "v_cmd" in self.inputs and self.base != "ik":
+            raise ValueError("input v_cmd needs base: ik")
 
     @property
     def output_size(self) -> int:
         """Number of network outputs the map takes."""
         return {"full": layout.ACTION_SIZE, "forward": 1, "loops": len(CORRECTION_NAMES)}[self.correction]
+
+    @property
+    def input_size(self) -> int:
+        """Number of network inputs: the observation, then :attr:`inputs`."""
+        return layout.OBS_SIZE + len(self.inputs)
+
+    def build_batch(self, params: RobotParams, dt: float, n: int) -> BatchMap:
+        """The map for ``n`` robots at once (no PID base): what the vectorised training env runs."""
+        return BatchMap(self, params, dt, n)
 
     def build(self, params: RobotParams, dt: float) -> ActionMap:
         """The stateful map for a robot (a PID base is built for ``params``: pass the nominal robot)."""
@@ -98,6 +160,10 @@ class ActionMapSpec:
             "correction_names": list(CORRECTION_NAMES) if loops else None,
             "correction_washout_s": float(self.washout_s) if loops else None,
             "base_gains_sha256": pid_gains_sha256() if self.base == "pid" else None,
+            "ik_scale": list(self.ik_scale) if self.base == "ik" else None,
+            "v_max": float(self.v_max) if self.base == "ik" else None,
+            "inputs": list(self.inputs),
+            "input_size": self.input_size,
         }
 
     @classmethod
@@ -126,6 +192,9 @@ class ActionMapSpec:
                 raise PolicyMismatchError(f"{source}: a loops correction needs correction_washout_s > 0 s, "
                                           f"got {w!r}")
             kw["loop_scale"], kw["washout_s"] = tuple(meta.get("loop_scale") or ()), float(w)
+        if base == "ik":
+            kw["ik_scale"], kw["v_max"] = tuple(meta.get("ik_scale") or ()), meta.get("v_max")
+        kw["inputs"] = tuple(meta.get("inputs") or ())
         try:
             spec = cls(**kw)
         except (TypeError, ValueError) as exc:
@@ -134,6 +203,10 @@ class ActionMapSpec:
         if n != spec.output_size:
             raise PolicyMismatchError(f"{source}: output_size {n} != the {spec.output_size} outputs a "
                                       f"{correction!r} correction takes")
+        n_in = meta.get("input_size", layout.OBS_SIZE)
+        if n_in != spec.input_size:
+            raise PolicyMismatchError(f"{source}: input_size {n_in} != the observation plus the inputs "
+                                      f"{list(spec.inputs)} ({spec.input_size})")
         return spec
 
 
@@ -145,33 +218,112 @@ class ActionMap:
         self.spec = spec
         self.size = spec.output_size
         self.pid = CascadePid(params, dt, correction_washout_s=spec.washout_s) if spec.base == "pid" else None
+        self._batch = None if spec.base == "pid" else BatchMap(spec, params, dt, 1)
         self._loop_scale = np.asarray(spec.loop_scale, dtype=np.float64)
 
     def reset(self) -> None:
         if self.pid is not None:
             self.pid.reset()
+        if self._batch is not None:
+            self._batch.reset()
+
+    def inputs(self, obs: np.ndarray) -> np.ndarray:
+        """The network's input for this observation (the observation, then the map's :attr:`ActionMapSpec.inputs`,
+        whose integrals this call advances): call it once per control period, before :meth:`__call__`."""
+        if self._batch is None or not self.spec.inputs:
+            return np.asarray(obs, dtype=np.float64).reshape(-1)
+        return self._batch.inputs(np.asarray(obs, dtype=np.float64).reshape(1, -1))[0]
 
     def __call__(self, u: np.ndarray, obs: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=np.float64).reshape(-1)
         if u.shape != (self.size,):
             raise ValueError(f"network output must have {self.size} values, got shape {u.shape}")
+        if self._batch is not None:
+            return self._batch(u[None], np.asarray(obs, dtype=np.float64).reshape(1, -1))[0]
         u = np.clip(u, -1.0, 1.0)
         s = self.spec
         if s.correction == "loops":
             return self.pid.act(obs, correction=self._loop_scale * u)
         if s.correction == "forward":
             u = np.repeat(u, layout.ACTION_SIZE)
-        if self.pid is not None:
-            return np.clip(self.pid.act(obs) + s.residual_scale * u, -1.0, 1.0)
+        return np.clip(self.pid.act(obs) + s.residual_scale * u, -1.0, 1.0)
+
+
+class BatchMap:
+    """The maps without a PID base (direct, residual, ``ik``) and their extra inputs, for ``n`` robots at once:
+    ``u`` (n, output_size) and observations (n, OBS_SIZE) -> normalised actions (n, 4). :class:`ActionMap` runs it
+    with n = 1 (the loader); the vectorised training env with one row per robot. Built for the nominal robot."""
+
+    def __init__(self, spec: ActionMapSpec, params: RobotParams, dt: float, n: int) -> None:
+        if spec.base == "pid":
+            raise ValueError("BatchMap: a PID base runs per robot (ActionMap)")
+        self.spec, self.n, self.dt = spec, int(n), float(dt)
+        self.size = spec.output_size
+        self.r, self.w = float(params.wheel_radius), float(params.wheel_spacing)
+        self.alpha = np.asarray(params.roller_angles, dtype=np.float64)
+        self.d_lo, self.d_hi = params.d_min + D_REF_MARGIN, params.d_max - D_REF_MARGIN
+        self.scale = np.asarray(spec.ik_scale, dtype=np.float64)
+        self._cols = [INPUT_NAMES.index(name) for name in spec.inputs]
+        self.v = np.zeros(self.n)
+        """m/s: the ``ik`` map's integrated forward speed."""
+        self.x_int = np.zeros(self.n)
+        self.yaw_int = np.zeros(self.n)
+        self.d_ref = np.full(self.n, np.nan)
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Start new episodes of ``rows`` (all robots when None): every state back to zero, d_ref unset."""
+        sel = slice(None) if rows is None else rows
+        self.v[sel] = 0.0
+        self.x_int[sel] = 0.0
+        self.yaw_int[sel] = 0.0
+        self.d_ref[sel] = np.nan
+
+    def inputs(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """(m, input_size): observations ``obs`` (m, OBS_SIZE) of robots ``rows`` (all when None), then the extra
+        inputs, whose integrals this call advances by one control period."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if not self._cols:
+            return obs.copy()
+        sel = slice(None) if rows is None else rows
+        dt = self.dt
+        cmd = obs[:, _S["command"]]
+        pitch_rate = obs[:, _S["gyro"].start + 1]
+        v_meas = self.r * (obs[:, _S["wheel_speed"]].mean(axis=1) + pitch_rate)
+        self.x_int[sel] = np.clip(self.x_int[sel] + (cmd[:, 0] - v_meas) * dt, -X_INT_MAX, X_INT_MAX)
+        self.yaw_int[sel] = np.clip(self.yaw_int[sel] + (cmd[:, 2] - obs[:, _S["gyro"].start + 2]) * dt,
+                                    -YAW_INT_MAX, YAW_INT_MAX)
+        d = obs[:, _S["spacing"].start]
+        d_ref = self.d_ref[sel]
+        d_ref = np.where(np.isnan(d_ref), d, d_ref)
+        self.d_ref[sel] = np.clip(d_ref + cmd[:, 3] * dt, self.d_lo, self.d_hi)
+        extra = np.stack([self.v[sel], self.x_int[sel], self.yaw_int[sel], self.d_ref[sel] - d], axis=1)
+        return np.concatenate([obs, extra[:, self._cols]], axis=1)
+
+    def __call__(self, u: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        u = np.asarray(u, dtype=np.float64)
+        if u.ndim != 2 or u.shape[1] != self.size:
+            raise ValueError(f"network output must have {self.size} values per robot, got shape {u.shape}")
+        u = np.clip(u, -1.0, 1.0)
+        obs = np.asarray(obs, dtype=np.float64)
+        s = self.spec
+        if s.base == "ik":
+            sc = self.scale
+            self.v = np.clip(self.v + sc[0] * u[:, 0] * self.dt, -s.v_max, s.v_max)
+            cmd = obs[:, _S["command"]]
+            body = np.stack([self.v, cmd[:, 1] + sc[1] * u[:, 1], cmd[:, 2] + sc[2] * u[:, 2],
+                             cmd[:, 3] + sc[3] * u[:, 3]], axis=1)
+            d = obs[:, _S["spacing"].start]
+            target = wheel_rates(body, d, self.r, self.w, self.alpha) - obs[:, _S["gyro"].start + 1][:, None]
+            return np.clip(target / layout.WHEEL_SPEED_SCALE, -1.0, 1.0)
         if s.residual_scale > 0:
-            return np.clip(np.asarray(obs, dtype=np.float64)[PREV] + s.residual_scale * u, -1.0, 1.0)
+            return np.clip(obs[:, PREV] + s.residual_scale * u, -1.0, 1.0)
         return u
 
 
 class NetworkPolicy:
-    """A :class:`policies.base.Policy` from a network and an :class:`ActionMap`: the network (``network(obs) -> u``,
-    obs shape (OBS_SIZE,)) is evaluated every ``decimation``-th call and its output held in between; the map acts on
-    every call."""
+    """A :class:`policies.base.Policy` from a network and an :class:`ActionMap`: the network (``network(x) -> u``,
+    x = :meth:`ActionMap.inputs` of the observation, shape (input_size,)) is evaluated every ``decimation``-th call
+    and its output held in between; the map (and its inputs' integrals) act on every call."""
 
     def __init__(self, network: Callable[[np.ndarray], np.ndarray], action_map: ActionMap, decimation: int,
                  dt: float, action_mode: str = "speed", obs_version: str = layout.OBS_VERSION) -> None:
@@ -187,7 +339,8 @@ class NetworkPolicy:
         self.action_map.reset()
 
     def act(self, observation: np.ndarray) -> np.ndarray:
+        x = self.action_map.inputs(observation)  # every period: the map's integrals follow every observation
         if self._k % self.decimation == 0 or self._u is None:
-            self._u = np.asarray(self.network(observation), dtype=np.float64).reshape(-1)
+            self._u = np.asarray(self.network(x), dtype=np.float64).reshape(-1)
         self._k += 1
         return self.action_map(self._u, observation)

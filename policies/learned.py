@@ -106,7 +106,8 @@ def check_file_digest(meta: dict[str, Any], path: str | Path) -> None:
 
 
 class _Base:
-    """The graph (``act_batch``: obs [N, OBS_SIZE] -> network output u [N, output_size]) behind the shared
+    """The graph (``act_batch``: network input [N, input_size] -- the observation, then the action map's extra
+    inputs (``inputs`` in the metadata) -- -> network output u [N, output_size]) behind the shared
     :class:`policies.action_map.NetworkPolicy` (decision hold + :class:`policies.action_map.ActionMap`)."""
 
     dt: float
@@ -139,15 +140,15 @@ class _Base:
                                       f"{self.action_spec.output_size}")
 
     def _check_input_size(self, n: Any) -> None:
-        """Refuse a graph whose input width (when known) is not the metadata's ``obs_size``."""
-        if isinstance(n, int) and n != self.meta.get("obs_size"):
+        """Refuse a graph whose input width (when known) is not the observation plus the map's extra inputs."""
+        if isinstance(n, int) and n != self.action_spec.input_size:
             raise PolicyMismatchError(f"{self.path}: the graph's input width {n} != obs_size "
-                                      f"{self.meta.get('obs_size')}")
+                                      f"{self.meta.get('obs_size')} + the inputs {list(self.action_spec.inputs)}")
 
     def _check_probe(self) -> None:
-        """Run one zero observation: the graph must answer with shape (1, output_size)."""
+        """Run one zero network input: the graph must answer with shape (1, output_size)."""
         try:
-            out = self.act_batch(np.zeros((1, layout.OBS_SIZE), dtype=np.float32))
+            out = self.act_batch(np.zeros((1, self.action_spec.input_size), dtype=np.float32))
         except Exception as exc:  # noqa: BLE001 - a graph that cannot run one observation is refused
             raise PolicyMismatchError(f"{self.path}: the graph fails on one observation: {type(exc).__name__}: "
                                       f"{exc}") from None
@@ -156,8 +157,9 @@ class _Base:
             raise PolicyMismatchError(f"{self.path}: the graph answers one observation with shape "
                                       f"{tuple(np.shape(out))}, expected {want}")
 
-    def _network(self, observation: np.ndarray) -> np.ndarray:
-        return self.act_batch(np.asarray(observation, dtype=np.float32).reshape(1, layout.OBS_SIZE))[0]
+    def _network(self, x: np.ndarray) -> np.ndarray:
+        """The graph on one network input (the observation, then the map's extra inputs)."""
+        return self.act_batch(np.asarray(x, dtype=np.float32).reshape(1, self.action_spec.input_size))[0]
 
     def reset(self) -> None:
         """The graph is stateless (the previous action is part of the observation); the decision count and a
@@ -169,7 +171,7 @@ class _Base:
         return self._policy.act(observation)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - overridden
-        """The network output u (in [-1, 1]) for a batch of raw observations, shape [N, output_size]."""
+        """The network output u (in [-1, 1]) for a batch of raw network inputs, shape [N, output_size]."""
         raise NotImplementedError
 
 

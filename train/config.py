@@ -110,6 +110,34 @@ class SacSettings:
 
 
 @dataclass(frozen=True)
+class Imitation:
+    """Imitation before RL (:mod:`train.imitate`): DAgger from a teacher whose labels stay consistent with what was
+    applied (:class:`train.teacher.PidTeacher`), on the training env; the RL phase then starts from the clone."""
+
+    enabled: bool = False
+    teacher: Literal["pid"] = "pid"
+    iterations: int = 8
+    """DAgger rounds; the first is driven by the teacher alone."""
+    steps: int = 1000
+    """vectorised steps per round (x ``n_envs`` labelled samples)."""
+    beta_decay: float = 0.5
+    """share of the robots the teacher drives in round i: ``beta_decay ** i`` (the rest: the student)."""
+    noise: float = 0.05
+    """std of the Gaussian noise on the teacher-driven robots' outputs (a wider spread of states to label)."""
+    gradient_steps: int = 1000
+    """minibatch steps of the fit after each round (on the aggregated data)."""
+    batch_size: int = 4096
+    learning_rate: float = 1.0e-3
+    max_samples: int = 3_000_000
+    """the aggregate keeps the newest this many samples."""
+    critic_warmup: int = 200_000
+    """decisions of the RL phase with the actor frozen, so the critic learns the clone's values before the actor
+    follows its gradients (an untrained critic would undo the clone)."""
+    loss_weights: tuple[float, ...] | None = None
+    """per-output weights of the squared error (None: all 1)."""
+
+
+@dataclass(frozen=True)
 class FinalEval:
     """The eval summary after training (``eval_summary.json``; ``--no-final-eval`` skips it)."""
 
@@ -150,6 +178,7 @@ class TrainConfig:
     sac: SacSettings = field(default_factory=SacSettings)
     env: EnvSpec = field(default_factory=EnvSpec)
     final_eval: FinalEval = field(default_factory=FinalEval)
+    imitation: Imitation = field(default_factory=Imitation)
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_envs", "n_workers", "checkpoint_every", "keep_checkpoints",
@@ -158,6 +187,9 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.eval_every < 0 or self.keep_replay_buffers < 0:
             raise ValueError("eval_every and keep_replay_buffers must be >= 0")
+        if self.imitation.enabled and (self.env.action.base != "ik" or self.env.decimation != 1):
+            raise ValueError("imitation: the PID teacher labels the ik map at every step (env.action.base: ik, "
+                             "env.decimation: 1)")
 
     @property
     def dt(self) -> float:

@@ -1,8 +1,9 @@
 """Export a trained SB3 policy to ONNX + a metadata JSON for :mod:`policies.learned` (which needs no torch).
 
 The ONNX graph (format ``odd-policy-v2``) is built node by node from the network's weights (no tracing exporter):
-it maps the *raw* observation (float32, ``[N, OBS_SIZE]``) to the network's output ``u`` (``[N, output_size]``, in
-[-1, 1]) and contains
+it maps the *raw* network input (float32, ``[N, input_size]``: the observation, then the action map's extra inputs
+if it has any, ``inputs`` in the metadata) to the network's output ``u`` (``[N, output_size]``, in [-1, 1]) and
+contains
 
 1. the observation normalisation of VecNormalize: ``clip((obs - mean) / sqrt(var + eps), -clip_obs, clip_obs)``;
 2. the actor MLP (PPO: the deterministic Gaussian mean; SAC: ``tanh`` of the mean), clipped to [-1, 1].
@@ -102,13 +103,13 @@ def build_onnx(layers, activation: str, squash: bool, obs_mean: np.ndarray, obs_
         nodes.append(helper.make_node("Tanh", [x], ["u_sq"]))
         x = "u_sq"
     nodes.append(helper.make_node("Clip", [x, "one_lo", "one_hi"], ["u"]))
-    return _model(nodes, inits, int(layers[-1][0].shape[0]))
+    return _model(nodes, inits, int(layers[-1][0].shape[0]), int(layers[0][0].shape[1]))
 
 
-def _model(nodes: list, inits: list, n_out: int) -> onnx.ModelProto:
+def _model(nodes: list, inits: list, n_out: int, n_in: int = layout.OBS_SIZE) -> onnx.ModelProto:
     graph = helper.make_graph(
         nodes, "odd_policy",
-        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", layout.OBS_SIZE])],
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", n_in])],
         [helper.make_tensor_value_info("u", TensorProto.FLOAT, ["N", n_out])],
         initializer=inits,
     )
@@ -156,7 +157,10 @@ def export(model: Any, vecnorm: Any, out_dir: str | Path, *, spec: ActionMapSpec
         mean, var = np.asarray(vecnorm.obs_rms.mean), np.asarray(vecnorm.obs_rms.var)
         eps, clip = float(vecnorm.epsilon), float(vecnorm.clip_obs)
     else:
-        mean, var, eps, clip = np.zeros(layout.OBS_SIZE), np.ones(layout.OBS_SIZE), 0.0, 1e9
+        mean, var, eps, clip = np.zeros(spec.input_size), np.ones(spec.input_size), 0.0, 1e9
+    if mean.shape != (spec.input_size,) or int(layers[0][0].shape[1]) != spec.input_size:
+        raise ValueError(f"the network takes {layers[0][0].shape[1]} inputs (normalisation {mean.shape}), the "
+                         f"action map's observation + inputs {list(spec.inputs)} are {spec.input_size}")
     proto = build_onnx(layers, act, squash, mean, var, eps, clip)
     meta = {
         "format": FORMAT,

@@ -51,6 +51,7 @@ from train import checkpoints
 from train import config as train_config
 from train.config import FinalEval, TrainConfig, TrainConfigError
 from train.export import export_run
+from train.imitate import ActorFreeze, find_train_env, imitate
 from train.vec_env import make_vec_env, set_progress
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -109,6 +110,30 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
                **cfg.sac.algo_kwargs())
 
 
+def run_imitation(model: BaseAlgorithm, venv: VecNormalize, cfg: TrainConfig, run: Path,
+                  meta: dict[str, Any]) -> float:
+    """The imitation phase (:func:`train.imitate.imitate`) at the full command ranges; saves its result as the
+    checkpoint ``model_0`` and ``bc/`` (model + statistics); returns its wall-clock (s), which the run's counts."""
+    t0 = time.perf_counter()
+    tenv = find_train_env(venv)
+    tenv.set_progress(1.0)
+
+    def show(row: dict[str, float]) -> None:
+        errs = " ".join(f"{row[k]:.4f}" for k in row if k.startswith("rmse_u"))
+        print(f"imitation round {row['round']}: beta {row['beta']:.3f}, {row['samples']} samples, rmse [{errs}], "
+              f"student falls/min {row['student_falls_per_min']:.2f}, {row['wall_s']:.0f} s", file=sys.stderr)
+
+    imitate(model, venv, cfg.imitation, run, cfg.seed, progress=show if cfg.progress else None)
+    bc = run / "bc"
+    bc.mkdir(exist_ok=True)
+    model.save(str(bc / "model.zip"))
+    venv.save(str(bc / "vecnormalize.pkl"))
+    wall = time.perf_counter() - t0
+    meta["imitation_wall_s"] = round(wall, 1)
+    _write_json(run / "meta.json", meta)
+    return wall
+
+
 # =============================================================================================
 # 3. A benchmark metric during training (for the training curve)
 # =============================================================================================
@@ -161,9 +186,12 @@ class StopRequest:
 class TrainCallback(BaseCallback):
     """Curriculum progress, progress bar, checkpoints, training-curve points; stops on a :class:`StopRequest`."""
 
-    def __init__(self, cfg: TrainConfig, run: Path, wall_offset: float, stop: StopRequest) -> None:
+    def __init__(self, cfg: TrainConfig, run: Path, wall_offset: float, stop: StopRequest,
+                 freeze: ActorFreeze | None = None) -> None:
         super().__init__()
         self.cfg, self.run, self.wall_offset, self.stop = cfg, run, wall_offset, stop
+        self.freeze = freeze
+        """after imitation: the actor stays frozen for the first ``imitation.critic_warmup`` decisions."""
         self.total = cfg.total_timesteps
         self.t0 = time.perf_counter()
 
@@ -177,6 +205,8 @@ class TrainCallback(BaseCallback):
         self.next_eval = (self.num_timesteps // ev + 1) * ev
         self.last_n = self.num_timesteps
         set_progress(self.training_env, self.num_timesteps / self.total)
+        if self.freeze is not None and self.num_timesteps < self.cfg.imitation.critic_warmup:
+            self.freeze.freeze()
 
     def wall(self) -> float:
         return self.wall_offset + time.perf_counter() - self.t0
@@ -190,12 +220,14 @@ class TrainCallback(BaseCallback):
         n = self.num_timesteps
         self.bar.update(n - self.last_n)
         self.last_n = n
+        if self.freeze is not None and self.freeze.frozen and n >= self.cfg.imitation.critic_warmup:
+            self.freeze.release()
         if n >= self.next_ckpt:
             self.save_checkpoint()
             self.next_ckpt += self.cfg.checkpoint_every
         if n >= self.next_eval:
             self.log_curve()
-            self.next_eval += self.cfg.eval_every
+            self.next_eval += self.cfg.eval_every or float("inf")
         return self.stop.requested is None
 
     def save_checkpoint(self) -> Path:
@@ -274,10 +306,12 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
                 print(f"no checkpoint in {run}: starting it from the beginning", file=sys.stderr)
             venv = make_normalizer(cfg, venv)
             model = make_model(cfg, venv, run / "tb")
+            if cfg.imitation.enabled:
+                wall_offset = run_imitation(model, venv, cfg, run, meta)
 
         # --- learn, stopping cleanly on Ctrl-C / SIGTERM ----------------------------------------------------
         with StopRequest() as stop:
-            cb = TrainCallback(cfg, run, wall_offset, stop)
+            cb = TrainCallback(cfg, run, wall_offset, stop, ActorFreeze(model) if cfg.imitation.enabled else None)
             model.learn(total_timesteps=max(0, cfg.total_timesteps - int(model.num_timesteps)), callback=cb,
                         reset_num_timesteps=ckpt is None, tb_log_name="run", progress_bar=False)
             if stop.requested:

@@ -1,11 +1,11 @@
 """The training vector env: :func:`make_vec_env` (the one place it is built) and :class:`BlockSubprocVecEnv`.
 
 Everything the training script needs from the vector env goes through two functions here: :func:`make_vec_env`
-(an SB3 ``VecEnv`` of ``cfg.n_envs`` training envs, episode statistics recorded by ``VecMonitor``) and
-:func:`set_progress` (the curriculum's hook). Swapping in another vector env -- e.g. a batched plant behind
-``gym.make_vec("ODD-v0", num_envs=N, vectorization_mode="vector_entry_point")`` and an SB3 ``VecEnv`` adapter --
-is a change of these two functions. The worker processes ignore SIGINT: a Ctrl-C reaches the training process,
-which stops and saves (``train/ppo.py``), while its workers keep serving it until it closes them.
+(an SB3 ``VecEnv`` of ``cfg.n_envs`` training robots) and :func:`set_progress` (the curriculum's hook). Policies
+without a PID base train on the native vector env (:class:`train.vec_train.TrainVecEnv`: all robots in one
+process on the batched plant); those with the PID base (stateful, one per robot) on ``BlockSubprocVecEnv``, whose
+worker processes ignore SIGINT: a Ctrl-C reaches the training process, which stops and saves (``train/ppo.py``),
+while its workers keep serving it until it closes them.
 
 ``BlockSubprocVecEnv``: a vectorised env for few cores: ``n_workers`` processes, each stepping a *block* of envs in
 turn.
@@ -28,14 +28,23 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMoni
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv
 
 from train.randomization import make_env_fn
+from train.vec_adapter import Sb3VecEnv
+from train.vec_train import TrainVecEnv
 
 if TYPE_CHECKING:
     from train.config import TrainConfig
 
 
 def make_vec_env(cfg: TrainConfig, seed: int) -> VecEnv:
-    """``cfg.n_envs`` training envs (:class:`train.randomization.TrainEnv`, env ``i`` seeded ``seed * 1000 + i``)
-    vectorised as ``cfg.vec_env`` says, wrapped in ``VecMonitor``."""
+    """``cfg.n_envs`` training robots as an SB3 ``VecEnv``.
+
+    Without a PID base (``env.action.base`` null or ``ik``): :class:`train.vec_train.TrainVecEnv` (the native
+    vector env, one process, robot ``i`` seeded ``seed * 1000 + i``, ``cfg.n_workers`` physics threads) behind
+    :class:`train.vec_adapter.Sb3VecEnv`, which reports the episodes itself. With a PID base (stateful, per robot):
+    ``cfg.n_envs`` :class:`train.randomization.TrainEnv` (env ``i`` seeded ``seed * 1000 + i``) vectorised as
+    ``cfg.vec_env`` says, wrapped in ``VecMonitor``."""
+    if cfg.env.action.base != "pid":
+        return Sb3VecEnv(TrainVecEnv(cfg.env, cfg.n_envs, seed=seed, nthread=cfg.n_workers), seed=seed * 1000)
     fns = [make_env_fn(cfg.env, seed * 1000 + i) for i in range(cfg.n_envs)]
     if cfg.vec_env == "blocks":
         venv: VecEnv = BlockSubprocVecEnv(fns, n_workers=cfg.n_workers)

@@ -1,0 +1,81 @@
+# End to end: the network outputs the wheel commands itself (no PID in the loop), train/ppo.py with algo ppo.
+# DAgger from the PID's law first (imitation, train/imitate.py), then PPO from the clone. docs/training.md.
+algo: ppo
+seed: 1
+total_timesteps: 3000000   # decisions of the RL phase (= env steps: decimation 1)
+torch_threads: 1
+n_workers: 2               # physics threads of the native vector env (all robots in one process)
+n_envs: 64
+checkpoint_every: 250000
+keep_checkpoints: 12
+eval_every: 250000
+eval_scenarios: [a_square, d_circle_y]
+progress: true
+
+normalize:
+  reward: true
+  clip_obs: 10.0
+
+policy:
+  hidden: [256, 256]
+  activation: tanh
+
+ppo:
+  n_steps: 128
+  batch_size: 2048
+  n_epochs: 5
+  learning_rate: 1.0e-4
+  gamma: 0.995
+  gae_lambda: 0.95
+  clip_range: 0.1
+  target_kl: 0.02
+  log_std_init: -3.0       # the clone is precise: explore around it gently
+
+imitation:
+  enabled: true
+  teacher: pid
+  iterations: 8
+  steps: 1000
+  beta_decay: 0.5
+  noise: 0.05
+  gradient_steps: 1000
+  batch_size: 4096
+  learning_rate: 1.0e-3
+  critic_warmup: 200000
+
+env:
+  action:
+    base: ik               # the command's inverse kinematics + an integrated forward speed (policies/action_map.py)
+    ik_scale: [40.0, 0.3, 1.0, 0.6]   # m/s^2 of forward acceleration; m/s, rad/s, m/s of ydot, phidot, ddot
+    v_max: 2.0
+    inputs: [v_cmd, x_int, yaw_int, d_err]
+  decimation: 1
+  max_episode_steps: 2000
+  config:
+    reward: {track_lin: 1.5, effort: 1.0}
+  extra_reward:
+    lin_sq: 2.0
+    yaw_sq: 0.1
+    d_sq: 0.0
+    du_sq: 1.0
+  randomization:
+    enabled: true
+    widen: 1.0
+    resample_steps: 8000
+    motor_friction_scale: [0.7, 1.3]
+    slide_friction_scale: [0.5, 1.5]
+    action_latency_p: 0.5
+    nominal_p: 0.1
+  pushes:
+    enabled: true
+    rate: 0.5
+    min_impulse: 8.0
+    max_impulse: 16.0
+    duration: 0.02
+  curriculum:
+    start: 1.0
+    ramp: 0.0
+
+final_eval:
+  seeds: 2
+  workers: 2

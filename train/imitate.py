@@ -1,0 +1,183 @@
+"""Imitation before RL: DAgger from the PID teacher on the vectorised training env, into the SB3 model's actor.
+
+:func:`imitate` runs ``iterations`` rounds on the training env (:class:`train.vec_train.TrainVecEnv`, its
+randomised robots, pushes, latency and random commands included). In round ``i`` a share ``beta_decay ** i`` of the
+robots is driven by the teacher (with Gaussian noise ``noise`` on its outputs, for a wider spread of states) and the
+rest by the student network (deterministic); every robot's input is labelled by the teacher
+(:class:`train.teacher.PidTeacher`, whose labels follow the *applied* actions: the map's own states). The labelled
+inputs are aggregated (the newest ``max_samples``) and the actor is fitted to them by weighted least squares
+(``gradient_steps`` minibatch Adam steps per round). Round 0 is behaviour cloning on the teacher's own rollouts.
+
+The input normalisation (VecNormalize's observation statistics, later baked into the exported graph) is computed
+from round 0's inputs and then kept, so the fitted weights and the statistics stay a pair; the RL phase starts from
+both. Per round ``imitation.csv`` in the run folder: samples, the fit's error per output (held-out 5 %), the share
+of student-driven robot time that ended in a fall, wall-clock.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecNormalize
+
+from odd_gym.params import RobotParams
+from train.config import Imitation
+from train.teacher import PidTeacher
+from train.vec_train import TrainVecEnv
+
+
+def actor_forward(model: BaseAlgorithm):
+    """(function normalised inputs -> deterministic output in torch, the actor's parameters) of an SB3 PPO or
+    SAC model: PPO's Gaussian mean, SAC's ``tanh`` of its mean (what the export writes)."""
+    pol = model.policy
+    if hasattr(pol, "mlp_extractor"):  # PPO
+        params = list(pol.mlp_extractor.policy_net.parameters()) + list(pol.action_net.parameters())
+
+        def fwd(x: torch.Tensor) -> torch.Tensor:
+            return pol.action_net(pol.mlp_extractor.policy_net(x))
+    else:  # SAC
+        actor = pol.actor
+        params = list(actor.latent_pi.parameters()) + list(actor.mu.parameters())
+
+        def fwd(x: torch.Tensor) -> torch.Tensor:
+            return torch.tanh(actor.mu(actor.latent_pi(x)))
+    return fwd, params
+
+
+def find_train_env(venv: Any) -> TrainVecEnv:
+    """The :class:`TrainVecEnv` under SB3's wrappers (VecNormalize -> Sb3VecEnv -> TrainVecEnv)."""
+    v = venv
+    for _ in range(5):
+        if isinstance(v, TrainVecEnv):
+            return v
+        v = getattr(v, "venv", None)
+    raise TypeError("imitation needs the native training vector env (env.action.base: ik)")
+
+
+class _Normaliser:
+    def __init__(self, vecnorm: VecNormalize) -> None:
+        self.vn = vecnorm
+
+    def set_from(self, x: np.ndarray) -> None:
+        rms = self.vn.obs_rms
+        rms.mean = x.mean(axis=0).astype(np.float64)
+        rms.var = x.var(axis=0).astype(np.float64)
+        rms.count = float(len(x))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.vn.normalize_obs(np.asarray(x, dtype=np.float32)).astype(np.float32)
+
+
+def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Path, seed: int,
+            progress: Any = None) -> dict[str, float]:
+    """DAgger rounds (see the module docstring) into ``model``'s actor and ``vecnorm``'s observation statistics;
+    returns the last round's figures."""
+    tenv = find_train_env(vecnorm)
+    n = tenv.num_envs
+    teacher = PidTeacher(tenv.amap, RobotParams.default())
+    fwd, params = actor_forward(model)
+    opt = torch.optim.Adam(params, lr=cfg.learning_rate)
+    w = torch.as_tensor(np.asarray(cfg.loss_weights if cfg.loss_weights is not None else
+                                   [1.0] * tenv.single_action_space.shape[0], dtype=np.float32))
+    rng = np.random.default_rng([0x1317, seed])
+    norm = _Normaliser(vecnorm)
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    rows: list[dict[str, float]] = []
+    t0 = time.perf_counter()
+    x, _ = tenv.reset(seed=seed * 1000)
+    teacher.reset()
+    for it in range(cfg.iterations):
+        beta = cfg.beta_decay ** it
+        by_teacher = rng.random(n) < beta
+        student_steps = student_falls = 0
+        bx = np.empty((cfg.steps, n, x.shape[1]), dtype=np.float32)
+        by = np.empty((cfg.steps, n, tenv.single_action_space.shape[0]), dtype=np.float32)
+        for k in range(cfg.steps):
+            label = teacher.label(x)
+            bx[k], by[k] = x, label
+            u = label + cfg.noise * rng.standard_normal(label.shape)
+            if it > 0 and not by_teacher.all():
+                with torch.no_grad():
+                    s = fwd(torch.as_tensor(norm(x))).numpy()
+                u = np.where(by_teacher[:, None], u, s)
+            x, _, term, trunc, info = tenv.step(np.clip(u, -1.0, 1.0))
+            done = term | trunc
+            student_steps += int((~by_teacher).sum())
+            student_falls += int((term & ~by_teacher).sum())
+            if done.any():
+                teacher.reset(np.flatnonzero(done))
+        xs.append(bx.reshape(-1, bx.shape[-1]))
+        ys.append(by.reshape(-1, by.shape[-1]))
+        if it == 0:
+            norm.set_from(xs[0])
+        while sum(len(a) for a in xs) > cfg.max_samples and len(xs) > 1:
+            xs.pop(0)
+            ys.pop(0)
+        fit = _fit(fwd, opt, w, norm(np.concatenate(xs)), np.concatenate(ys), cfg, rng)
+        row = {"round": it, "beta": beta, "samples": sum(len(a) for a in xs), **fit,
+               "student_falls_per_min": (student_falls / (student_steps * tenv.dt / 60.0)
+                                         if student_steps else float("nan")),
+               "wall_s": time.perf_counter() - t0}
+        rows.append(row)
+        _write_csv(run / "imitation.csv", rows)
+        if progress is not None:
+            progress(row)
+    return rows[-1]
+
+
+def _fit(fwd, opt, w: torch.Tensor, x: np.ndarray, y: np.ndarray, cfg: Imitation,
+         rng: np.random.Generator) -> dict[str, float]:
+    """``gradient_steps`` minibatch Adam steps on the weighted squared error; the held-out 5 %'s RMSE per output."""
+    m = len(x)
+    idx = rng.permutation(m)
+    n_val = max(1, m // 20)
+    val, tr = idx[:n_val], idx[n_val:]
+    xt, yt = torch.as_tensor(x), torch.as_tensor(y)
+    for _ in range(cfg.gradient_steps):
+        b = torch.as_tensor(tr[rng.integers(0, len(tr), cfg.batch_size)])
+        loss = ((fwd(xt[b]) - yt[b]) ** 2 * w).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        vi = torch.as_tensor(val)
+        err = torch.sqrt(((fwd(xt[vi]) - yt[vi]) ** 2).mean(dim=0)).numpy()
+        std = yt[vi].std(dim=0).numpy()
+    out = {f"rmse_u{i}": float(e) for i, e in enumerate(err)}
+    out.update({f"std_u{i}": float(s) for i, s in enumerate(std)})
+    return out
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    with open(path, "w", newline="") as f:
+        wr = csv.DictWriter(f, fieldnames=list(rows[0]))
+        wr.writeheader()
+        for r in rows:
+            wr.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+
+
+class ActorFreeze:
+    """Freeze (``requires_grad = False``) the actor's parameters, and PPO's log std, until :meth:`release`."""
+
+    def __init__(self, model: BaseAlgorithm) -> None:
+        _, params = actor_forward(model)
+        log_std = getattr(model.policy, "log_std", None)
+        self.params = params + ([log_std] if isinstance(log_std, torch.nn.Parameter) else [])
+        self.frozen = False
+
+    def freeze(self) -> None:
+        for p in self.params:
+            p.requires_grad_(False)
+        self.frozen = True
+
+    def release(self) -> None:
+        for p in self.params:
+            p.requires_grad_(True)
+        self.frozen = False

@@ -1,0 +1,104 @@
+"""Teachers for imitation: the tuned cascade PID's control law as labels for the ``ik`` action map, consistent
+with what was applied.
+
+The trap of a "shadow" PID beside a network: the PID is stateful, and its states (the integrated forward speed, the
+integrators of its loops) follow its *own* outputs, not the network's; along the network's path they drift away
+from anything the network can see, and labels from them are inconsistent (cloning or DAgger on them falls, with the
+currents at the limit). :class:`PidTeacher` removes that: it evaluates the PID's law (:class:`policies.pid.CascadePid`,
+the same gains and formulas) on the states of the *student's* map and inputs
+(:class:`policies.action_map.BatchMap`): the forward speed the map applied last (``v``), the integral of the
+forward-speed error (``x_int``), the integrated yaw error (``yaw_int``) and the spacing reference (``d_err``), all
+driven by measurements and by the applied action only. Its only own states are the speed-loop integrators of the
+steering and distance cascades, which integrate measured errors. The label is the ``ik`` map's output ``u`` that
+would make the map command what the PID would command from there: ``u_0`` the PID's forward acceleration over
+``ik_scale[0]``, ``u_1 = 0`` (the PID passes ydot_B through), ``u_2``/``u_3`` the steering/distance cascades'
+outputs minus the command over their scales.
+
+Run by itself (the map driven by its own labels) it is the tuned PID: the same wheel commands
+(tests/test_teacher.py), as long as no label leaves [-1, 1] and ``|x_int|`` stays within
+:data:`policies.action_map.X_INT_MAX` (the PID integrates to ``i_limit / ki_v``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from odd_gym import layout
+from odd_gym.params import RobotParams
+from policies.action_map import BatchMap
+from policies.pid import PITCH_REF_MAX, LoopGains, PidGains, load_gains
+
+_S = layout.OBS_SLICES
+#: The map inputs the teacher reads (the ``ik`` map must compute them).
+NEEDS = ("x_int", "yaw_int", "d_err")
+
+
+class _Cascades:
+    """:class:`policies.pid._Cascade` (position PD -> speed PI, conditional integration) for ``n`` robots."""
+
+    def __init__(self, g: LoopGains, n: int) -> None:
+        self.g = g
+        self.integral = np.zeros(n)
+
+    def __call__(self, pos_err: np.ndarray, feedforward: np.ndarray, speed: np.ndarray, dt: float) -> np.ndarray:
+        g = self.g
+        speed_ref = feedforward + np.clip(g.kp * pos_err, -g.pos_limit, g.pos_limit)  # kd acts on a zero rate
+        e = speed_ref - speed
+        out = speed_ref + g.kp_v * e + self.integral
+        grow = (np.abs(out) < g.out_limit) | (out * e < 0)
+        self.integral = np.where(grow, np.clip(self.integral + g.ki_v * e * dt, -g.i_limit, g.i_limit),
+                                 self.integral)
+        return np.clip(speed_ref + g.kp_v * e + self.integral, -g.out_limit, g.out_limit)
+
+
+class PidTeacher:
+    """Labels ``u`` (n, 4) for an ``ik`` :class:`~policies.action_map.BatchMap` of ``n`` robots (see the module
+    docstring). Call :meth:`label` once per control period with the network input the map just produced (after
+    :meth:`~policies.action_map.BatchMap.inputs`, before the map acts)."""
+
+    def __init__(self, amap: BatchMap, params: RobotParams, gains: PidGains | None = None) -> None:
+        spec = amap.spec
+        if spec.base != "ik":
+            raise ValueError("PidTeacher labels the ik map (env.action.base: ik)")
+        missing = [k for k in NEEDS if k not in spec.inputs]
+        if missing:
+            raise ValueError(f"PidTeacher reads the map inputs {list(NEEDS)}; env.action.inputs lacks {missing}")
+        self.amap, self.params = amap, params
+        self.gains = gains if gains is not None else load_gains()
+        self.dt = amap.dt
+        n = amap.n
+        self._steer = _Cascades(self.gains.steering, n)
+        self._dist = _Cascades(self.gains.distance, n)
+        self._col = {k: layout.OBS_SIZE + spec.inputs.index(k) for k in NEEDS}
+        self._scale = np.asarray(spec.ik_scale, dtype=np.float64)
+        self._v_max = float(spec.v_max)
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        sel = slice(None) if rows is None else rows
+        self._steer.integral[sel] = 0.0
+        self._dist.integral[sel] = 0.0
+
+    def label(self, x: np.ndarray) -> np.ndarray:
+        """(n, 4) labels in [-1, 1] for network inputs ``x`` (n, input_size) of all robots."""
+        x = np.asarray(x, dtype=np.float64)
+        p, gb, dt = self.params, self.gains.balance, self.dt
+        cmd = x[:, _S["command"]]
+        pitch = x[:, _S["tilt"].start]
+        gyro = x[:, _S["gyro"]]
+        pitch_rate, yaw_rate = gyro[:, 1], gyro[:, 2]
+        v_meas = p.wheel_radius * (x[:, _S["wheel_speed"]].mean(axis=1) + pitch_rate)
+        e_v = cmd[:, 0] - v_meas
+        x_int = x[:, self._col["x_int"]]
+        pitch_ref = np.clip(np.clip(gb.kp_v * e_v + gb.ki_v * x_int, -gb.pos_limit, gb.pos_limit),
+                            -PITCH_REF_MAX, PITCH_REF_MAX)
+        accel = gb.kp * (pitch - pitch_ref) + gb.kd * pitch_rate
+        v_prev = self.amap.v
+        v_new = np.clip(v_prev + accel * dt, -min(gb.out_limit, self._v_max), min(gb.out_limit, self._v_max))
+        u = np.zeros((x.shape[0], 4))
+        u[:, 0] = (v_new - v_prev) / (self._scale[0] * dt)
+        phidot = self._steer(x[:, self._col["yaw_int"]], cmd[:, 2], yaw_rate, dt)
+        ddot = self._dist(x[:, self._col["d_err"]], cmd[:, 3], x[:, _S["spacing_rate"].start], dt)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u[:, 2] = np.where(self._scale[2] > 0, (phidot - cmd[:, 2]) / self._scale[2], 0.0)
+            u[:, 3] = np.where(self._scale[3] > 0, (ddot - cmd[:, 3]) / self._scale[3], 0.0)
+        return np.clip(u, -1.0, 1.0)
