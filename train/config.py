@@ -179,6 +179,10 @@ class TrainConfig:
     env: EnvSpec = field(default_factory=EnvSpec)
     final_eval: FinalEval = field(default_factory=FinalEval)
     imitation: Imitation = field(default_factory=Imitation)
+    init_from: str | None = None
+    """a ``model.zip`` of the same algorithm and actor (e.g. another run's ``bc/model.zip``): its actor's weights and
+    the observation statistics of the ``vecnormalize.pkl`` beside it start this run instead of the imitation phase
+    (the critic warm-up still applies)."""
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_envs", "n_workers", "checkpoint_every", "keep_checkpoints",
@@ -187,7 +191,7 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.eval_every < 0 or self.keep_replay_buffers < 0:
             raise ValueError("eval_every and keep_replay_buffers must be >= 0")
-        if self.imitation.enabled and (self.env.action.base != "ik" or self.env.decimation != 1):
+        if (self.imitation.enabled or self.init_from) and (self.env.action.base != "ik" or self.env.decimation != 1):
             raise ValueError("imitation: the PID teacher labels the ik map at every step (env.action.base: ik, "
                              "env.decimation: 1)")
 

@@ -25,6 +25,7 @@ import csv
 import datetime as _dt
 import json
 import os
+import pickle
 import platform
 import signal
 import subprocess
@@ -51,7 +52,7 @@ from train import checkpoints
 from train import config as train_config
 from train.config import FinalEval, TrainConfig, TrainConfigError
 from train.export import export_run
-from train.imitate import ActorFreeze, find_train_env, imitate
+from train.imitate import ActorFreeze, actor_forward, find_train_env, imitate
 from train.vec_env import make_vec_env, set_progress
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -108,6 +109,22 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
         return PPO("MlpPolicy", venv, policy_kwargs=pk, **common, **p.algo_kwargs())
     return SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
                **cfg.sac.algo_kwargs())
+
+
+def init_actor(model: BaseAlgorithm, venv: VecNormalize, path: Path) -> None:
+    """Start from the actor of another model of the same algorithm (``init_from``) and its observation statistics."""
+    src = ALGOS["ppo" if isinstance(model, PPO) else "sac"].load(str(path), device="cpu")
+    _, mine = actor_forward(model)
+    _, theirs = actor_forward(src)
+    if [p.shape for p in mine] != [p.shape for p in theirs]:
+        raise TrainConfigError(f"init_from {path}: its actor's layers {[tuple(p.shape) for p in theirs]} are not "
+                               f"this config's {[tuple(p.shape) for p in mine]}")
+    with torch.no_grad():
+        for a, b in zip(mine, theirs, strict=True):
+            a.copy_(b)
+    vn = path.with_name(path.name.replace("model", "vecnormalize").replace(".zip", ".pkl"))
+    with open(vn, "rb") as f:
+        venv.obs_rms = pickle.load(f).obs_rms
 
 
 def run_imitation(model: BaseAlgorithm, venv: VecNormalize, cfg: TrainConfig, run: Path,
@@ -306,12 +323,15 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
                 print(f"no checkpoint in {run}: starting it from the beginning", file=sys.stderr)
             venv = make_normalizer(cfg, venv)
             model = make_model(cfg, venv, run / "tb")
-            if cfg.imitation.enabled:
+            if cfg.init_from:
+                init_actor(model, venv, Path(cfg.init_from))
+            elif cfg.imitation.enabled:
                 wall_offset = run_imitation(model, venv, cfg, run, meta)
 
         # --- learn, stopping cleanly on Ctrl-C / SIGTERM ----------------------------------------------------
         with StopRequest() as stop:
-            cb = TrainCallback(cfg, run, wall_offset, stop, ActorFreeze(model) if cfg.imitation.enabled else None)
+            warm = (cfg.imitation.enabled or cfg.init_from) and ckpt is None
+            cb = TrainCallback(cfg, run, wall_offset, stop, ActorFreeze(model) if warm else None)
             model.learn(total_timesteps=max(0, cfg.total_timesteps - int(model.num_timesteps)), callback=cb,
                         reset_num_timesteps=ckpt is None, tb_log_name="run", progress_bar=False)
             if stop.requested:
