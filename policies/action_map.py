@@ -11,9 +11,9 @@ A learned policy is a network ``u = net(obs)`` (``u`` in [-1, 1]^n) followed by 
 * PID base, ``correction: loops`` (3 outputs): ``pid(obs, correction=loop_scale * u)``, the outputs added inside the
   PID's loops ([rad, m/s, m/s], :data:`policies.pid.CORRECTION_NAMES`) through a washout of ``washout_s`` s;
 * ``base: ik`` (4 outputs, no PID): the command's inverse kinematics as feedforward with an integrated forward speed.
-  The network outputs a forward acceleration and corrections of the other three body rates, scaled by ``ik_scale``
-  ([m/s^2, m/s, rad/s, m/s]); the map keeps the commanded forward speed ``v`` (m/s, ``v += ik_scale[0] u_0 dt``,
-  limited to +-``v_max``) and mixes ``[v, ydot_cmd + s_1 u_1, phidot_cmd + s_2 u_2, ddot_cmd + s_3 u_3]`` into wheel
+  The network outputs a forward acceleration and corrections of the other three body rates, ``c = ik_scale u +
+  ik_cubic u^3`` ([m/s^2, m/s, rad/s, m/s]); the map keeps the commanded forward speed ``v`` (m/s, ``v += c_0 dt``,
+  limited to +-``v_max``) and mixes ``[v, ydot_cmd + c_1, phidot_cmd + c_2, ddot_cmd + c_3]`` into wheel
   rates with :func:`odd_gym.kinematics.wheel_rates` at the measured spacing, relative to the pitching body (minus
   the gyro's pitch rate, as the encoders see them): a balancing robot on speed-servoed wheels leans by
   accelerating, so the network sets the acceleration and the map integrates it (a stateless network cannot hold
@@ -91,8 +91,11 @@ class ActionMapSpec:
     ik_scale: tuple[float, ...] = IK_SCALE
     """``ik``: [m/s^2, m/s, rad/s, m/s] that an output of +-1 means: forward acceleration, then corrections of the
     commanded ydot_B, phidot_B and ddot."""
+    ik_cubic: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    """``ik``: cubic terms: an output u means ``ik_scale * u + ik_cubic * u^3`` (fine resolution near zero, a wide
+    range at the ends: e.g. the spacing rate of a reflex against a lateral push, m/s, next to the mm/s of tracking)."""
     v_max: float = 2.0
-    """m/s: ``ik``: limit of the integrated forward speed (the PID's balance-loop output limit)."""
+    """m/s: ``ik``: limit of the integrated forward speed (2.0: the PID's balance-loop output limit)."""
     inputs: tuple[str, ...] = ()
     """extra network inputs after the observation (:data:`INPUT_NAMES`; not with a PID base)."""
 
@@ -118,6 +121,9 @@ class ActionMapSpec:
                 raise ValueError("base: ik takes neither a correction nor a residual_scale")
             if len(self.ik_scale) != 4 or not all(v >= 0 for v in self.ik_scale) or not self.ik_scale[0] > 0:
                 raise ValueError(f"ik_scale needs 4 values >= 0 (the first > 0), got {self.ik_scale!r}")
+            object.__setattr__(self, "ik_cubic", tuple(float(v) for v in self.ik_cubic))
+            if len(self.ik_cubic) != 4 or not all(v >= 0 for v in self.ik_cubic):
+                raise ValueError(f"ik_cubic needs 4 values >= 0, got {self.ik_cubic!r}")
             if not self.v_max > 0:
                 raise ValueError(f"v_max must be > 0 m/s, got {self.v_max!r}")
         unknown = [n for n in self.inputs if n not in INPUT_NAMES]
@@ -161,6 +167,7 @@ class ActionMapSpec:
             "correction_washout_s": float(self.washout_s) if loops else None,
             "base_gains_sha256": pid_gains_sha256() if self.base == "pid" else None,
             "ik_scale": list(self.ik_scale) if self.base == "ik" else None,
+            "ik_cubic": list(self.ik_cubic) if self.base == "ik" else None,
             "v_max": float(self.v_max) if self.base == "ik" else None,
             "inputs": list(self.inputs),
             "input_size": self.input_size,
@@ -194,6 +201,7 @@ class ActionMapSpec:
             kw["loop_scale"], kw["washout_s"] = tuple(meta.get("loop_scale") or ()), float(w)
         if base == "ik":
             kw["ik_scale"], kw["v_max"] = tuple(meta.get("ik_scale") or ()), meta.get("v_max")
+            kw["ik_cubic"] = tuple(meta.get("ik_cubic") or (0.0, 0.0, 0.0, 0.0))
         kw["inputs"] = tuple(meta.get("inputs") or ())
         try:
             spec = cls(**kw)
@@ -263,6 +271,7 @@ class BatchMap:
         self.alpha = np.asarray(params.roller_angles, dtype=np.float64)
         self.d_lo, self.d_hi = params.d_min + D_REF_MARGIN, params.d_max - D_REF_MARGIN
         self.scale = np.asarray(spec.ik_scale, dtype=np.float64)
+        self.cubic = np.asarray(spec.ik_cubic, dtype=np.float64)
         self._cols = [INPUT_NAMES.index(name) for name in spec.inputs]
         self.v = np.zeros(self.n)
         """m/s: the ``ik`` map's integrated forward speed."""
@@ -307,11 +316,10 @@ class BatchMap:
         obs = np.asarray(obs, dtype=np.float64)
         s = self.spec
         if s.base == "ik":
-            sc = self.scale
-            self.v = np.clip(self.v + sc[0] * u[:, 0] * self.dt, -s.v_max, s.v_max)
+            c = self.scale * u + self.cubic * u**3
+            self.v = np.clip(self.v + c[:, 0] * self.dt, -s.v_max, s.v_max)
             cmd = obs[:, _S["command"]]
-            body = np.stack([self.v, cmd[:, 1] + sc[1] * u[:, 1], cmd[:, 2] + sc[2] * u[:, 2],
-                             cmd[:, 3] + sc[3] * u[:, 3]], axis=1)
+            body = np.stack([self.v, cmd[:, 1] + c[:, 1], cmd[:, 2] + c[:, 2], cmd[:, 3] + c[:, 3]], axis=1)
             d = obs[:, _S["spacing"].start]
             target = wheel_rates(body, d, self.r, self.w, self.alpha) - obs[:, _S["gyro"].start + 1][:, None]
             return np.clip(target / layout.WHEEL_SPEED_SCALE, -1.0, 1.0)

@@ -20,7 +20,7 @@ from odd_gym.vector_env import OddVectorEnv  # noqa: E402
 from policies.action_map import INPUT_NAMES, ActionMapSpec  # noqa: E402
 from policies.pid import CascadePid  # noqa: E402
 from train.randomization import Curriculum, EnvSpec, Pushes, TrainRandomization  # noqa: E402
-from train.teacher import PidTeacher  # noqa: E402
+from train.teacher import PidTeacher, Reflex, invert_cubic  # noqa: E402
 from train.vec_train import TrainVecEnv  # noqa: E402
 
 P = RobotParams.default()
@@ -75,9 +75,17 @@ def test_ik_metadata_round_trip():
     assert spec.input_size == layout.OBS_SIZE + 2
 
 
-def test_teacher_driving_the_ik_map_is_the_tuned_pid():
+def test_invert_cubic():
+    u = np.linspace(-1.0, 1.0, 41)
+    np.testing.assert_allclose(invert_cubic(0.3 * u + 2.2 * u**3, 0.3, 2.2), u, atol=1e-12)
+    np.testing.assert_allclose(invert_cubic(0.3 * u, 0.3, 0.0), u, atol=1e-15)
+
+
+@pytest.mark.parametrize("spec", [IK, ActionMapSpec(base="ik", ik_scale=(20.0, 0.3, 1.0, 0.3),
+                                                    ik_cubic=(60.0, 0.0, 0.0, 2.2), inputs=INPUT_NAMES)])
+def test_teacher_driving_the_ik_map_is_the_tuned_pid(spec):
     env = OddEnv()
-    bm = IK.build_batch(P, env.dt, 1)
+    bm = spec.build_batch(P, env.dt, 1)
     teacher = PidTeacher(bm, P)
     pid = CascadePid(P, env.dt)
     obs, _ = env.reset(seed=3)
@@ -95,6 +103,24 @@ def test_teacher_driving_the_ik_map_is_the_tuned_pid():
         obs, _, term, _, _ = env.step(a)
         assert not term
     assert worst < 1e-12
+
+
+def test_reflex_acts_outside_its_dead_zones_only():
+    spec = ActionMapSpec(base="ik", ik_scale=(20.0, 0.3, 1.0, 0.3), ik_cubic=(60.0, 0.0, 0.0, 2.2), inputs=INPUT_NAMES)
+    bm = spec.build_batch(P, 0.005, 3)
+    plain = PidTeacher(bm, P)
+    reflex = PidTeacher(bm, P, reflex=Reflex(rate_gain=20.0, accel_gain=0.05, limit=2.0))
+    obs = np.zeros((3, layout.OBS_SIZE))
+    obs[:, S["spacing"]] = 0.32
+    obs[:, S["accel"].start + 2] = 9.81
+    obs[1, S["spacing_rate"]] = -0.5  # a squeeze: spread the groups
+    obs[2, S["accel"].start + 1] = 40.0  # a lateral push seen by the accelerometer
+    x = bm.inputs(obs)
+    u0, u1 = plain.label(x), reflex.label(x)
+    np.testing.assert_allclose(u1[0], u0[0])
+    c = lambda u: 0.3 * u + 2.2 * u**3  # noqa: E731
+    assert c(u1[1, 3]) - c(u0[1, 3]) == pytest.approx(min(2.0, 20.0 * 0.4), abs=1e-9)
+    assert c(u1[2, 3]) - c(u0[2, 3]) == pytest.approx(0.05 * 35.0, abs=1e-9)
 
 
 def _spec(**kw) -> EnvSpec:

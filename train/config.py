@@ -32,6 +32,7 @@ import yaml
 
 from odd_gym.errors import OddGymError
 from train.randomization import EnvSpec
+from train.teacher import Reflex
 
 
 class TrainConfigError(OddGymError, ValueError):
@@ -103,10 +104,19 @@ class SacSettings:
     learning_starts: int = 20_000
     tau: float = 0.005
     ent_coef: str | float = "auto"
+    target_entropy: float | None = None
+    """nats: the entropy SAC's automatic coefficient aims at (None: SB3's ``-action size``; lower keeps the
+    exploration noise around a cloned actor small)."""
+    log_std_init: float | None = None
+    """start the actor's log std head at this constant (weights 0; None: SB3's init). After imitation, e.g. -3."""
 
     def algo_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of ``SAC(...)``."""
-        return dataclasses.asdict(self)
+        """The keyword arguments of ``SAC(...)`` (``log_std_init`` is applied to the built actor)."""
+        d = dataclasses.asdict(self)
+        d.pop("log_std_init")
+        if d["target_entropy"] is None:
+            d["target_entropy"] = "auto"
+        return d
 
 
 @dataclass(frozen=True)
@@ -135,6 +145,12 @@ class Imitation:
     follows its gradients (an untrained critic would undo the clone)."""
     loss_weights: tuple[float, ...] | None = None
     """per-output weights of the squared error (None: all 1)."""
+    loop_integrators: bool = True
+    """the teacher's steering and distance cascades keep their speed-loop integrators (the tuned PID's); false:
+    ki_v 0 there, so every label is a function of the network's input (the yaw and spacing position loops on the
+    map's integrals still remove steady errors)."""
+    reflex: Reflex = field(default_factory=Reflex)
+    """what the teacher adds to the PID's law against pushes (:class:`train.teacher.Reflex`; off by default)."""
 
 
 @dataclass(frozen=True)

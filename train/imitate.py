@@ -17,6 +17,7 @@ of student-driven robot time that ended in a fall, wall-clock.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from odd_gym.params import RobotParams
+from policies.pid import PidGains, load_gains
 from train.config import Imitation
 from train.teacher import PidTeacher
 from train.vec_train import TrainVecEnv
@@ -48,6 +50,15 @@ def actor_forward(model: BaseAlgorithm):
         def fwd(x: torch.Tensor) -> torch.Tensor:
             return torch.tanh(actor.mu(actor.latent_pi(x)))
     return fwd, params
+
+
+def teacher_gains(cfg: Imitation) -> PidGains:
+    """The tuned PID's gains, without the steering and distance speed integrators unless ``loop_integrators``."""
+    g = load_gains()
+    if cfg.loop_integrators:
+        return g
+    return dataclasses.replace(g, steering=dataclasses.replace(g.steering, ki_v=0.0),
+                               distance=dataclasses.replace(g.distance, ki_v=0.0))
 
 
 def find_train_env(venv: Any) -> TrainVecEnv:
@@ -80,7 +91,7 @@ def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Pa
     returns the last round's figures."""
     tenv = find_train_env(vecnorm)
     n = tenv.num_envs
-    teacher = PidTeacher(tenv.amap, RobotParams.default())
+    teacher = PidTeacher(tenv.amap, RobotParams.default(), gains=teacher_gains(cfg), reflex=cfg.reflex)
     fwd, params = actor_forward(model)
     opt = torch.optim.Adam(params, lr=cfg.learning_rate)
     w = torch.as_tensor(np.asarray(cfg.loss_weights if cfg.loss_weights is not None else
@@ -164,12 +175,18 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
 
 
 class ActorFreeze:
-    """Freeze (``requires_grad = False``) the actor's parameters, and PPO's log std, until :meth:`release`."""
+    """Freeze (``requires_grad = False``) the actor's parameters and its log std (PPO's parameter, SAC's head) until
+    :meth:`release`."""
 
     def __init__(self, model: BaseAlgorithm) -> None:
         _, params = actor_forward(model)
-        log_std = getattr(model.policy, "log_std", None)
-        self.params = params + ([log_std] if isinstance(log_std, torch.nn.Parameter) else [])
+        log_std = getattr(model.policy, "log_std", None)  # PPO: a parameter
+        if isinstance(log_std, torch.nn.Parameter):
+            params = params + [log_std]
+        actor = getattr(model.policy, "actor", None)  # SAC: the log std head
+        if actor is not None:
+            params = params + list(actor.log_std.parameters())
+        self.params = params
         self.frozen = False
 
     def freeze(self) -> None:

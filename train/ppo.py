@@ -107,8 +107,13 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
         pk = dict(net_arch=dict(pi=net, vf=list(p.vf_hidden if p.vf_hidden is not None else net)),
                   activation_fn=act, log_std_init=p.log_std_init, ortho_init=True)
         return PPO("MlpPolicy", venv, policy_kwargs=pk, **common, **p.algo_kwargs())
-    return SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
-               **cfg.sac.algo_kwargs())
+    model = SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
+                **cfg.sac.algo_kwargs())
+    if cfg.sac.log_std_init is not None:
+        with torch.no_grad():
+            model.policy.actor.log_std.weight.zero_()
+            model.policy.actor.log_std.bias.fill_(cfg.sac.log_std_init)
+    return model
 
 
 def init_actor(model: BaseAlgorithm, venv: VecNormalize, path: Path) -> None:

@@ -10,9 +10,10 @@ the same gains and formulas) on the states of the *student's* map and inputs
 forward-speed error (``x_int``), the integrated yaw error (``yaw_int``) and the spacing reference (``d_err``), all
 driven by measurements and by the applied action only. Its only own states are the speed-loop integrators of the
 steering and distance cascades, which integrate measured errors. The label is the ``ik`` map's output ``u`` that
-would make the map command what the PID would command from there: ``u_0`` the PID's forward acceleration over
-``ik_scale[0]``, ``u_1 = 0`` (the PID passes ydot_B through), ``u_2``/``u_3`` the steering/distance cascades'
-outputs minus the command over their scales.
+would make the map command what the PID would command from there: ``u_0`` from the PID's forward acceleration,
+``u_1 = 0`` (the PID passes ydot_B through), ``u_2``/``u_3`` from the steering/distance cascades' outputs minus the
+command (each through the inverse of the map's ``ik_scale u + ik_cubic u^3``). :class:`Reflex` adds what the PID
+lacks against pushes (off by default).
 
 Run by itself (the map driven by its own labels) it is the tuned PID: the same wheel commands
 (tests/test_teacher.py), as long as no label leaves [-1, 1] and ``|x_int|`` stays within
@@ -20,6 +21,8 @@ Run by itself (the map driven by its own labels) it is the tuned PID: the same w
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,12 +54,53 @@ class _Cascades:
         return np.clip(speed_ref + g.kp_v * e + self.integral, -g.out_limit, g.out_limit)
 
 
+@dataclass(frozen=True)
+class Reflex:
+    """What the teacher adds to the PID's law (all off by default: the teacher is the tuned PID).
+
+    * ``v_max`` (m/s): the limit of the integrated forward speed instead of the PID's balance-loop output limit
+      (2.0 m/s): a push along x that needs the wheels faster than that to catch the robot is a fall for the PID.
+    * the squeeze reflex: a lateral push on the platform squeezes the passive slides to their end stop within
+      ~40 ms, faster than the distance loop (limited to 0.3 m/s) spreads the groups; the teacher adds to the spacing
+      rate ``clip(-rate_gain * dz(ddot_meas - ddot_cmd, rate_deadzone) + accel_gain * dz(|a_y|, accel_deadzone),
+      +-limit)`` (m/s; ``dz`` the dead zone, ``a_y`` the accelerometer's lateral reading, which sees the push within
+      a sample, the draw-wire rate after ~5 samples). Standing still or driving, neither leaves its dead zone.
+    """
+
+    v_max: float | None = None
+    rate_gain: float = 0.0
+    """(m/s) of spacing rate per (m/s) of the measured spacing rate's error beyond the dead zone."""
+    rate_deadzone: float = 0.1
+    """m/s."""
+    accel_gain: float = 0.0
+    """(m/s) of spacing rate per (m/s^2) of lateral specific force beyond the dead zone."""
+    accel_deadzone: float = 5.0
+    """m/s^2."""
+    limit: float = 2.0
+    """m/s: limit of the reflex's spacing rate."""
+
+
+def _dz(x: np.ndarray, width: float) -> np.ndarray:
+    return np.sign(x) * np.maximum(np.abs(x) - width, 0.0)
+
+
+def invert_cubic(c: np.ndarray, a: float, b: float) -> np.ndarray:
+    """u with ``a u + b u^3 = c`` (a > 0, b >= 0: monotonic, one real root), elementwise."""
+    c = np.asarray(c, dtype=np.float64)
+    if b <= 0:
+        return c / a
+    p, q = a / b, c / b  # u^3 + p u - q = 0
+    r = np.sqrt(q * q / 4.0 + p**3 / 27.0)
+    return np.cbrt(q / 2.0 + r) + np.cbrt(q / 2.0 - r)
+
+
 class PidTeacher:
     """Labels ``u`` (n, 4) for an ``ik`` :class:`~policies.action_map.BatchMap` of ``n`` robots (see the module
     docstring). Call :meth:`label` once per control period with the network input the map just produced (after
     :meth:`~policies.action_map.BatchMap.inputs`, before the map acts)."""
 
-    def __init__(self, amap: BatchMap, params: RobotParams, gains: PidGains | None = None) -> None:
+    def __init__(self, amap: BatchMap, params: RobotParams, gains: PidGains | None = None,
+                 reflex: Reflex | None = None) -> None:
         spec = amap.spec
         if spec.base != "ik":
             raise ValueError("PidTeacher labels the ik map (env.action.base: ik)")
@@ -71,7 +115,10 @@ class PidTeacher:
         self._dist = _Cascades(self.gains.distance, n)
         self._col = {k: layout.OBS_SIZE + spec.inputs.index(k) for k in NEEDS}
         self._scale = np.asarray(spec.ik_scale, dtype=np.float64)
-        self._v_max = float(spec.v_max)
+        self._cubic = np.asarray(spec.ik_cubic, dtype=np.float64)
+        self.reflex = reflex if reflex is not None else Reflex()
+        v_lim = self.reflex.v_max if self.reflex.v_max is not None else self.gains.balance.out_limit
+        self._v_lim = min(float(v_lim), float(spec.v_max))
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         sel = slice(None) if rows is None else rows
@@ -93,12 +140,19 @@ class PidTeacher:
                             -PITCH_REF_MAX, PITCH_REF_MAX)
         accel = gb.kp * (pitch - pitch_ref) + gb.kd * pitch_rate
         v_prev = self.amap.v
-        v_new = np.clip(v_prev + accel * dt, -min(gb.out_limit, self._v_max), min(gb.out_limit, self._v_max))
-        u = np.zeros((x.shape[0], 4))
-        u[:, 0] = (v_new - v_prev) / (self._scale[0] * dt)
+        v_new = np.clip(v_prev + accel * dt, -self._v_lim, self._v_lim)
         phidot = self._steer(x[:, self._col["yaw_int"]], cmd[:, 2], yaw_rate, dt)
-        ddot = self._dist(x[:, self._col["d_err"]], cmd[:, 3], x[:, _S["spacing_rate"].start], dt)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u[:, 2] = np.where(self._scale[2] > 0, (phidot - cmd[:, 2]) / self._scale[2], 0.0)
-            u[:, 3] = np.where(self._scale[3] > 0, (ddot - cmd[:, 3]) / self._scale[3], 0.0)
+        d_rate = x[:, _S["spacing_rate"].start]
+        ddot = self._dist(x[:, self._col["d_err"]], cmd[:, 3], d_rate, dt)
+        rf = self.reflex
+        if rf.rate_gain or rf.accel_gain:
+            a_y = x[:, _S["accel"].start + 1]
+            ddot = ddot + np.clip(-rf.rate_gain * _dz(d_rate - cmd[:, 3], rf.rate_deadzone)
+                                  + rf.accel_gain * np.maximum(np.abs(a_y) - rf.accel_deadzone, 0.0),
+                                  -rf.limit, rf.limit)
+        c = np.stack([(v_new - v_prev) / dt, np.zeros_like(v_new), phidot - cmd[:, 2], ddot - cmd[:, 3]], axis=1)
+        u = np.zeros_like(c)
+        for k in (0, 2, 3):
+            if self._scale[k] > 0:
+                u[:, k] = invert_cubic(c[:, k], self._scale[k], self._cubic[k])
         return np.clip(u, -1.0, 1.0)

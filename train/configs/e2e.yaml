@@ -42,12 +42,21 @@ imitation:
   batch_size: 4096
   learning_rate: 1.0e-3
   critic_warmup: 200000
+  loop_integrators: false  # the teacher's steering/distance speed integrators off: labels a function of the input
+  reflex:                  # what the teacher adds to the PID's law against pushes (train/teacher.py:Reflex)
+    v_max: 3.0             # m/s: the forward-speed limit (the PID's 2.0 turns x pushes above ~16.75 N s into falls)
+    rate_gain: 20.0        # squeeze reflex: spacing rate against the draw-wire rate beyond 0.1 m/s ...
+    rate_deadzone: 0.1
+    accel_gain: 0.05       # ... and against the lateral accelerometer beyond 5 m/s^2 (sees the push at once)
+    accel_deadzone: 5.0
+    limit: 2.0             # m/s
 
 env:
   action:
     base: ik               # the command's inverse kinematics + an integrated forward speed (policies/action_map.py)
-    ik_scale: [40.0, 0.3, 1.0, 0.6]   # m/s^2 of forward acceleration; m/s, rad/s, m/s of ydot, phidot, ddot
-    v_max: 2.0
+    ik_scale: [20.0, 0.3, 1.0, 0.3]   # linear terms: m/s^2 of forward acceleration; m/s, rad/s, m/s of ydot, phidot,
+    ik_cubic: [60.0, 0.0, 0.0, 2.2]   # ddot; cubic terms: 80 m/s^2 and 2.5 m/s at +-1, fine steps near 0
+    v_max: 3.0             # m/s
     inputs: [v_cmd, x_int, yaw_int, d_err]
   decimation: 1
   max_episode_steps: 2000
@@ -69,8 +78,8 @@ env:
   pushes:
     enabled: true
     rate: 0.5
-    min_impulse: 8.0
-    max_impulse: 16.0
+    min_impulse: 6.0
+    max_impulse: 22.0
     duration: 0.02
   curriculum:
     start: 1.0
