@@ -9,9 +9,10 @@ inputs are aggregated (the newest ``max_samples``) and the actor is fitted to th
 (``gradient_steps`` minibatch Adam steps per round). Round 0 is behaviour cloning on the teacher's own rollouts.
 
 The input normalisation (VecNormalize's observation statistics, later baked into the exported graph) is computed
-from round 0's inputs and then kept, so the fitted weights and the statistics stay a pair; the RL phase starts from
-both. Per round ``imitation.csv`` in the run folder: samples, the fit's error per output (held-out 5 %), the share
-of student-driven robot time that ended in a fall, wall-clock.
+from round 0's inputs and then kept (:class:`FrozenRunningMeanStd`: also through the RL phase), so the fitted weights
+and the statistics stay a pair. Per round ``imitation.csv`` in the run folder: samples, the fit's error per output
+(held-out 5 %), episode ends (falls or slide end stops) per minute of student- and of teacher-driven robot time,
+wall-clock.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecNormalize
 
 from odd_gym.params import RobotParams
@@ -71,6 +73,20 @@ def find_train_env(venv: Any) -> TrainVecEnv:
     raise TypeError("imitation needs the native training vector env (env.action.base: ik)")
 
 
+class FrozenRunningMeanStd(RunningMeanStd):
+    """VecNormalize's observation statistics, no longer updated: the cloned weights were fitted to inputs normalised
+    with exactly these, so the RL phase keeps them (a running update would shift every input under the clone)."""
+
+    @classmethod
+    def of(cls, rms: RunningMeanStd) -> FrozenRunningMeanStd:
+        out = cls(shape=rms.mean.shape)
+        out.mean, out.var, out.count = rms.mean.copy(), rms.var.copy(), rms.count
+        return out
+
+    def update(self, arr: np.ndarray) -> None:
+        return None
+
+
 class _Normaliser:
     def __init__(self, vecnorm: VecNormalize) -> None:
         self.vn = vecnorm
@@ -107,7 +123,7 @@ def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Pa
     for it in range(cfg.iterations):
         beta = cfg.beta_decay ** it
         by_teacher = rng.random(n) < beta
-        student_steps = student_falls = 0
+        student_steps = student_falls = teacher_steps = teacher_falls = 0
         bx = np.empty((cfg.steps, n, x.shape[1]), dtype=np.float32)
         by = np.empty((cfg.steps, n, tenv.single_action_space.shape[0]), dtype=np.float32)
         for k in range(cfg.steps):
@@ -122,6 +138,8 @@ def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Pa
             done = term | trunc
             student_steps += int((~by_teacher).sum())
             student_falls += int((term & ~by_teacher).sum())
+            teacher_steps += int(by_teacher.sum())
+            teacher_falls += int((term & by_teacher).sum())
             if done.any():
                 teacher.reset(np.flatnonzero(done))
         xs.append(bx.reshape(-1, bx.shape[-1]))
@@ -135,11 +153,14 @@ def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Pa
         row = {"round": it, "beta": beta, "samples": sum(len(a) for a in xs), **fit,
                "student_falls_per_min": (student_falls / (student_steps * tenv.dt / 60.0)
                                          if student_steps else float("nan")),
+               "teacher_falls_per_min": (teacher_falls / (teacher_steps * tenv.dt / 60.0)
+                                         if teacher_steps else float("nan")),
                "wall_s": time.perf_counter() - t0}
         rows.append(row)
         _write_csv(run / "imitation.csv", rows)
         if progress is not None:
             progress(row)
+    vecnorm.obs_rms = FrozenRunningMeanStd.of(vecnorm.obs_rms)
     return rows[-1]
 
 

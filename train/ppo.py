@@ -52,7 +52,7 @@ from train import checkpoints
 from train import config as train_config
 from train.config import FinalEval, TrainConfig, TrainConfigError
 from train.export import export_run
-from train.imitate import ActorFreeze, actor_forward, find_train_env, imitate
+from train.imitate import ActorFreeze, FrozenRunningMeanStd, actor_forward, find_train_env, imitate
 from train.vec_env import make_vec_env, set_progress
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -117,7 +117,8 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
 
 
 def init_actor(model: BaseAlgorithm, venv: VecNormalize, path: Path) -> None:
-    """Start from the actor of another model of the same algorithm (``init_from``) and its observation statistics."""
+    """Start from the actor of another model of the same algorithm (``init_from``) and its observation statistics
+    (kept frozen, :class:`train.imitate.FrozenRunningMeanStd`)."""
     src = ALGOS["ppo" if isinstance(model, PPO) else "sac"].load(str(path), device="cpu")
     _, mine = actor_forward(model)
     _, theirs = actor_forward(src)
@@ -129,7 +130,7 @@ def init_actor(model: BaseAlgorithm, venv: VecNormalize, path: Path) -> None:
             a.copy_(b)
     vn = path.with_name(path.name.replace("model", "vecnormalize").replace(".zip", ".pkl"))
     with open(vn, "rb") as f:
-        venv.obs_rms = pickle.load(f).obs_rms
+        venv.obs_rms = FrozenRunningMeanStd.of(pickle.load(f).obs_rms)
 
 
 def run_imitation(model: BaseAlgorithm, venv: VecNormalize, cfg: TrainConfig, run: Path,
@@ -143,7 +144,8 @@ def run_imitation(model: BaseAlgorithm, venv: VecNormalize, cfg: TrainConfig, ru
     def show(row: dict[str, float]) -> None:
         errs = " ".join(f"{row[k]:.4f}" for k in row if k.startswith("rmse_u"))
         print(f"imitation round {row['round']}: beta {row['beta']:.3f}, {row['samples']} samples, rmse [{errs}], "
-              f"student falls/min {row['student_falls_per_min']:.2f}, {row['wall_s']:.0f} s", file=sys.stderr)
+              f"ends/min student {row['student_falls_per_min']:.2f} teacher {row['teacher_falls_per_min']:.2f}, "
+              f"{row['wall_s']:.0f} s", file=sys.stderr)
 
     imitate(model, venv, cfg.imitation, run, cfg.seed, progress=show if cfg.progress else None)
     bc = run / "bc"
