@@ -145,6 +145,11 @@ class Imitation:
     follows its gradients (an untrained critic would undo the clone)."""
     loss_weights: tuple[float, ...] | None = None
     """per-output weights of the squared error (None: all 1)."""
+    far_weight: float = 1.0
+    """weight of the samples with |pitch| > ``far_pitch`` (pushed or falling: most of the squared error sits there,
+    and a smaller weight buys precision where the robot drives)."""
+    far_pitch: float = 0.15
+    """rad."""
     loop_integrators: bool = True
     """the teacher's steering and distance cascades keep their speed-loop integrators (the tuned PID's); false:
     ki_v 0 there, so every label is a function of the network's input (the yaw and spacing position loops on the

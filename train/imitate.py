@@ -6,7 +6,8 @@ robots is driven by the teacher (with Gaussian noise ``noise`` on its outputs, f
 rest by the student network (deterministic); every robot's input is labelled by the teacher
 (:class:`train.teacher.PidTeacher`, whose labels follow the *applied* actions: the map's own states). The labelled
 inputs are aggregated (the newest ``max_samples``) and the actor is fitted to them by weighted least squares
-(``gradient_steps`` minibatch Adam steps per round). Round 0 is behaviour cloning on the teacher's own rollouts.
+(``gradient_steps`` minibatch Adam steps per round; ``loss_weights`` per output, ``far_weight`` for the samples
+pitched beyond ``far_pitch``). Round 0 is behaviour cloning on the teacher's own rollouts.
 
 The input normalisation (VecNormalize's observation statistics, later baked into the exported graph) is computed
 from round 0's inputs and then kept (:class:`FrozenRunningMeanStd`: also through the RL phase), so the fitted weights
@@ -29,11 +30,14 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecNormalize
 
+from odd_gym import layout
 from odd_gym.params import RobotParams
 from policies.pid import PidGains, load_gains
 from train.config import Imitation
 from train.teacher import PidTeacher
 from train.vec_train import TrainVecEnv
+
+PITCH = layout.OBS_SLICES["tilt"].start
 
 
 def actor_forward(model: BaseAlgorithm):
@@ -149,7 +153,9 @@ def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Pa
         while sum(len(a) for a in xs) > cfg.max_samples and len(xs) > 1:
             xs.pop(0)
             ys.pop(0)
-        fit = _fit(fwd, opt, w, norm(np.concatenate(xs)), np.concatenate(ys), cfg, rng)
+        x_all = np.concatenate(xs)
+        sw = np.where(np.abs(x_all[:, PITCH]) > cfg.far_pitch, cfg.far_weight, 1.0).astype(np.float32)
+        fit = _fit(fwd, opt, w, norm(x_all), np.concatenate(ys), sw, cfg, rng)
         row = {"round": it, "beta": beta, "samples": sum(len(a) for a in xs), **fit,
                "student_falls_per_min": (student_falls / (student_steps * tenv.dt / 60.0)
                                          if student_steps else float("nan")),
@@ -164,17 +170,17 @@ def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Pa
     return rows[-1]
 
 
-def _fit(fwd, opt, w: torch.Tensor, x: np.ndarray, y: np.ndarray, cfg: Imitation,
+def _fit(fwd, opt, w: torch.Tensor, x: np.ndarray, y: np.ndarray, sw: np.ndarray, cfg: Imitation,
          rng: np.random.Generator) -> dict[str, float]:
     """``gradient_steps`` minibatch Adam steps on the weighted squared error; the held-out 5 %'s RMSE per output."""
     m = len(x)
     idx = rng.permutation(m)
     n_val = max(1, m // 20)
     val, tr = idx[:n_val], idx[n_val:]
-    xt, yt = torch.as_tensor(x), torch.as_tensor(y)
+    xt, yt, swt = torch.as_tensor(x), torch.as_tensor(y), torch.as_tensor(sw)
     for _ in range(cfg.gradient_steps):
         b = torch.as_tensor(tr[rng.integers(0, len(tr), cfg.batch_size)])
-        loss = ((fwd(xt[b]) - yt[b]) ** 2 * w).mean()
+        loss = (((fwd(xt[b]) - yt[b]) ** 2 * w).mean(dim=1) * swt[b]).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -42,13 +42,15 @@ imitation:
   batch_size: 4096
   learning_rate: 1.0e-3
   critic_warmup: 200000
+  loss_weights: [4.0, 1.0, 1.0, 2.0]  # the forward acceleration first: its errors are integrated into the speed
+  far_weight: 0.2          # samples pitched beyond 0.15 rad (pushed, falling) count less: precision where it drives
   loop_integrators: false  # the teacher's steering/distance speed integrators off: labels a function of the input
   reflex:                  # what the teacher adds to the PID's law against pushes (train/teacher.py:Reflex)
     v_max: 3.0             # m/s: the forward-speed limit (the PID's 2.0 turns x pushes above ~16.75 N s into falls)
-    rate_gain: 20.0        # squeeze reflex: spacing rate against the draw-wire rate beyond 0.1 m/s ...
-    rate_deadzone: 0.1
-    accel_gain: 0.05       # ... and against the lateral accelerometer beyond 5 m/s^2 (sees the push at once)
-    accel_deadzone: 5.0
+    rate_gain: 20.0        # squeeze reflex: spacing rate against the draw-wire rate beyond 0.15 m/s ...
+    rate_deadzone: 0.15
+    accel_gain: 0.05       # ... and against the lateral accelerometer beyond 8 m/s^2 (sees the push at once)
+    accel_deadzone: 8.0
     limit: 2.0             # m/s
 
 env:
