@@ -220,3 +220,33 @@ def test_sb3_ppo_runs_on_it_and_exported_policy_acts_as_in_training(tmp_path):
         assert not (term | trunc).any()
         np.testing.assert_allclose(a_loaded, x[0, PREV], atol=2e-5)
     venv.close()
+
+
+def test_imitation_only_run_writes_and_exports_an_ik_policy(tmp_path):
+    """``train.ppo`` with imitation and ``total_timesteps: 0``: DAgger rounds logged, the clone exported with the ik
+    map and its inputs in the metadata, loadable without torch-side state."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "train.ppo", "--config", str(root / "train/configs/e2e.yaml"), "--out", str(out),
+            "--no-final-eval", "--set", "total_timesteps=0", "n_envs=4", "imitation.iterations=2",
+            "imitation.steps=40", "imitation.gradient_steps=5", "imitation.batch_size=64", "policy.hidden=[16,16]",
+            "eval_every=0", "progress=false"]
+    r = subprocess.run(args, cwd=root, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, MUJOCO_GL="osmesa", OMP_NUM_THREADS="1"))
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = (out / "imitation.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("round,beta,samples")
+    meta = json.loads((out / "export" / "learned.json").read_text())
+    assert meta["base"] == "ik" and meta["inputs"] == list(INPUT_NAMES)
+    assert meta["input_size"] == layout.OBS_SIZE + 4 and meta["provenance"]["timesteps"] == 0
+    from policies import learned
+
+    pol = learned.load(out / "export" / "learned.onnx", P, 0.005, runtime="numpy")
+    pol.reset()
+    a = pol.act(np.zeros(layout.OBS_SIZE, dtype=np.float32))
+    assert a.shape == (4,) and np.all(np.abs(a) <= 1.0)

@@ -176,7 +176,8 @@ class TrainConfig:
     algo: Literal["ppo", "sac"] = "ppo"
     seed: int = 1
     total_timesteps: int = 3_000_000
-    """decisions (SB3 timesteps) = env steps / decimation."""
+    """decisions (SB3 timesteps) = env steps / decimation, of the RL phase (0 with imitation: the clone is the
+    result)."""
     torch_threads: int = 1
     vec_env: Literal["blocks", "dummy", "subproc"] = "blocks"
     """blocks: ``n_workers`` processes x a block of envs each (train/vec_env.py); dummy: in-process; subproc: SB3."""
@@ -206,10 +207,11 @@ class TrainConfig:
     (the critic warm-up still applies)."""
 
     def __post_init__(self) -> None:
-        for name in ("total_timesteps", "n_envs", "n_workers", "checkpoint_every", "keep_checkpoints",
-                     "torch_threads"):
+        for name in ("n_envs", "n_workers", "checkpoint_every", "keep_checkpoints", "torch_threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.total_timesteps < 0 or (self.total_timesteps == 0 and not (self.imitation.enabled or self.init_from)):
+            raise ValueError(f"total_timesteps must be >= 1 (0: imitation only), got {self.total_timesteps}")
         if self.eval_every < 0 or self.keep_replay_buffers < 0:
             raise ValueError("eval_every and keep_replay_buffers must be >= 0")
         if (self.imitation.enabled or self.init_from) and (self.env.action.base != "ik" or self.env.decimation != 1):

@@ -339,8 +339,9 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
         with StopRequest() as stop:
             warm = (cfg.imitation.enabled or cfg.init_from) and ckpt is None
             cb = TrainCallback(cfg, run, wall_offset, stop, ActorFreeze(model) if warm else None)
-            model.learn(total_timesteps=max(0, cfg.total_timesteps - int(model.num_timesteps)), callback=cb,
-                        reset_num_timesteps=ckpt is None, tb_log_name="run", progress_bar=False)
+            if cfg.total_timesteps > 0:
+                model.learn(total_timesteps=max(0, cfg.total_timesteps - int(model.num_timesteps)), callback=cb,
+                            reset_num_timesteps=ckpt is None, tb_log_name="run", progress_bar=False)
             if stop.requested:
                 path = cb.save_checkpoint()
                 meta.setdefault("stopped", []).append({"signal": stop.requested, "timesteps": model.num_timesteps,
