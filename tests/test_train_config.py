@@ -40,7 +40,7 @@ def test_committed_configs_load_and_round_trip(path, tmp_path):
     ("policy.hidden=64", "policy.hidden: expected a list"),
     ("policy.hidden=[64,x]", "policy.hidden[1]: expected an integer"),
     ("env.randomization.motor_friction_scale=[1]", "expected 2 values, got 1"),
-    ("env.action.base=lqr", "env.action: base must be one of (None, 'pid'), got 'lqr'"),
+    ("env.action.base=lqr", "env.action: base must be one of (None, 'pid', 'ik'), got 'lqr'"),
     ("n_envs=0", "n_envs must be >= 1"),
     ("env.config.policy_dt=-1", "env.config: policy_dt must be > 0"),
 ])
