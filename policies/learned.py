@@ -35,6 +35,9 @@ from policies.action_map import ActionMapSpec, NetworkPolicy
 
 #: The policy shipped with the repository (``policies.make("learned", env)``).
 SHIPPED_PATH = Path(__file__).with_name("shipped") / "learned.onnx"
+#: The previous shipped policy, kept as an ablation (the tuned PID plus a learned spacing-rate correction inside its
+#: distance loop): loadable by path, ``policies.make(str(RESIDUAL_PATH), env)``.
+RESIDUAL_PATH = Path(__file__).with_name("shipped") / "residual.onnx"
 FORMAT = "odd-policy-v2"
 #: Formats that :func:`check_metadata` refuses with the command that upgrades them.
 OLD_FORMATS = ("odd-policy-v1",)

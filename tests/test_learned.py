@@ -272,15 +272,16 @@ def test_loading_imports_no_torch():
 # ---------------------------------------------------------------------------------------------
 # The shipped policy
 # ---------------------------------------------------------------------------------------------
-def test_shipped_policy_gives_the_recorded_actions():
-    """``tests/data/shipped_learned_actions.npz``: 2 closed-loop episodes x 500 steps (a stand and a drive, each
-    with a push at step 150) recorded on 2026-12-15 with the shipped file as it was before the action map got one
-    owner (format odd-policy-v1, the loops tail inside the graph). The upgraded file (v2: the network only, the map
-    in policies/action_map.py) must give the same actions on the same observation sequence, with either runtime."""
-    rec = np.load(ROOT / "tests/data/shipped_learned_actions.npz")
+def test_residual_policy_gives_the_recorded_actions():
+    """``tests/data/residual_actions.npz``: 2 closed-loop episodes x 500 steps (a stand and a drive, each with a push
+    at step 150) recorded on 2026-12-15 with the residual policy (shipped as ``learned`` until the end-to-end one
+    replaced it; now ``policies/shipped/residual.onnx``) as it was before the action map got one owner (format
+    odd-policy-v1, the loops tail inside the graph). The upgraded file (v2: the network only, the map in
+    policies/action_map.py) must give the same actions on the same observation sequence, with either runtime."""
+    rec = np.load(ROOT / "tests/data/residual_actions.npz")
     pid = CascadePid(RobotParams.default(), 0.005)
     for runtime in ("onnxruntime", "numpy"):
-        pol = learned.load(learned.SHIPPED_PATH, RobotParams.default(), 0.005, runtime=runtime)
+        pol = learned.load(learned.RESIDUAL_PATH, RobotParams.default(), 0.005, runtime=runtime)
         got, pid_a = [], []
         for i, o in enumerate(rec["obs"]):
             if i == 0 or rec["episode"][i] != rec["episode"][i - 1]:

@@ -89,7 +89,8 @@ def test_numpy_runner_matches_onnxruntime_on_every_graph_kind(kind):
 
 def test_numpy_fallback_runs_without_onnx_and_onnxruntime(tmp_path):
     """The robot install: no ``onnx``; here onnxruntime is blocked too, so ``runtime="auto"`` falls back."""
-    obs = np.random.default_rng(2).normal(0, 1, (8, layout.OBS_SIZE)).astype(np.float32)
+    width = json.loads(learned.metadata_path(learned.SHIPPED_PATH).read_text()).get("input_size", layout.OBS_SIZE)
+    obs = np.random.default_rng(2).normal(0, 1, (8, width)).astype(np.float32)  # network inputs
     np.save(tmp_path / "obs.npy", obs)
     want = learned.load(learned.SHIPPED_PATH, RobotParams.default(), 0.005, runtime="onnxruntime").act_batch(obs)
     code = (
@@ -101,7 +102,7 @@ def test_numpy_fallback_runs_without_onnx_and_onnxruntime(tmp_path):
         "pol = learned.load(learned.SHIPPED_PATH, RobotParams.default(), 0.005)\n"
         "assert type(pol).__name__ == 'NumpyMlpPolicy', type(pol)\n"
         f"np.save({str(tmp_path / 'got.npy')!r}, pol.act_batch(obs))\n"
-        "pol.reset(); a = pol.act(obs[0]); assert a.shape == (4,) and np.all(np.isfinite(a))\n"
+        "pol.reset(); a = pol.act(obs[0, :22]); assert a.shape == (4,) and np.all(np.isfinite(a))\n"
         "assert 'onnx' not in {m.split('.')[0] for m, v in sys.modules.items() if v is not None}\n"
     )
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)

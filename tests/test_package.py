@@ -96,9 +96,11 @@ def test_project_files():
 def test_package_data_covers_every_data_file():
     """Every non-Python file a package reads at run time is in pyproject's package-data."""
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
-    for pkg, files in {"odd_gym": ["data/robot_default.yaml"], "policies": ["pid_gains.yaml", "shipped/learned.onnx",
-                                                                           "shipped/learned.json"],
-                       "deploy": ["odd.dbc"], "train": ["configs/ppo.yaml", "configs/sac.yaml"]}.items():
+    for pkg, files in {"odd_gym": ["data/robot_default.yaml"],
+                       "policies": ["pid_gains.yaml", "shipped/learned.onnx", "shipped/learned.json",
+                                    "shipped/residual.onnx", "shipped/residual.json"],
+                       "deploy": ["odd.dbc"],
+                       "train": ["configs/ppo.yaml", "configs/sac.yaml", "configs/e2e.yaml"]}.items():
         for f in files:
             assert (ROOT / pkg / f).is_file(), f"{pkg}/{f}"
             assert any(Path(f).match(g) for g in data.get(pkg, [])), f"{pkg}/{f} not in package-data"
@@ -115,7 +117,8 @@ def test_wheel_contains_the_training_configs(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     (wheel,) = tmp_path.glob("odd_gym-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    for f in ("train/configs/ppo.yaml", "train/configs/sac.yaml", "odd_gym/data/robot_default.yaml",
-              "policies/shipped/learned.onnx", "policies/onnx_reader.py", "deploy/odd.dbc"):
+    for f in ("train/configs/ppo.yaml", "train/configs/sac.yaml", "train/configs/e2e.yaml",
+              "odd_gym/data/robot_default.yaml", "policies/shipped/learned.onnx", "policies/shipped/residual.onnx",
+              "policies/onnx_reader.py", "deploy/odd.dbc"):
         assert f in names, f
     assert any(n.endswith("licenses/LICENSE") for n in names)

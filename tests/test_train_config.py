@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from policies.action_map import ActionMapSpec
-from policies.learned import SHIPPED_PATH, metadata_path
+from policies.learned import RESIDUAL_PATH, metadata_path
 from train import config as C
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -68,10 +68,10 @@ def test_defaults_live_in_the_dataclasses_and_overrides_are_typed():
     assert C.from_dict({"sac": {"learning_starts": 1000.0}}).sac.learning_starts == 1000  # an integral float
 
 
-def test_the_shipped_policys_config_in_the_old_layout_reads_as_the_committed_sac_config(capsys):
-    """The provenance in policies/shipped/learned.json was written before the config was typed (algo_kwargs,
+def test_the_residual_policys_config_in_the_old_layout_reads_as_the_committed_sac_config(capsys):
+    """The provenance in policies/shipped/residual.json was written before the config was typed (algo_kwargs,
     sac_kwargs, the action keys directly under env, dt at the top)."""
-    old = json.loads(metadata_path(SHIPPED_PATH).read_text())["provenance"]["config"]
+    old = json.loads(metadata_path(RESIDUAL_PATH).read_text())["provenance"]["config"]
     # equal in everything a SAC run uses (the unused PPO section of the old file differs from the defaults)
     assert C.to_dict(C.from_dict(old, source="shipped")) == C.to_dict(C.load(ROOT / "train/configs/sac.yaml"))
     note = capsys.readouterr().err

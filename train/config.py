@@ -154,6 +154,8 @@ class Imitation:
     """the teacher's steering and distance cascades keep their speed-loop integrators (the tuned PID's); false:
     ki_v 0 there, so every label is a function of the network's input (the yaw and spacing position loops on the
     map's integrals still remove steady errors)."""
+    speed_gain_scale: float = 1.0
+    """the teacher's balance-loop speed gain ``kp_v`` times this (1.1: xdot tracking 2.6 % closer, docs/training.md)."""
     reflex: Reflex = field(default_factory=Reflex)
     """what the teacher adds to the PID's law against pushes (:class:`train.teacher.Reflex`; off by default)."""
 

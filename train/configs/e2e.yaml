@@ -1,8 +1,11 @@
-# End to end: the network outputs the wheel commands itself (no PID in the loop), train/ppo.py with algo ppo.
-# DAgger from the PID's law first (imitation, train/imitate.py), then PPO from the clone. docs/training.md.
+# The shipped policy (policies/shipped/learned.*): end to end, the network outputs the wheel commands itself (no PID in
+# the loop; the ik action map integrates its forward acceleration and adds the command's inverse kinematics).
+# train/ppo.py: DAgger on the native vector env from a teacher whose labels follow the applied actions (the PID's law
+# on the student's own states, plus reflexes against pushes: train/teacher.py), into an SB3 PPO actor; no RL phase
+# after it (total_timesteps 0: PPO from the clone made it worse, docs/training.md). ~10 min on the 2 cores.
 algo: ppo
 seed: 1
-total_timesteps: 3000000   # decisions of the RL phase (= env steps: decimation 1)
+total_timesteps: 0         # decisions of the RL phase after imitation: none (PPO from the clone made it worse)
 torch_threads: 1
 n_workers: 2               # physics threads of the native vector env (all robots in one process)
 n_envs: 64
@@ -38,13 +41,14 @@ imitation:
   steps: 1000
   beta_decay: 0.5
   noise: 0.05
-  gradient_steps: 1000
+  gradient_steps: 1500
   batch_size: 4096
   learning_rate: 1.0e-3
   critic_warmup: 200000
   loss_weights: [4.0, 1.0, 1.0, 2.0]  # the forward acceleration first: its errors are integrated into the speed
   far_weight: 0.2          # samples pitched beyond 0.15 rad (pushed, falling) count less: precision where it drives
   loop_integrators: false  # the teacher's steering/distance speed integrators off: labels a function of the input
+  speed_gain_scale: 1.1    # the teacher's balance-loop speed gain x 1.1: xdot 2.6 % closer than the PID's
   reflex:                  # what the teacher adds to the PID's law against pushes (train/teacher.py:Reflex)
     v_max: 3.0             # m/s: the forward-speed limit (the PID's 2.0 turns x pushes above ~16.75 N s into falls)
     rate_gain: 20.0        # squeeze reflex: spacing rate against the draw-wire rate beyond 0.15 m/s ...
