@@ -23,6 +23,7 @@ Run by itself (the map driven by its own labels) it is the tuned PID: the same w
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -156,3 +157,27 @@ class PidTeacher:
             if self._scale[k] > 0:
                 u[:, k] = invert_cubic(c[:, k], self._scale[k], self._cubic[k])
         return np.clip(u, -1.0, 1.0)
+
+
+class TeacherPolicy:
+    """The teacher driving its own ``ik`` map, as a :class:`policies.base.Policy` (one robot): what the student
+    imitates, for measuring it on the benchmark's scenarios (``python -m eval.teacher``). Built for the nominal
+    robot, as the student is."""
+
+    action_mode = "speed"
+
+    def __init__(self, spec: Any, params: RobotParams, dt: float, gains: PidGains | None = None,
+                 reflex: Reflex | None = None) -> None:
+        self.spec, self.params, self.dt = spec, params, float(dt)
+        self.gains, self.reflex = gains, reflex
+        self.obs_version = layout.OBS_VERSION
+        self.reset()
+
+    def reset(self) -> None:
+        self.map = self.spec.build_batch(self.params, self.dt, 1)
+        self.teacher = PidTeacher(self.map, self.params, self.gains, self.reflex)
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64).reshape(1, -1)
+        x = self.map.inputs(obs)
+        return self.map(self.teacher.label(x), obs)[0]
