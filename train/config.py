@@ -156,6 +156,8 @@ class Imitation:
     map's integrals still remove steady errors)."""
     speed_gain_scale: float = 1.0
     """the teacher's balance-loop speed gain ``kp_v`` times this (1.1: xdot tracking 2.6 % closer, docs/training.md)."""
+    steering_gain_scale: float = 1.0
+    """the teacher's steering speed gain ``kp_v`` times this (1.5: phidot 4.6 % closer, docs/training.md)."""
     reflex: Reflex = field(default_factory=Reflex)
     """what the teacher adds to the PID's law against pushes (:class:`train.teacher.Reflex`; off by default)."""
 

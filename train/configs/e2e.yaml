@@ -49,6 +49,7 @@ imitation:
   far_weight: 0.2          # samples pitched beyond 0.15 rad (pushed, falling) count less: precision where it drives
   loop_integrators: false  # the teacher's steering/distance speed integrators off: labels a function of the input
   speed_gain_scale: 1.1    # the teacher's balance-loop speed gain x 1.1: xdot 2.6 % closer than the PID's
+  steering_gain_scale: 1.5 # its steering speed gain x 1.5: phidot 4.6 % closer (ydot 1 % further)
   reflex:                  # what the teacher adds to the PID's law against pushes (train/teacher.py:Reflex)
     v_max: 3.0             # m/s: the forward-speed limit (the PID's 2.0 turns x pushes above ~16.75 N s into falls)
     rate_gain: 20.0        # squeeze reflex: spacing rate against the draw-wire rate beyond 0.15 m/s ...
