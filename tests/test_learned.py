@@ -293,6 +293,24 @@ def test_residual_policy_gives_the_recorded_actions():
     assert np.max(np.abs(np.array(pid_a) - rec["action"])) > 0.1  # the correction matters on this sequence
 
 
+def test_shipped_policy_gives_the_recorded_actions():
+    """``tests/data/learned_actions.npz``: 2 closed-loop episodes x 500 steps of the shipped end-to-end policy (a
+    stand with a 12 N s push along +y at step 150, a drive of all four commands with a 10 N s push along +x),
+    recorded on 2026-12-15 with onnxruntime. The same observation sequence must give the same actions with either
+    runtime: the graph, and the state the policy keeps (the ik map's forward speed and its extra inputs)."""
+    rec = np.load(ROOT / "tests/data/learned_actions.npz")
+    for runtime in ("onnxruntime", "numpy"):
+        pol = learned.load(learned.SHIPPED_PATH, RobotParams.default(), 0.005, runtime=runtime)
+        got = []
+        for i, o in enumerate(rec["obs"]):
+            if i == 0 or rec["episode"][i] != rec["episode"][i - 1]:
+                pol.reset()
+            got.append(pol.act(o))
+        np.testing.assert_allclose(np.array(got), rec["action"], atol=1e-5, rtol=0)
+    meta = learned.load_metadata(learned.SHIPPED_PATH)
+    assert meta["base"] == "ik" and meta["input_size"] == layout.OBS_SIZE + len(meta["inputs"])
+
+
 def test_v1_file_is_refused_with_the_upgrade_command_and_upgrades_to_the_same_actions(exported_loops, tmp_path):
     """A v1 file (the map's stateless tail inside the graph, output "action") is refused with the command that
     upgrades it; ``train.export.upgrade_v1`` strips the tail and gives the same actions through the shared map."""
