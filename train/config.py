@@ -32,6 +32,7 @@ import yaml
 
 from odd_gym.errors import OddGymError
 from train.randomization import EnvSpec
+from train.teacher import Reflex
 
 
 class TrainConfigError(OddGymError, ValueError):
@@ -103,10 +104,62 @@ class SacSettings:
     learning_starts: int = 20_000
     tau: float = 0.005
     ent_coef: str | float = "auto"
+    target_entropy: float | None = None
+    """nats: the entropy SAC's automatic coefficient aims at (None: SB3's ``-action size``; lower keeps the
+    exploration noise around a cloned actor small)."""
+    log_std_init: float | None = None
+    """start the actor's log std head at this constant (weights 0; None: SB3's init). After imitation, e.g. -3."""
 
     def algo_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of ``SAC(...)``."""
-        return dataclasses.asdict(self)
+        """The keyword arguments of ``SAC(...)`` (``log_std_init`` is applied to the built actor)."""
+        d = dataclasses.asdict(self)
+        d.pop("log_std_init")
+        if d["target_entropy"] is None:
+            d["target_entropy"] = "auto"
+        return d
+
+
+@dataclass(frozen=True)
+class Imitation:
+    """Imitation before RL (:mod:`train.imitate`): DAgger from a teacher whose labels stay consistent with what was
+    applied (:class:`train.teacher.PidTeacher`), on the training env; the RL phase then starts from the clone."""
+
+    enabled: bool = False
+    teacher: Literal["pid"] = "pid"
+    iterations: int = 8
+    """DAgger rounds; the first is driven by the teacher alone."""
+    steps: int = 1000
+    """vectorised steps per round (x ``n_envs`` labelled samples)."""
+    beta_decay: float = 0.5
+    """share of the robots the teacher drives in round i: ``beta_decay ** i`` (the rest: the student)."""
+    noise: float = 0.05
+    """std of the Gaussian noise on the teacher-driven robots' outputs (a wider spread of states to label)."""
+    gradient_steps: int = 1000
+    """minibatch steps of the fit after each round (on the aggregated data)."""
+    batch_size: int = 4096
+    learning_rate: float = 1.0e-3
+    max_samples: int = 3_000_000
+    """the aggregate keeps the newest this many samples."""
+    critic_warmup: int = 200_000
+    """decisions of the RL phase with the actor frozen, so the critic learns the clone's values before the actor
+    follows its gradients (an untrained critic would undo the clone)."""
+    loss_weights: tuple[float, ...] | None = None
+    """per-output weights of the squared error (None: all 1)."""
+    far_weight: float = 1.0
+    """weight of the samples with |pitch| > ``far_pitch`` (pushed or falling: most of the squared error sits there,
+    and a smaller weight buys precision where the robot drives)."""
+    far_pitch: float = 0.15
+    """rad."""
+    loop_integrators: bool = True
+    """the teacher's steering and distance cascades keep their speed-loop integrators (the tuned PID's); false:
+    ki_v 0 there, so every label is a function of the network's input (the yaw and spacing position loops on the
+    map's integrals still remove steady errors)."""
+    speed_gain_scale: float = 1.0
+    """the teacher's balance-loop speed gain ``kp_v`` times this (1.1: xdot tracking 2.6 % closer, docs/training.md)."""
+    steering_gain_scale: float = 1.0
+    """the teacher's steering speed gain ``kp_v`` times this (1.5: phidot 4.6 % closer, docs/training.md)."""
+    reflex: Reflex = field(default_factory=Reflex)
+    """what the teacher adds to the PID's law against pushes (:class:`train.teacher.Reflex`; off by default)."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +180,8 @@ class TrainConfig:
     algo: Literal["ppo", "sac"] = "ppo"
     seed: int = 1
     total_timesteps: int = 3_000_000
-    """decisions (SB3 timesteps) = env steps / decimation."""
+    """decisions (SB3 timesteps) = env steps / decimation, of the RL phase (0 with imitation: the clone is the
+    result)."""
     torch_threads: int = 1
     vec_env: Literal["blocks", "dummy", "subproc"] = "blocks"
     """blocks: ``n_workers`` processes x a block of envs each (train/vec_env.py); dummy: in-process; subproc: SB3."""
@@ -150,14 +204,23 @@ class TrainConfig:
     sac: SacSettings = field(default_factory=SacSettings)
     env: EnvSpec = field(default_factory=EnvSpec)
     final_eval: FinalEval = field(default_factory=FinalEval)
+    imitation: Imitation = field(default_factory=Imitation)
+    init_from: str | None = None
+    """a ``model.zip`` of the same algorithm and actor (e.g. another run's ``bc/model.zip``): its actor's weights and
+    the observation statistics of the ``vecnormalize.pkl`` beside it start this run instead of the imitation phase
+    (the critic warm-up still applies)."""
 
     def __post_init__(self) -> None:
-        for name in ("total_timesteps", "n_envs", "n_workers", "checkpoint_every", "keep_checkpoints",
-                     "torch_threads"):
+        for name in ("n_envs", "n_workers", "checkpoint_every", "keep_checkpoints", "torch_threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.total_timesteps < 0 or (self.total_timesteps == 0 and not (self.imitation.enabled or self.init_from)):
+            raise ValueError(f"total_timesteps must be >= 1 (0: imitation only), got {self.total_timesteps}")
         if self.eval_every < 0 or self.keep_replay_buffers < 0:
             raise ValueError("eval_every and keep_replay_buffers must be >= 0")
+        if (self.imitation.enabled or self.init_from) and (self.env.action.base != "ik" or self.env.decimation != 1):
+            raise ValueError("imitation: the PID teacher labels the ik map at every step (env.action.base: ik, "
+                             "env.decimation: 1)")
 
     @property
     def dt(self) -> float:

@@ -25,6 +25,7 @@ import csv
 import datetime as _dt
 import json
 import os
+import pickle
 import platform
 import signal
 import subprocess
@@ -51,6 +52,7 @@ from train import checkpoints
 from train import config as train_config
 from train.config import FinalEval, TrainConfig, TrainConfigError
 from train.export import export_run
+from train.imitate import ActorFreeze, FrozenRunningMeanStd, actor_forward, find_train_env, imitate
 from train.vec_env import make_vec_env, set_progress
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -105,8 +107,55 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
         pk = dict(net_arch=dict(pi=net, vf=list(p.vf_hidden if p.vf_hidden is not None else net)),
                   activation_fn=act, log_std_init=p.log_std_init, ortho_init=True)
         return PPO("MlpPolicy", venv, policy_kwargs=pk, **common, **p.algo_kwargs())
-    return SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
-               **cfg.sac.algo_kwargs())
+    model = SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
+                **cfg.sac.algo_kwargs())
+    if cfg.sac.log_std_init is not None:
+        with torch.no_grad():
+            model.policy.actor.log_std.weight.zero_()
+            model.policy.actor.log_std.bias.fill_(cfg.sac.log_std_init)
+    return model
+
+
+def init_actor(model: BaseAlgorithm, venv: VecNormalize, path: Path) -> None:
+    """Start from the actor of another model of the same algorithm (``init_from``) and its observation statistics
+    (kept frozen, :class:`train.imitate.FrozenRunningMeanStd`)."""
+    src = ALGOS["ppo" if isinstance(model, PPO) else "sac"].load(str(path), device="cpu")
+    _, mine = actor_forward(model)
+    _, theirs = actor_forward(src)
+    if [p.shape for p in mine] != [p.shape for p in theirs]:
+        raise TrainConfigError(f"init_from {path}: its actor's layers {[tuple(p.shape) for p in theirs]} are not "
+                               f"this config's {[tuple(p.shape) for p in mine]}")
+    with torch.no_grad():
+        for a, b in zip(mine, theirs, strict=True):
+            a.copy_(b)
+    vn = path.with_name(path.name.replace("model", "vecnormalize").replace(".zip", ".pkl"))
+    with open(vn, "rb") as f:
+        venv.obs_rms = FrozenRunningMeanStd.of(pickle.load(f).obs_rms)
+
+
+def run_imitation(model: BaseAlgorithm, venv: VecNormalize, cfg: TrainConfig, run: Path,
+                  meta: dict[str, Any]) -> float:
+    """The imitation phase (:func:`train.imitate.imitate`) at the full command ranges; saves its result as the
+    checkpoint ``model_0`` and ``bc/`` (model + statistics); returns its wall-clock (s), which the run's counts."""
+    t0 = time.perf_counter()
+    tenv = find_train_env(venv)
+    tenv.set_progress(1.0)
+
+    def show(row: dict[str, float]) -> None:
+        errs = " ".join(f"{row[k]:.4f}" for k in row if k.startswith("rmse_u"))
+        print(f"imitation round {row['round']}: beta {row['beta']:.3f}, {row['samples']} samples, rmse [{errs}], "
+              f"ends/min student {row['student_falls_per_min']:.2f} teacher {row['teacher_falls_per_min']:.2f}, "
+              f"{row['wall_s']:.0f} s", file=sys.stderr)
+
+    imitate(model, venv, cfg.imitation, run, cfg.seed, progress=show if cfg.progress else None)
+    bc = run / "bc"
+    bc.mkdir(exist_ok=True)
+    model.save(str(bc / "model.zip"))
+    venv.save(str(bc / "vecnormalize.pkl"))
+    wall = time.perf_counter() - t0
+    meta["imitation_wall_s"] = round(wall, 1)
+    _write_json(run / "meta.json", meta)
+    return wall
 
 
 # =============================================================================================
@@ -161,9 +210,12 @@ class StopRequest:
 class TrainCallback(BaseCallback):
     """Curriculum progress, progress bar, checkpoints, training-curve points; stops on a :class:`StopRequest`."""
 
-    def __init__(self, cfg: TrainConfig, run: Path, wall_offset: float, stop: StopRequest) -> None:
+    def __init__(self, cfg: TrainConfig, run: Path, wall_offset: float, stop: StopRequest,
+                 freeze: ActorFreeze | None = None) -> None:
         super().__init__()
         self.cfg, self.run, self.wall_offset, self.stop = cfg, run, wall_offset, stop
+        self.freeze = freeze
+        """after imitation: the actor stays frozen for the first ``imitation.critic_warmup`` decisions."""
         self.total = cfg.total_timesteps
         self.t0 = time.perf_counter()
 
@@ -177,6 +229,8 @@ class TrainCallback(BaseCallback):
         self.next_eval = (self.num_timesteps // ev + 1) * ev
         self.last_n = self.num_timesteps
         set_progress(self.training_env, self.num_timesteps / self.total)
+        if self.freeze is not None and self.num_timesteps < self.cfg.imitation.critic_warmup:
+            self.freeze.freeze()
 
     def wall(self) -> float:
         return self.wall_offset + time.perf_counter() - self.t0
@@ -190,12 +244,14 @@ class TrainCallback(BaseCallback):
         n = self.num_timesteps
         self.bar.update(n - self.last_n)
         self.last_n = n
+        if self.freeze is not None and self.freeze.frozen and n >= self.cfg.imitation.critic_warmup:
+            self.freeze.release()
         if n >= self.next_ckpt:
             self.save_checkpoint()
             self.next_ckpt += self.cfg.checkpoint_every
         if n >= self.next_eval:
             self.log_curve()
-            self.next_eval += self.cfg.eval_every
+            self.next_eval += self.cfg.eval_every or float("inf")
         return self.stop.requested is None
 
     def save_checkpoint(self) -> Path:
@@ -274,12 +330,18 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
                 print(f"no checkpoint in {run}: starting it from the beginning", file=sys.stderr)
             venv = make_normalizer(cfg, venv)
             model = make_model(cfg, venv, run / "tb")
+            if cfg.init_from:
+                init_actor(model, venv, Path(cfg.init_from))
+            elif cfg.imitation.enabled:
+                wall_offset = run_imitation(model, venv, cfg, run, meta)
 
         # --- learn, stopping cleanly on Ctrl-C / SIGTERM ----------------------------------------------------
         with StopRequest() as stop:
-            cb = TrainCallback(cfg, run, wall_offset, stop)
-            model.learn(total_timesteps=max(0, cfg.total_timesteps - int(model.num_timesteps)), callback=cb,
-                        reset_num_timesteps=ckpt is None, tb_log_name="run", progress_bar=False)
+            warm = (cfg.imitation.enabled or cfg.init_from) and ckpt is None
+            cb = TrainCallback(cfg, run, wall_offset, stop, ActorFreeze(model) if warm else None)
+            if cfg.total_timesteps > 0:
+                model.learn(total_timesteps=max(0, cfg.total_timesteps - int(model.num_timesteps)), callback=cb,
+                            reset_num_timesteps=ckpt is None, tb_log_name="run", progress_bar=False)
             if stop.requested:
                 path = cb.save_checkpoint()
                 meta.setdefault("stopped", []).append({"signal": stop.requested, "timesteps": model.num_timesteps,
