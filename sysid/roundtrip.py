@@ -77,7 +77,7 @@ def make_logs(truth: RobotParams, out: Path, runs: Sequence[str], seed: int = 7,
             res, _, robot = run_stand(dur, params=truth, seed=seed, log_path=str(path))
         else:
             res, _, robot, _ = run_virtual(dur, policy=f"excite:{name}", params=truth, seed=seed, log_path=str(path))
-            b = robot.imu.bias
+            b = robot.plant.imu.bias(0)
             bias = ImuBias(float(b[0]), float(b[1]), (float(b[2]), float(b[3]), float(b[4])))
         if res.fault:
             raise RuntimeError(f"round trip: the {name} run faulted ({res.fault_name}: {res.fault_detail})")
