@@ -179,7 +179,7 @@ def _main(argv: list[str] | None) -> int:
         try:
             parse_command(a.command)
             if a.scenario:
-                from eval.scenarios import SCENARIOS
+                from odd_gym.tasks.scenarios import SCENARIOS
 
                 if a.scenario not in SCENARIOS:
                     raise ValueError(f"--scenario {a.scenario!r} is not one of {', '.join(SCENARIOS)}")

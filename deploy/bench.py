@@ -8,8 +8,9 @@
    with no fault; p99 <= 0.2 ms. The load average before and after each run is printed: the dev VM's 2 cores are
    shared with other engineers, whose jobs contaminate the figures (rerun when it is quieter).
 2. **Policy inference** -- ``policy.act(obs)`` on observations logged from a CAN-loop run: p50 / p99 / max (us).
-3. **CAN loop vs env** -- the standing and square scenarios (``eval.scenarios.STAND`` / ``SQUARE``) run by the same
-   policy through the CAN loop (virtual time) and in ``ODD-v0``; the metrics of ``eval.metrics.evaluate``.
+3. **CAN loop vs env** -- the standing and square scenarios (``odd_gym.tasks.scenarios.STAND`` / ``SQUARE``) run by
+   the same policy through the CAN loop (virtual time) and in ``ODD-v0``; the metrics of
+   ``odd_gym.tasks.metrics.evaluate``.
 """
 
 from __future__ import annotations
@@ -117,17 +118,18 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
 
 
 def scenario_comparison(policy_name: str = "pid", seed: int = 0) -> dict:
-    from deploy.runtime import RuntimeConfig
-    from eval.metrics import evaluate
-    from eval.runner import make_env, make_policy, run_episode
-    from eval.scenarios import SQUARE, STAND
+    import policies
+    from deploy.runtime import RobotLike, RuntimeConfig
+    from odd_gym.tasks.episode import make_env, run_episode
+    from odd_gym.tasks.metrics import evaluate
+    from odd_gym.tasks.scenarios import SQUARE, STAND
     from simrobot import run_virtual, scenario_command
 
     p = RobotParams.default()
     out = {}
     for sc in (STAND, SQUARE):
         env = make_env(p)
-        env_log = run_episode(env, make_policy(policy_name, env.dt, p), sc, seed)
+        env_log = run_episode(env, policies.make(policy_name, RobotLike(p, env.dt)), sc, seed)
         m_env = evaluate(env_log, sc, env.dt, p.phase_resistance, p.back_emf_constant)
         env.close()
         res, rt, robot, _ = run_virtual(sc.duration + 0.5, policy=policy_name, script=scenario_command(sc), seed=seed,

@@ -24,10 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import odd_gym
-from eval import scenarios as _scenarios
 from eval.push import DIRECTIONS, PushSpec, common_impulses, push_series, run_push
 from eval.runner import RunSpec, parallel_map, run_spec
 from odd_gym.randomization import Randomization
+from odd_gym.tasks import scenarios as _scenarios
 
 DEFAULT_SEEDS = 20
 QUICK_SEEDS = 3
@@ -188,11 +188,11 @@ def main(argv: list[str] | None = None) -> int:
         rscen = () if args.robust_scenarios == "none" else tuple(s.name for s in _scenarios.get(args.robust_scenarios))
     except ValueError as exc:
         ap.error(str(exc))
-    from eval.runner import _nominal_params, make_policy
+    from eval.runner import make_policy, nominal_params
 
     if args.robot is not None:
         try:
-            _nominal_params(args.robot)
+            nominal_params(args.robot)
         except (ValueError, OSError) as exc:
             ap.error(f"--robot: {exc}")
     for name in args.policies:  # fail here, not in a worker

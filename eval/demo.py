@@ -1,4 +1,4 @@
-"""A short demo of ``ODD-v0``: a policy follows one of the benchmark's scenarios (:mod:`eval.scenarios`).
+"""A short demo of ``ODD-v0``: a policy follows one of the benchmark's scenarios (:mod:`odd_gym.tasks.scenarios`).
 
 ``python -m eval.demo [--scenario NAME] [--policy pid] [--out DIR]`` writes ``DIR/demo.png`` (commanded vs
 true body velocity, spacing and pitch over time; path of B, L and R) and ``DIR/frame.png`` (a rendered frame
@@ -20,8 +20,8 @@ def run(out: Path, scenario: str = "g_d_change_turn", policy_name: str = "pid", 
     """Run one scenario with one policy; plot and return the logged signals."""
     odd_gym.use_headless_gl()
     import policies
-    from eval.scenarios import get
     from odd_gym.env import OddEnv
+    from odd_gym.tasks.scenarios import get
 
     sc = get(scenario)[0]
     env = OddEnv(contact=contact, render_mode="rgb_array", width=640, height=480)

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eval import scenarios as sc
 from eval.limits import pitch_plant, xdot_rmse_bound
+from odd_gym.tasks import scenarios as sc
 
 PAPER = [n for n, s in sc.SCENARIOS.items() if "paper" in s.tags]
 COMPONENTS = ("xdot", "ydot", "phidot", "ddot")

@@ -165,8 +165,8 @@ def check_identity(plant: PitchPlant, seconds: float = 1.0, seed: int = 0) -> fl
 def transient_share(policy_name: str = "pid", scenario: str = "a_square", window_s: float = 1.0) -> float:
     """Share of ``policy_name``'s squared xdot error (nominal robot, seed 0) that falls in the ``window_s`` after
     each step of the scenario's xdot command."""
-    from eval import scenarios as sc
     from eval.runner import make_env, make_policy, run_episode
+    from odd_gym.tasks import scenarios as sc
 
     env = make_env()
     s = sc.get(scenario)[0]
@@ -182,7 +182,7 @@ def transient_share(policy_name: str = "pid", scenario: str = "a_square", window
 
 def main(argv: list[str] | None = None) -> int:
     odd_gym.use_headless_gl()
-    from eval import scenarios as sc
+    from odd_gym.tasks import scenarios as sc
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--summary", type=Path, default=Path("reports/benchmark/summary.csv"),

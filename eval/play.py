@@ -158,7 +158,7 @@ def play(policy: str = "pid", scenario: str | None = None, contact: str = "virtu
     """The live view (see the module docstring). ``seconds`` ends it after that much simulated time."""
     os.environ["MUJOCO_GL"] = "glfw"  # a window, not an offscreen context; before MuJoCo is imported
     os.environ.pop("PYOPENGL_PLATFORM", None)
-    from eval.scenarios import get
+    from odd_gym.tasks.scenarios import get
 
     sc = get(scenario)[0] if scenario else None
     env, pol = _make(policy, contact)
@@ -225,7 +225,7 @@ def record(out: str | Path, scenario: str, policy: str = "pid", contact: str = "
     odd_gym.use_headless_gl()
     import imageio.v2 as imageio
 
-    from eval.scenarios import get
+    from odd_gym.tasks.scenarios import get
 
     sc = get(scenario)[0]
     env, pol = _make(policy, contact, render=True, width=width, height=height)
@@ -265,7 +265,7 @@ def record(out: str | Path, scenario: str, policy: str = "pid", contact: str = "
 
 
 def main(argv: list[str] | None = None) -> int:
-    from eval.scenarios import SCENARIOS
+    from odd_gym.tasks.scenarios import SCENARIOS
 
     ap = argparse.ArgumentParser(prog="odd play", description=__doc__.splitlines()[0],
                                  epilog="keys: " + KEY_HELP + ". scenarios: " + ", ".join(SCENARIOS))

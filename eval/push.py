@@ -53,7 +53,7 @@ class PushResult:
     trials: list[tuple[float, bool]]
 
 
-#: What :func:`push_series` logs per policy step (see :mod:`eval.metrics` for the units).
+#: What :func:`push_series` logs per policy step (see :mod:`odd_gym.tasks.metrics` for the units).
 SERIES_KEYS = ("t", "pitch", "velocity", "current")
 
 
@@ -107,9 +107,9 @@ def common_impulses(results: list[PushResult]) -> dict[str, float]:
 
 def run_push(spec: PushSpec) -> PushResult:
     """Rising impulses then bisection in one direction (see the module docstring)."""
-    from eval.runner import _nominal_params, make_env, make_policy
+    from eval.runner import make_env, make_policy, nominal_params
 
-    env = make_env(None if spec.robot is None else _nominal_params(spec.robot), None, spec.contact)
+    env = make_env(None if spec.robot is None else nominal_params(spec.robot), None, spec.contact)
     policy = make_policy(spec.policy, env.dt)
     u = np.asarray(DIRECTIONS[spec.direction])
     trials: list[tuple[float, bool]] = []

@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from eval import metrics
 from eval.push import DIRECTIONS, PushResult, summarize
 from eval.runner import RunResult
-from eval.scenarios import Scenario
 from odd_gym.params import C620_MAX_CURRENT_A
+from odd_gym.tasks import metrics
+from odd_gym.tasks.scenarios import Scenario
 
 METRIC_COLUMNS = (
     "rmse_xdot", "rmse_ydot", "rmse_phidot", "rmse_ddot", "rmse_d", "path_err_mean", "path_err_max", "end_err",
@@ -272,7 +272,7 @@ def _gate_rows(t: np.ndarray, gate: Any) -> tuple[int, int] | None:
 
 
 def _draw_gates(ax: Any, scenario: Scenario, log: dict, ref: Any) -> None:
-    """The corridor each of B, L, R must stay in while a gate is open (:class:`eval.scenarios.Gate`): its
+    """The corridor each of B, L, R must stay in while a gate is open (:class:`odd_gym.tasks.scenarios.Gate`): its
     reference path from where it was at the gate's start, +- half_width along the gate's axis."""
     t = np.asarray(log["t"], dtype=float)
     for n, g in enumerate(scenario.gates):

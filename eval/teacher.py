@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from eval import metrics
-from eval import scenarios as sc
 from eval.push import DIRECTIONS, PushSpec, trial
 from eval.runner import make_env, run_episode
+from odd_gym.tasks import metrics
+from odd_gym.tasks import scenarios as sc
 from policies.pid import CascadePid
 from train import config as train_config
 from train.imitate import teacher_gains

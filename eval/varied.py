@@ -27,8 +27,8 @@ import numpy as np
 
 from eval.benchmark import _git_commit
 from eval.runner import RunSpec, run_many
-from eval.scenarios import SETTLE_S, STOP_S, Scenario
 from odd_gym.randomization import Randomization
+from odd_gym.tasks.scenarios import SETTLE_S, STOP_S, Scenario
 
 #: m: the reference spacing stays within this range.
 D_RANGE = (0.25, 0.45)

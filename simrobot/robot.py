@@ -51,7 +51,7 @@ def constant_command(cmd=(0.0, 0.0, 0.0, 0.0)) -> CommandScript:
 
 
 def scenario_command(scenario, dt: float = 0.005) -> CommandScript:
-    """The command schedule of an ``eval.scenarios.Scenario`` (zero after its end)."""
+    """The command schedule of an ``odd_gym.tasks.scenarios.Scenario`` (zero after its end)."""
     cmds = scenario.step_commands(dt)
     zero = (0.0, 0.0, 0.0, 0.0)
 
@@ -278,7 +278,8 @@ class SimRobot:
         return self.script(t - self.release_t)
 
     def _record(self, t: float, truth: np.ndarray) -> None:
-        """One row of :attr:`truth` (every 5 ms after release), in the fields of ``eval.runner.run_episode``."""
+        """One row of :attr:`truth` (every 5 ms after release), in the fields of
+        :func:`odd_gym.tasks.episode.run_episode`."""
         b, left, right = self.plant.positions(0)
         tr = self.truth
         tr["t"].append(t - self.release_t)
@@ -293,7 +294,8 @@ class SimRobot:
         tr["wheel_speed"].append(self.qvel[self.index.wheel_qvel].tolist())
 
     def log(self) -> dict:
-        """:attr:`truth` as arrays (the log format of ``eval.runner.run_episode``; ``eval.metrics.evaluate``)."""
+        """:attr:`truth` as arrays (the log of :func:`odd_gym.tasks.episode.run_episode`, for
+        :func:`odd_gym.tasks.metrics.evaluate`)."""
         out = {k: np.asarray(v, dtype=float) for k, v in self.truth.items()}
         out["fell"] = np.array(bool(out["pitch"].size and np.abs(out["pitch"]).max() > 0.6))
         out["end_stop"] = np.array(False)
@@ -349,9 +351,10 @@ class SimRobot:
 
 
 def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript:
-    """A named ``eval.scenarios`` scenario, or a constant command "xdot,ydot,phidot,ddot" (ValueError otherwise)."""
+    """A named :mod:`odd_gym.tasks.scenarios` scenario, or a constant command "xdot,ydot,phidot,ddot" (ValueError
+    otherwise)."""
     if scenario:
-        from eval.scenarios import SCENARIOS
+        from odd_gym.tasks.scenarios import SCENARIOS
 
         if scenario not in SCENARIOS:
             raise ValueError(f"--scenario {scenario!r} is not one of {', '.join(SCENARIOS)}")

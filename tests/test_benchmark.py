@@ -10,9 +10,9 @@ import pytest
 from eval import benchmark, report, runner
 from eval.push import PushSpec, run_push, summarize
 from eval.runner import RunResult, RunSpec
-from eval.scenarios import Scenario
 from odd_gym.params import RobotParams
 from odd_gym.randomization import Randomization, sample
+from odd_gym.tasks.scenarios import Scenario
 
 SHORT = Scenario(name="short", title="short", paper="", segments=((0.5, (0.0, 0.0, 0.0, 0.0)),
                                                                   (1.0, (0.3, 0.1, 0.3, 0.05))))
@@ -113,7 +113,7 @@ def test_cli_rejects_unknown_names(tmp_path):
 
 
 def test_report_with_two_policies(tmp_path):
-    from eval import metrics
+    from odd_gym.tasks import metrics
 
     dt = 0.005
     ref = SHORT.reference(dt)

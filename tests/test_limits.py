@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eval import limits
-from eval import scenarios as sc
+from odd_gym.tasks import scenarios as sc
 
 
 @pytest.fixture(scope="module")
@@ -60,8 +60,8 @@ def test_scenario_floor_sums_its_steps(plant):
 
 def test_the_tuned_pid_does_not_beat_the_floor(plant):
     """If a controller got below the floor, the bound (or the simulation) would be wrong."""
-    from eval import metrics
     from eval.runner import make_env, make_policy, run_episode
+    from odd_gym.tasks import metrics
 
     env = make_env()
     s = sc.get("a_square")[0]

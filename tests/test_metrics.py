@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from eval import metrics
-from eval.scenarios import SCENARIOS, Gate, Scenario
+from odd_gym.tasks import metrics
+from odd_gym.tasks.scenarios import SCENARIOS, Gate, Scenario
 
 DT = 0.005
 R_OHM, KE = 0.2, 0.4

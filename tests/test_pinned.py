@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from eval import metrics  # noqa: E402
 from odd_gym import layout  # noqa: E402
 from odd_gym.params import RobotParams  # noqa: E402
+from odd_gym.tasks import metrics  # noqa: E402
 from policies.pid import CascadePid, LoopGains, PidGains  # noqa: E402
 
 PARAMS = RobotParams.default()
@@ -216,7 +216,7 @@ def test_rmse_of_varying_errors_is_not_their_mean():
 
 def test_scenario_rmse_of_a_ramp_error():
     """A run whose xdot error grows linearly from 0 to 0.3 m/s over the scenario: RMSE = 0.3 sqrt(mean(s^2))."""
-    from eval.scenarios import SCENARIOS
+    from odd_gym.tasks.scenarios import SCENARIOS
 
     s = SCENARIOS["a_square"]
     ref = s.reference(DT)

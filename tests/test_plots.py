@@ -7,10 +7,11 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from eval import metrics, report  # noqa: E402
+from eval import report  # noqa: E402
 from eval.push import PushResult, common_impulses  # noqa: E402
 from eval.runner import RunResult  # noqa: E402
-from eval.scenarios import Gate, Scenario  # noqa: E402
+from odd_gym.tasks import metrics  # noqa: E402
+from odd_gym.tasks.scenarios import Gate, Scenario  # noqa: E402
 
 DT = 0.005
 #: A 3 s scenario with a gate (plots of the real ones take seconds each to write as SVG).

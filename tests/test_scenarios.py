@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from eval import scenarios
-from eval.scenarios import SCENARIOS, Gate, Scenario
 from odd_gym.params import RobotParams
+from odd_gym.tasks import scenarios
+from odd_gym.tasks.scenarios import SCENARIOS, Gate, Scenario
 
 DT = 0.005
 

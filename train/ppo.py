@@ -33,6 +33,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -43,10 +44,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm import tqdm
 
-from eval import metrics
-from eval import scenarios as sc
-from eval.runner import RunSpec, make_env, run_episode, run_many
-from odd_gym.randomization import Randomization
+import odd_gym
+import policies
+from odd_gym.randomization import Randomization, sample
+from odd_gym.tasks import metrics
+from odd_gym.tasks import scenarios as sc
+from odd_gym.tasks.episode import make_env, parallel_map, run_episode
 from policies.action_map import NetworkPolicy
 from train import checkpoints
 from train import config as train_config
@@ -55,7 +58,7 @@ from train.export import export_run
 from train.imitate import ActorFreeze, FrozenRunningMeanStd, actor_forward, find_train_env, imitate
 from train.vec_env import make_vec_env, set_progress
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
+odd_gym.use_headless_gl()
 
 ROOT = Path(__file__).resolve().parent.parent
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
@@ -383,24 +386,39 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
     return 0
 
 
+def _final_run(job: tuple[str, str, int, bool]) -> dict[str, Any]:
+    """One run of the final evaluation: (policy name or path, scenario name, seed, randomised) -> its metrics. The
+    policy is built for the default robot; a randomised robot is drawn from the seed (the benchmark's ranges)."""
+    pol_name, scen_name, seed, randomised = job
+    nominal = odd_gym.RobotParams.default()
+    params, noise, _ = sample(seed, Randomization(), nominal) if randomised else (nominal, None, {})
+    scen = sc.get(scen_name)[0]
+    env = make_env(params, noise)
+    try:
+        log = run_episode(env, policies.make(pol_name, SimpleNamespace(params=nominal, dt=env.dt)), scen, seed)
+    finally:
+        env.close()
+    return metrics.evaluate(log, scen, env.dt, params.phase_resistance, params.back_emf_constant)
+
+
 def eval_summary(policy_path: Path, ecfg: FinalEval) -> dict[str, Any]:
-    """The exported policy vs the PID on the paper's scenarios (nominal robot) and a few randomised robots."""
+    """The exported policy vs the PID on the paper's scenarios (nominal robot) and a few randomised robots (a quick
+    look at the end of a run; the benchmark is ``python -m eval.benchmark``)."""
     names = list(ecfg.scenarios) if ecfg.scenarios is not None else [s for s in sc.SCENARIOS if s != "stand"]
     out: dict[str, Any] = {"policy": str(policy_path), "scenarios": names}
     for pol in (str(policy_path), "pid"):
         key = "learned" if pol != "pid" else "pid"
-        specs = [RunSpec(pol, s, 0) for s in sc.get(names)]
-        res = run_many(specs, workers=ecfg.workers)
-        lin = [float(np.hypot(r.metrics["rmse_xdot"], r.metrics["rmse_ydot"])) for r in res]
-        rspecs = [RunSpec(pol, s, 1 + i, Randomization()) for s in sc.get(names) for i in range(ecfg.seeds)]
-        rres = run_many(rspecs, workers=ecfg.workers) if ecfg.seeds else []
+        res = parallel_map(_final_run, [(pol, n, 0, False) for n in names], workers=ecfg.workers)
+        lin = [float(np.hypot(r["rmse_xdot"], r["rmse_ydot"])) for r in res]
+        rjobs = [(pol, n, 1 + i, True) for n in names for i in range(ecfg.seeds)]
+        rres = parallel_map(_final_run, rjobs, workers=ecfg.workers) if ecfg.seeds else []
         out[key] = {
             "lin_rmse_mean": float(np.mean(lin)),
-            "rmse_xdot_mean": float(np.mean([r.metrics["rmse_xdot"] for r in res])),
-            "rmse_ydot_mean": float(np.mean([r.metrics["rmse_ydot"] for r in res])),
-            "rmse_phidot_mean": float(np.mean([r.metrics["rmse_phidot"] for r in res])),
-            "falls_nominal": int(sum(int(r.metrics["fell"]) for r in res)),
-            "success_randomised": f"{sum(int(r.metrics['success']) for r in rres)}/{len(rres)}",
+            "rmse_xdot_mean": float(np.mean([r["rmse_xdot"] for r in res])),
+            "rmse_ydot_mean": float(np.mean([r["rmse_ydot"] for r in res])),
+            "rmse_phidot_mean": float(np.mean([r["rmse_phidot"] for r in res])),
+            "falls_nominal": int(sum(int(r["fell"]) for r in res)),
+            "success_randomised": f"{sum(int(r['success']) for r in rres)}/{len(rres)}",
         }
     out["lin_rmse_ratio"] = out["learned"]["lin_rmse_mean"] / out["pid"]["lin_rmse_mean"]
     return out

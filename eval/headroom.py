@@ -12,7 +12,7 @@ measures what simple, explicit changes of the PID's loops buy on the nominal rob
 
 Tracking figure: ``sqrt(rmse_xdot^2 + rmse_ydot^2)`` averaged over ``a_square`` and ``e_d_change_x`` (the speed
 steps are where 99 % of the PID's squared error is, ``python -m eval.limits``).
-Usage: ``python -m train.headroom [--iters 60] [--only push]``.
+Usage: ``python -m eval.headroom [--iters 60] [--only push]``.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ SCENARIOS = ("a_square", "e_d_change_x")
 
 
 def _tracking(env, make_policy, scenarios) -> float:
-    from eval import metrics
     from eval.runner import run_episode
+    from odd_gym.tasks import metrics
 
     p = env.params
     errs = []
@@ -146,8 +146,8 @@ def probe_push(env, impulses=(11.0, 11.5, 12.5, 14.0, 16.0, 18.0)) -> list[tuple
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "osmesa")
-    from eval import scenarios as sc
     from eval.runner import make_env
+    from odd_gym.tasks import scenarios as sc
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iters", type=int, default=60, help="random-search steps of the feedback probe")

@@ -1,7 +1,7 @@
 """Metrics of a logged benchmark run. Pure numpy functions on a :class:`RunLog`-like mapping.
 
-A log (see :func:`eval.runner.run_episode`) holds, on the policy-step grid ``t_k = k dt`` (k = 0..n, row 0 is the
-state after reset): ``t``, ``command`` (n+1, 4; row k is the command held during step k), ``velocity`` (n+1, 4:
+A log (see :func:`odd_gym.tasks.episode.run_episode`) holds, on the policy-step grid ``t_k = k dt`` (k = 0..n, row 0
+is the state after reset): ``t``, ``command`` (n+1, 4; row k is the command held during step k), ``velocity`` (n+1, 4:
 true [xdot_B, ydot_B, phidot_B, ddot]), ``d``, ``pitch``, ``B``/``L``/``R`` (n+1, 3 world positions),
 ``current`` and ``wheel_speed`` (n+1, 4), and the flags ``fell`` and ``end_stop``. A run that terminated early is
 shorter than its scenario; metrics are then taken over the part that ran (``completed`` is False).
@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from eval.scenarios import Gate, Scenario
+from odd_gym.tasks.scenarios import Gate, Scenario
 
 COMPONENTS = ("xdot", "ydot", "phidot", "ddot")
 #: A: the current above which a wheel counts as "high" in ``high_current_share`` (half the C620's 20 A limit).

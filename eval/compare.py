@@ -1,7 +1,7 @@
 """The learned policy's goal figures from benchmark reports, and the training-curve figure.
 
-    python -m train.compare out/bench_learned [out/bench_learned_rollers ...]   # ratios learned / PID
-    python -m train.compare --curve runs/NAME --png docs/img/training_curve.png [--pid-lin-rmse X]
+    python -m eval.compare out/bench_learned [out/bench_learned_rollers ...]   # ratios learned / PID
+    python -m eval.compare --curve runs/NAME --png docs/img/training_curve.png [--pid-lin-rmse X]
 
 Tracking error ("RMSE averaged over scenarios"): per paper scenario (tag ``paper``) the linear-velocity RMSE
 ``sqrt(rmse_xdot^2 + rmse_ydot^2)`` (m/s), averaged over the scenarios; the per-component means too. Push: the
@@ -15,7 +15,7 @@ import csv
 import math
 from pathlib import Path
 
-from eval import scenarios as sc
+from odd_gym.tasks import scenarios as sc
 
 PAPER = [n for n, s in sc.SCENARIOS.items() if "paper" in s.tags]
 
