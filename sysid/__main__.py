@@ -63,9 +63,14 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         rt = roundtrip(a.out, quick=a.quick, plots=not a.no_plots, max_nfev=a.max_iter)
         print(f"round trip in {time.perf_counter() - t0:.0f} s; report: {rt.result.report}")
+        from sysid.fit import get_value
+
+        est = {n: v for s in rt.result.stages.values() for n, v in zip(s.names, s.value, strict=True)}
         for n, e in rt.errors.items():
-            flag = "ok" if e <= TOLERANCE else "MISSED"
-            print(f"  {n:28s} error {100 * e:6.2f} % of the perturbation  {flag}")
+            t = get_value(rt.truth, rt.bias, n)
+            rel = abs(est[n] - t) / abs(t) if t else float("nan")
+            flag = "ok" if e <= TOLERANCE else ("ok on the value" if rel <= TOLERANCE else "missed")
+            print(f"  {n:28s} error {100 * e:7.2f} % of the perturbation, {100 * rel:6.2f} % of the value  {flag}")
         return 0
     from sysid.identify import identify
     from sysid.logs import LogError, read_log

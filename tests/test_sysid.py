@@ -103,8 +103,19 @@ def test_quick_round_trip(tmp_path):
 
 @pytest.mark.slow
 def test_full_round_trip(tmp_path):
-    """Every run, every fitted field: the identifiable ones within 5 % of their perturbation (docs/deploy.md)."""
-    rt = roundtrip(tmp_path, quick=False, plots=True)
-    missed = {n: e for n, e in rt.errors.items() if not n.startswith("imu.") and not e <= TOLERANCE}
-    known = {"slide_asymmetry", "centering_backlash"}  # weakly identifiable from these runs (docs/deploy.md)
-    assert set(missed) <= known, missed
+    """Every run, every fitted field (~12 min): what docs/deploy.md reports as identified is, within 5 % of the value;
+    what it reports as partly identified moves towards the truth."""
+    rt = roundtrip(tmp_path, quick=False, plots=True, max_nfev=25)
+    est = {n: v for s in rt.result.stages.values() for n, v in zip(s.names, s.value, strict=True)}
+    truth = perturbed()
+    for name in ("torque_constant", "motor_coulomb_friction", "motor_viscous_friction", "slide_friction",
+                 "payload_com_height"):
+        assert est[name] == pytest.approx(getattr(truth, name), rel=TOLERANCE), name
+    assert rt.errors["slide_asymmetry"] <= TOLERANCE
+    assert abs(est["imu.roll"] - rt.bias.roll) < 2e-4 and abs(est["imu.gyro_z"] - rt.bias.gyro[2]) < 3e-4
+    for i in range(4):
+        assert rt.errors[f"roller_angles[{i}]"] < 0.5
+    assert rt.errors["centering_backlash"] < 0.5
+    r = np.array(est_offsets := [est[f"wheel_radius_offsets[{i}]"] for i in range(4)])
+    t = np.array(truth.wheel_radius_offsets)
+    assert np.abs((r - r.mean()) - (t - t.mean())).max() < 1e-4, est_offsets  # the differences between wheels

@@ -1,0 +1,51 @@
+# identified by python -m sysid (2026-12-15 20:32 UTC)
+wheel_radius: 0.0763
+wheel_width: 0.045
+wheel_spacing: 0.095
+d_min: 0.2
+d_max: 0.5
+d_init: 0.32
+wheel_mass: 0.55
+wheel_inertia: 0.0016
+group_mass: 2.2
+group_com_height: 0.06
+platform_mass: 0.8
+payload_mass: 3.5
+payload_com_height: 0.31165266964033844
+payload_inertia:
+- 0.045
+- 0.04
+- 0.03
+suspension_stiffness: 4000.0
+suspension_damping: 120.0
+suspension_travel: 0.015
+slide_friction: 3.5180312919476218
+slide_damping: 2.2543402194674815
+slide_stiction: 0.024419575116956832
+slide_stribeck_velocity: 0.005
+slide_asymmetry: 0.14595565636700739
+centering_backlash: 0.00041483540023683907
+centering_stiffness: 0.0
+wheel_radius_offsets:
+- 0.0004781046223905888
+- 8.234104631716362e-05
+- 0.0003271397017401876
+- 2.7963448049832197e-05
+ground_friction: 0.9
+roller_friction: 0.015
+gear_ratio: 19.203208556
+torque_constant: 0.31799352248058227
+rotor_inertia: 1.8e-05
+max_current: 20.0
+speed_constant: 24.48
+phase_resistance: 0.194
+supply_voltage: 24.0
+current_loop_tau: 0.0006
+motor_coulomb_friction: 0.1559991495060725
+motor_viscous_friction: 0.0015998736914454741
+noslip_iterations: 0.0
+roller_angles_deg:
+- 45.538058
+- -45.336341
+- 45.320176
+- -45.560858
