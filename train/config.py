@@ -156,6 +156,9 @@ class Imitation:
     map's integrals still remove steady errors)."""
     speed_gain_scale: float = 1.0
     """the teacher's balance-loop speed gain ``kp_v`` times this (1.1: xdot tracking 2.6 % closer, docs/training.md)."""
+    speed_integral_scale: float = 1.0
+    """the teacher's balance-loop speed integral gain ``ki_v`` times this (the tuned one, 0.013 rad/m, is too small
+    for a clone to learn: its small output bias at rest then makes it creep)."""
     steering_gain_scale: float = 1.0
     """the teacher's steering speed gain ``kp_v`` times this (1.5: phidot 4.6 % closer, docs/training.md)."""
     reflex: Reflex = field(default_factory=Reflex)

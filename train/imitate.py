@@ -62,7 +62,8 @@ def teacher_gains(cfg: Imitation) -> PidGains:
     """The tuned PID's gains, the balance and steering loops' speed gains scaled by ``speed_gain_scale`` and
     ``steering_gain_scale``, without the steering and distance speed integrators unless ``loop_integrators``."""
     g = load_gains()
-    g = dataclasses.replace(g, balance=dataclasses.replace(g.balance, kp_v=g.balance.kp_v * cfg.speed_gain_scale),
+    g = dataclasses.replace(g, balance=dataclasses.replace(g.balance, kp_v=g.balance.kp_v * cfg.speed_gain_scale,
+                                                           ki_v=g.balance.ki_v * cfg.speed_integral_scale),
                             steering=dataclasses.replace(g.steering, kp_v=g.steering.kp_v * cfg.steering_gain_scale))
     if cfg.loop_integrators:
         return g
