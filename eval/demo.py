@@ -95,7 +95,7 @@ def _plot(data: dict[str, np.ndarray], frame: np.ndarray | None, out: Path) -> N
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
-    parser.add_argument("--scenario", default="g_d_change_turn", help="a name from eval.scenarios")
+    parser.add_argument("--scenario", default="g_d_change_turn", help="a name from odd_gym.tasks.scenarios")
     parser.add_argument("--policy", default="pid", help="a name or file for policies.make")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--contact", default="virtual", choices=["virtual", "rollers"])

@@ -374,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--interface", default="udp_multicast")
     ap.add_argument("--channel", default="239.74.163.2")
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--scenario", default=None, help="an eval.scenarios name (e.g. stand, a_square)")
+    ap.add_argument("--scenario", default=None, help="an odd_gym.tasks.scenarios name (e.g. stand, a_square)")
     ap.add_argument("--command", default="0,0,0,0")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--init-pitch", type=float, default=0.0)

@@ -1,4 +1,4 @@
-"""eval.metrics on synthetic logs with known answers."""
+"""odd_gym.tasks.metrics on synthetic logs with known answers."""
 
 from __future__ import annotations
 

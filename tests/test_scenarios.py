@@ -1,4 +1,4 @@
-"""eval.scenarios: schedules, reference paths (closure, geometry), spacing limits, lookup."""
+"""odd_gym.tasks.scenarios: schedules, reference paths (closure, geometry), spacing limits, lookup."""
 
 from __future__ import annotations
 
