@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-realtime", action="store_true",
                     help="do not ask for SCHED_FIFO / mlockall / CPU pinning (asked by default in real time)")
     sim = ap.add_argument_group("simulated robot")
-    sim.add_argument("--scenario", default=None, help="odd_gym.tasks.scenarios name for the operator command (stand, a_square)")
+    sim.add_argument("--scenario", default=None, help="a scenario name for the operator command (stand, a_square)")
     sim.add_argument("--command", default="0,0,0,0", help="constant operator command xdot,ydot,phidot,ddot")
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--init-pitch", type=_finite("--init-pitch"), default=0.0)
