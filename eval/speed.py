@@ -29,6 +29,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import gymnasium as gym
 import mujoco
@@ -58,6 +59,26 @@ def random_steps_per_second(env: gym.Env, n_steps: int, seed: int = 0) -> float:
 
 
 _STAND = {"command": [0.0, 0.0, 0.0, 0.0], "pitch": 0.0}
+
+
+def physics_share(env: gym.Env, n_steps: int, seed: int = 0) -> float:
+    """Share of the random protocol's time spent in ``mj_step`` (the backend's step timed around each call): the
+    rest is what the env adds, so ``steps/s / share`` would be reached with no Python at all."""
+    backend = env.unwrapped.task.plant.backend
+    inner = backend.step
+    spent = [0.0]
+
+    def timed(nstep: int = 1) -> None:
+        t = time.perf_counter()
+        inner(nstep)
+        spent[0] += time.perf_counter() - t
+
+    backend.step = timed
+    t0 = time.perf_counter()
+    random_steps_per_second(env, n_steps, seed)
+    total = time.perf_counter() - t0
+    backend.step = inner
+    return spent[0] / total
 
 
 def record_pid(n_steps: int, seed: int) -> np.ndarray:
@@ -94,6 +115,25 @@ def vector_steps_per_second(venv: OddVectorEnv, actions: np.ndarray, seed: int, 
     return actions.shape[0] * venv.num_envs / (time.perf_counter() - t0)
 
 
+def vector_physics_share(venv: OddVectorEnv, actions: np.ndarray, seed: int) -> float:
+    """Share of :func:`vector_steps_per_second`'s time spent in the batch's ``mj_step`` calls."""
+    backend = venv.task.plant.backend
+    inner = backend.step
+    spent = [0.0]
+
+    def timed(nstep: int = 1) -> None:
+        t = time.perf_counter()
+        inner(nstep)
+        spent[0] += time.perf_counter() - t
+
+    backend.step = timed
+    t0 = time.perf_counter()
+    vector_steps_per_second(venv, actions, seed)
+    total = time.perf_counter() - t0
+    backend.step = inner
+    return spent[0] / total
+
+
 def bare_mj_steps_per_second(n_steps: int) -> float:
     """Bare ``mj_step`` calls/s of the virtual-contact model from its reference pose (standing, zero control)."""
     m = build_model(RobotParams.default())
@@ -107,32 +147,65 @@ def bare_mj_steps_per_second(n_steps: int) -> float:
     return n_steps / (time.perf_counter() - t0)
 
 
-def ppo_samples_per_second(n_envs: int, updates: int, torch_threads: int) -> float:
-    """``PPO.learn`` samples/s on the native vector env, the shipped PPO network and update settings."""
+def ppo_samples_per_second(n_envs: int, updates: int, collect_threads: int,
+                           update_threads: int) -> tuple[float, float]:
+    """``PPO.learn`` samples/s on the native vector env with the shipped network's size and train/configs/ppo.yaml's
+    update settings; torch runs ``collect_threads`` while the envs collect and ``update_threads`` in the updates
+    (as ``train.ppo``'s ``torch_threads``/``update_threads`` do). Returns (samples/s, share of the time collecting)."""
+    import json
+
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
 
+    from policies.learned import SHIPPED_PATH
+    from train import config as train_config
     from train.vec_adapter import Sb3VecEnv
 
-    torch.set_num_threads(torch_threads)
+    hidden = list(json.loads(SHIPPED_PATH.with_suffix(".json").read_text())["hidden"])
+    ppo = train_config.load(Path(train_config.__file__).parent / "configs" / "ppo.yaml").ppo
+    clock = {"collect": 0.0, "t": 0.0}
+
+    class Threads(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            torch.set_num_threads(collect_threads)
+            clock["t"] = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            clock["collect"] += time.perf_counter() - clock["t"]
+            torch.set_num_threads(update_threads)
+
+        def _on_step(self) -> bool:
+            return True
+
     venv = Sb3VecEnv(OddVectorEnv(n_envs, autoreset_mode="SameStep"), seed=0)
-    kw = dict(n_steps=128, batch_size=2048, n_epochs=5, learning_rate=3e-4, gamma=0.995, gae_lambda=0.95,
-              clip_range=0.2, max_grad_norm=0.5, target_kl=0.03)
     model = PPO("MlpPolicy", venv, device="cpu", seed=0, verbose=0,
-                policy_kwargs=dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=torch.nn.Tanh,
-                                   log_std_init=-1.5), **kw)
-    model.learn(128 * n_envs)  # warm-up: one update
-    n = 128 * n_envs * updates
+                policy_kwargs=dict(net_arch=dict(pi=hidden, vf=list(ppo.vf_hidden or hidden)),
+                                   activation_fn=torch.nn.Tanh, log_std_init=ppo.log_std_init),
+                n_steps=ppo.n_steps, batch_size=ppo.batch_size, n_epochs=ppo.n_epochs,
+                learning_rate=ppo.learning_rate, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda,
+                clip_range=ppo.clip_range, max_grad_norm=ppo.max_grad_norm, target_kl=ppo.target_kl)
+    model.learn(ppo.n_steps * n_envs, callback=Threads())  # warm-up: one update
+    clock["collect"] = 0.0
+    n = ppo.n_steps * n_envs * updates
     t0 = time.perf_counter()
-    model.learn(n, reset_num_timesteps=False)
-    return n / (time.perf_counter() - t0)
+    model.learn(n, reset_num_timesteps=False, callback=Threads())
+    wall = time.perf_counter() - t0
+    torch.set_num_threads(1)
+    return n / wall, clock["collect"] / wall
 
 
-def _per_call(fn: Callable[[], object], n: int) -> float:
-    t0 = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return (time.perf_counter() - t0) / n
+def _per_call(fn: Callable[[], object], n: int, repeats: int = 5) -> float:
+    """Seconds per call: the fastest of ``repeats`` batches of ``n // repeats`` calls (the shared machine's other
+    jobs only ever add time)."""
+    k = max(1, n // repeats)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(k):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / k)
+    return best
 
 
 def breakdown(n_robots: int, n_calls: int) -> dict[str, float]:
@@ -180,6 +253,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--vec-steps", type=int, default=400, help="vector env steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="rounds; the table shows each figure's median")
     parser.add_argument("--ppo-updates", type=int, default=2, help="PPO updates timed (0: skip SB3)")
+    parser.add_argument("--ppo-target", type=float, default=25000.0, help="samples/s the PPO rows are compared with")
     parser.add_argument("--rollers-steps", type=int, default=1000, help="env steps of the rollers model (0: skip)")
     args = parser.parse_args(argv)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
@@ -200,6 +274,7 @@ def main(argv: list[str] | None = None) -> None:
         hopper.close()
         env = gym.make("ODD-v0")
         add("odd_random", random_steps_per_second(env, args.steps))
+        add("odd_random_physics_share", physics_share(env, args.steps))
         env.close()
         add("odd_balancing", balancing_steps_per_second(bal_single))
         if args.rollers_steps:
@@ -208,36 +283,53 @@ def main(argv: list[str] | None = None) -> None:
             env.close()
         add("vec_balancing", vector_steps_per_second(venv, bal_vec, seed=0, options=_STAND))
         add("vec_random", vector_steps_per_second(venv, rnd_vec, seed=0))
+        add("vec_random_physics_share", vector_physics_share(venv, rnd_vec, seed=0))
         add("bare", bare_mj_steps_per_second(20000))
         if args.ppo_updates:
-            add("ppo_1thread", ppo_samples_per_second(n, args.ppo_updates, torch_threads=1))
-            add("ppo_2threads", ppo_samples_per_second(n, args.ppo_updates, torch_threads=cores))
-    med = {k: statistics.median(v) for k, v in rows.items()}
-    spread = {k: (min(v), max(v)) for k, v in rows.items()}
+            for key, (ct, ut) in (("ppo_1thread", (1, 1)), ("ppo_threads", (cores, cores)),
+                                  ("ppo_split", (1, cores))):
+                rate, share = ppo_samples_per_second(n, args.ppo_updates, ct, ut)
+                add(key, rate)
+                add(key + "_collect_share", share)
     frame_skip = OddEnv().frame_skip
-    limit = cores * med["bare"] / frame_skip
+    rows["limit"] = [cores * b / frame_skip for b in rows["bare"]]
+    med = {k: statistics.median(v) for k, v in rows.items()}
 
     print(f"machine: {platform.machine()} {platform.processor() or ''}, {cores} cores, python "
           f"{platform.python_version()}, mujoco {mujoco.__version__}, gymnasium {gym.__version__}, "
-          f"numba kernels: {odd_gym._jit.ENABLED}; median of {args.rounds} rounds [min..max]")
+          f"numba kernels: {odd_gym._jit.ENABLED}; medians of {args.rounds} rounds; each ratio is taken within a "
+          "round (its reference measured in the same round), then its median [min..max] over the rounds")
     print(f"{'measurement':<44} {'steps/s':>10} {'ratio':>22}")
 
-    def line(label: str, key: str, ref: float, ref_name: str) -> None:
-        lo, hi = spread[key]
-        print(f"{label:<44} {med[key]:>10.0f} {med[key] / ref:>6.2f} x {ref_name:<12} [{lo:.0f}..{hi:.0f}]")
+    def ratios(key: str, ref: str | float) -> list[float]:
+        refs = rows[ref] if isinstance(ref, str) else [ref] * len(rows[key])
+        return [v / r for v, r in zip(rows[key], refs, strict=True)]
 
-    line("Hopper-v5, random", "hopper", med["hopper"], "Hopper")
-    line("ODD-v0 one env, random (resets)", "odd_random", med["hopper"], "Hopper")
-    line("ODD-v0 one env, balancing", "odd_balancing", med["hopper"], "Hopper")
+    def line(label: str, key: str, ref: str | float, ref_name: str, extra: str = "") -> None:
+        r = ratios(key, ref)
+        print(f"{label:<44} {med[key]:>10.0f} {statistics.median(r):>6.2f} x {ref_name:<7} "
+              f"[{min(r):.2f}..{max(r):.2f}]{extra}")
+
+    line("Hopper-v5, random", "hopper", "hopper", "Hopper")
+    line("ODD-v0 one env, random (resets)", "odd_random", "hopper", "Hopper")
+    rows["odd_random_mj"] = [v / sh for v, sh in zip(rows["odd_random"], rows["odd_random_physics_share"], strict=True)]
+    med["odd_random_mj"] = statistics.median(rows["odd_random_mj"])
+    line("  ... its mj_steps alone (no env is faster)", "odd_random_mj", "hopper", "Hopper",
+         f"  mj_step {100 * med['odd_random_physics_share']:.0f} % of the env's time")
+    line("ODD-v0 one env, balancing", "odd_balancing", "hopper", "Hopper")
     if "rollers_random" in med:
-        line("ODD-v0 rollers one env, random", "rollers_random", med["hopper"], "Hopper")
-    print(f"{'bare mj_step/s (1 thread, standing)':<44} {med['bare']:>10.0f}  -> physics limit {limit:.0f} "
-          f"robot-steps/s ({cores} cores / {frame_skip} mj_step per step)")
-    line(f"vector env {n} robots, balancing", "vec_balancing", limit, "limit")
-    line(f"vector env {n} robots, random (resets)", "vec_random", limit, "limit")
+        line("ODD-v0 rollers one env, random", "rollers_random", "hopper", "Hopper")
+    print(f"{'bare mj_step/s (1 thread, standing)':<44} {med['bare']:>10.0f}  -> physics limit {med['limit']:.0f} "
+          f"robot-steps/s ({cores} cores x mj_step/s / {frame_skip} mj_steps per step)")
+    line(f"vector env {n} robots, balancing", "vec_balancing", "limit", "limit")
+    line(f"vector env {n} robots, random (resets)", "vec_random", "limit", "limit",
+         f"  mj_step {100 * med['vec_random_physics_share']:.0f} % of its time")
     if "ppo_1thread" in med:
-        line(f"SB3 PPO end to end, {n} envs, torch 1 thread", "ppo_1thread", 1.0, "")
-        line(f"SB3 PPO end to end, {n} envs, torch {cores} threads", "ppo_2threads", 1.0, "")
+        print(f"SB3 PPO end to end, {n} envs, the shipped network's size; x target = / {args.ppo_target:.0f} samples/s")
+        for key, label in (("ppo_1thread", "torch 1 thread"), ("ppo_threads", f"torch {cores} threads"),
+                           ("ppo_split", f"torch 1 thread collecting, {cores} updating")):
+            line(f"  {label}", key, args.ppo_target, "target",
+                 f"  collecting {100 * med[key + '_collect_share']:.0f} % of the time")
     for n_robots, label in ((1, "one env"), (n, f"vector env, {n} robots")):
         b = breakdown(n_robots, 20000)
         print(f"breakdown, {label}, balancing, us per robot-step:")

@@ -213,3 +213,45 @@ def test_checkpoints_keep_the_newest_replay_buffers_only(tmp_path):
     assert checkpoints.state(tmp_path) == {"timesteps": 300, "wall_s": 300.0}
     assert checkpoints.latest(tmp_path).name == "model_300.zip"
     venv.close()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_updates_run_on_update_threads_and_collection_on_torch_threads(tmp_path, algo):
+    """``update_threads``: the network updates (``train``) get the cores while the envs wait; collection keeps
+    ``torch_threads`` so torch does not compete with the envs' MuJoCo threads."""
+    import torch
+
+    from train import config as train_config
+    from train.ppo import StopRequest, TrainCallback, make_model, make_normalizer
+    from train.vec_env import make_vec_env
+
+    tiny = TINY if algo == "ppo" else TINY_SAC
+    cfg = train_config.load(ROOT / f"train/configs/{algo}.yaml",
+                            [*tiny, "torch_threads=1", "update_threads=2", "total_timesteps=400",
+                             "checkpoint_every=100000"])
+    assert cfg.threads_for_updates == 2
+    assert train_config.load(ROOT / "train/configs/ppo.yaml", ["torch_threads=1"]).threads_for_updates == 1
+    with pytest.raises(train_config.TrainConfigError, match="update_threads"):
+        train_config.load(ROOT / "train/configs/ppo.yaml", ["update_threads=-1"])
+    before = torch.get_num_threads()
+    venv = make_normalizer(cfg, make_vec_env(cfg, 0))
+    model = make_model(cfg, venv, tmp_path / "tb")
+    seen: dict[str, set[int]] = {"train": set(), "collect": set()}
+    inner_train, inner_step = model.train, venv.step_wait
+
+    def train(*a, **k):
+        seen["train"].add(torch.get_num_threads())
+        return inner_train(*a, **k)
+
+    def step_wait():
+        seen["collect"].add(torch.get_num_threads())
+        return inner_step()
+
+    model.train, venv.step_wait = train, step_wait
+    try:
+        with StopRequest() as stop:
+            model.learn(cfg.total_timesteps, callback=TrainCallback(cfg, tmp_path, 0.0, stop))
+    finally:
+        venv.close()
+        torch.set_num_threads(before)
+    assert seen == {"train": {2}, "collect": {1}}

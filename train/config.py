@@ -186,6 +186,11 @@ class TrainConfig:
     """decisions (SB3 timesteps) = env steps / decimation, of the RL phase (0 with imitation: the clone is the
     result)."""
     torch_threads: int = 1
+    """torch threads while the envs collect (the envs' MuJoCo threads need the cores then)."""
+    update_threads: int = 0
+    """torch threads during the network updates (PPO/SAC ``train``, the imitation fits), when the envs wait;
+    0: ``torch_threads``. More than one thread changes the order of the sums, so a run's last bits differ from a
+    1-thread run's (docs/training.md, "Throughput")."""
     vec_env: Literal["blocks", "dummy", "subproc"] = "blocks"
     """blocks: ``n_workers`` processes x a block of envs each (train/vec_env.py); dummy: in-process; subproc: SB3."""
     n_workers: int = 2
@@ -213,12 +218,19 @@ class TrainConfig:
     the observation statistics of the ``vecnormalize.pkl`` beside it start this run instead of the imitation phase
     (the critic warm-up still applies)."""
 
+    @property
+    def threads_for_updates(self) -> int:
+        """torch threads of the network updates (:attr:`update_threads`, or :attr:`torch_threads` if 0)."""
+        return self.update_threads or self.torch_threads
+
     def __post_init__(self) -> None:
         for name in ("n_envs", "n_workers", "checkpoint_every", "keep_checkpoints", "torch_threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.total_timesteps < 0 or (self.total_timesteps == 0 and not (self.imitation.enabled or self.init_from)):
             raise ValueError(f"total_timesteps must be >= 1 (0: imitation only), got {self.total_timesteps}")
+        if self.update_threads < 0:
+            raise ValueError(f"update_threads must be >= 0 (0: torch_threads), got {self.update_threads}")
         if self.eval_every < 0 or self.keep_replay_buffers < 0:
             raise ValueError("eval_every and keep_replay_buffers must be >= 0")
         if (self.imitation.enabled or self.init_from) and (self.env.action.base != "ik" or self.env.decimation != 1):

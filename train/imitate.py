@@ -110,9 +110,10 @@ class _Normaliser:
 
 
 def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Path, seed: int,
-            progress: Any = None) -> dict[str, float]:
+            progress: Any = None, fit_threads: int | None = None) -> dict[str, float]:
     """DAgger rounds (see the module docstring) into ``model``'s actor and ``vecnorm``'s observation statistics;
-    returns the last round's figures."""
+    returns the last round's figures. ``fit_threads``: torch threads of the fits (the envs wait then); the
+    collection keeps the caller's."""
     tenv = find_train_env(vecnorm)
     n = tenv.num_envs
     teacher = PidTeacher(tenv.amap, RobotParams.default(), gains=teacher_gains(cfg), reflex=cfg.reflex)
@@ -159,7 +160,12 @@ def imitate(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: Imitation, run: Pa
             ys.pop(0)
         x_all = np.concatenate(xs)
         sw = np.where(np.abs(x_all[:, PITCH]) > cfg.far_pitch, cfg.far_weight, 1.0).astype(np.float32)
-        fit = _fit(fwd, opt, w, norm(x_all), np.concatenate(ys), sw, cfg, rng)
+        collect_threads = torch.get_num_threads()
+        torch.set_num_threads(fit_threads or collect_threads)
+        try:
+            fit = _fit(fwd, opt, w, norm(x_all), np.concatenate(ys), sw, cfg, rng)
+        finally:
+            torch.set_num_threads(collect_threads)
         row = {"round": it, "beta": beta, "samples": sum(len(a) for a in xs), **fit,
                "student_falls_per_min": (student_falls / (student_steps * tenv.dt / 60.0)
                                          if student_steps else float("nan")),

@@ -150,7 +150,8 @@ def run_imitation(model: BaseAlgorithm, venv: VecNormalize, cfg: TrainConfig, ru
               f"ends/min student {row['student_falls_per_min']:.2f} teacher {row['teacher_falls_per_min']:.2f}, "
               f"{row['wall_s']:.0f} s", file=sys.stderr)
 
-    imitate(model, venv, cfg.imitation, run, cfg.seed, progress=show if cfg.progress else None)
+    imitate(model, venv, cfg.imitation, run, cfg.seed, progress=show if cfg.progress else None,
+            fit_threads=cfg.threads_for_updates)
     bc = run / "bc"
     bc.mkdir(exist_ok=True)
     model.save(str(bc / "model.zip"))
@@ -239,6 +240,7 @@ class TrainCallback(BaseCallback):
         return self.wall_offset + time.perf_counter() - self.t0
 
     def _on_rollout_start(self) -> None:
+        torch.set_num_threads(self.cfg.torch_threads)  # the envs' MuJoCo threads get the cores
         set_progress(self.training_env, self.num_timesteps / self.total)
         # where the run is (for a resume test and for a look from outside), not a checkpoint
         _write_json(self.run / "progress.json", {"timesteps": self.num_timesteps, "wall_s": self.wall()})
@@ -256,6 +258,9 @@ class TrainCallback(BaseCallback):
             self.log_curve()
             self.next_eval += self.cfg.eval_every or float("inf")
         return self.stop.requested is None
+
+    def _on_rollout_end(self) -> None:
+        torch.set_num_threads(self.cfg.threads_for_updates)  # the update (PPO/SAC train) follows; the envs wait
 
     def save_checkpoint(self) -> Path:
         return checkpoints.save(self.model, self.run, self.wall(), self.cfg.keep_checkpoints,
