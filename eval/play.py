@@ -3,7 +3,9 @@
 ``python -m eval.play [--policy pid|learned|lqr|FILE.onnx] [--scenario NAME]`` (``./odd play``) opens MuJoCo's passive
 viewer on the env and runs it in real time with the chosen policy. The keyboard sets the command
 ``[xdot_B, ydot_B, phidot_B, ddot]`` (held until changed, limited to the env's command ranges) and pushes the
-robot (:data:`KEYS`; the viewer's own keys still work, e.g. F1 for its help). With ``--scenario`` the robot
+robot (:data:`KEYS`; the viewer's own keys still work, e.g. F1 for its help). A gamepad, where one is present
+(``/dev/input/js*``, or ``--gamepad DEVICE``), sets the command with its sticks and pushes with its buttons
+(eval/gamepad.py). With ``--scenario`` the robot
 follows that scenario's commands (the push keys still work) and starts over at its end. A fall or a slide end stop
 resets the episode. A status line prints once a second.
 
@@ -28,6 +30,7 @@ from typing import Any
 import numpy as np
 
 import odd_gym
+from eval import gamepad as gamepad_mod
 
 #: GLFW key codes (glfw.KEY_*) -> (action, argument). Commands change by the step given here per key press.
 KEYS: dict[int, tuple[str, Any]] = {
@@ -59,7 +62,8 @@ class NoDisplayError(RuntimeError):
 
 @dataclass
 class Teleop:
-    """Keyboard state shared between the viewer's thread (:meth:`on_key`) and the control loop (:meth:`take`)."""
+    """Teleop state shared between the viewer's thread (:meth:`on_key`), the gamepad's (:meth:`set_axis`,
+    :meth:`act`; eval/gamepad.py) and the control loop (:meth:`take`)."""
 
     limits: tuple[float, float, float, float]
     """|xdot_B|, |ydot_B|, |phidot_B|, |ddot| limits (m/s, m/s, rad/s, m/s)."""
@@ -73,6 +77,17 @@ class Teleop:
     def on_key(self, keycode: int) -> None:
         """The viewer's key callback (GLFW key code of a pressed key)."""
         action, arg = KEYS.get(int(keycode), (None, None))
+        if action is not None:
+            self.act(action, arg)
+
+    def set_axis(self, index: int, fraction: float) -> None:
+        """A gamepad stick: command ``index`` (0..3) at ``fraction`` (clipped to [-1, 1]) of its limit."""
+        with self._lock:
+            lim = self.limits[index]
+            self.command[index] = float(np.clip(fraction, -1.0, 1.0)) * lim
+
+    def act(self, action: str, arg: Any) -> None:
+        """One teleop action (a :data:`KEYS` value, or a gamepad button's: ``eval.gamepad.BUTTONS``)."""
         with self._lock:
             if action == "command":
                 i, step = arg
@@ -154,8 +169,9 @@ def _make(policy: str, contact: str, render: bool = False, width: int = 640, hei
 
 
 def play(policy: str = "pid", scenario: str | None = None, contact: str = "virtual", seed: int = 0,
-         push_impulse: float = 8.0, seconds: float | None = None) -> int:
-    """The live view (see the module docstring). ``seconds`` ends it after that much simulated time."""
+         push_impulse: float = 8.0, seconds: float | None = None, gamepad: str | None = "auto") -> int:
+    """The live view (see the module docstring). ``seconds`` ends it after that much simulated time. ``gamepad``:
+    a joystick device (``/dev/input/jsN``), ``"auto"`` (the first one present, if any) or None (keyboard only)."""
     os.environ["MUJOCO_GL"] = "glfw"  # a window, not an offscreen context; before MuJoCo is imported
     os.environ.pop("PYOPENGL_PLATFORM", None)
     from odd_gym.tasks.scenarios import get
@@ -180,6 +196,14 @@ def play(policy: str = "pid", scenario: str | None = None, contact: str = "virtu
         env.close()
         raise
     print(KEY_HELP)
+    pad = None
+    device = gamepad_mod.find_device() if gamepad == "auto" else gamepad
+    if device is not None:
+        try:
+            pad = gamepad_mod.GamepadReader(teleop, path=device)
+            print(f"{device}: {gamepad_mod.HELP}")
+        except OSError as exc:
+            print(f"gamepad {device}: {exc.strerror or exc}; keyboard only")
     k, last_print = 0, 0.0
     try:
         with viewer:
@@ -211,8 +235,13 @@ def play(policy: str = "pid", scenario: str | None = None, contact: str = "virtu
                           f"  true [{v[0]:+.2f} {v[1]:+.2f} {v[2]:+.2f} {v[3]:+.3f}]  d {info['d']:.3f} m"
                           f"  pitch {info['pitch']:+.3f} rad  |i| max {np.max(np.abs(info['wheel_currents'])):.1f} A")
                     last_print = info["time"]
+                if pad is not None and pad.error is not None:
+                    print(f"gamepad {pad.error}; keyboard only")
+                    pad = None
                 time.sleep(max(0.0, env.dt - (time.perf_counter() - t_wall)))  # real time
     finally:
+        if pad is not None:
+            pad.close()
         env.close()
     return 0
 
@@ -279,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--push", type=float, default=8.0, help="impulse of one push key press, N s (default 8)")
     ap.add_argument("--seconds", type=float, default=None, help="end after this much simulated time (view or video)")
+    ap.add_argument("--gamepad", default="auto",
+                    help="a joystick device (/dev/input/jsN), 'auto' (the first present; default) or 'none'")
     a = ap.parse_args(argv)
     if a.scenario is not None and a.scenario not in SCENARIOS:
         ap.error(f"unknown scenario {a.scenario!r}; known: {', '.join(SCENARIOS)}")
@@ -301,7 +332,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {res['path']}: {res['frames']} frames at {res['fps']:.0f} fps, {res['seconds']:.1f} s "
                   f"simulated ({state})")
             return 0
-        return play(a.policy, a.scenario, a.contact, a.seed, a.push, a.seconds)
+        return play(a.policy, a.scenario, a.contact, a.seed, a.push, a.seconds,
+                    None if a.gamepad == "none" else a.gamepad)
     except NoDisplayError as exc:
         print(f"odd play: {exc}", file=sys.stderr)
         return 2

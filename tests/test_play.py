@@ -90,3 +90,67 @@ def test_video_of_a_scenario(tmp_path):
     reader.close()
     assert meta["fps"] == pytest.approx(25.0) and frames[0].shape == (120, 160, 3) and len(frames) == 11
     assert np.std(frames[-1]) > 5  # a rendered scene, not a blank frame
+
+
+def _ev(value: int, type_: int, number: int, t: int = 0) -> bytes:
+    from eval import gamepad
+
+    return gamepad.EVENT.pack(t, value, type_, number)
+
+
+def test_gamepad_events_drive_the_teleop():
+    """Linux joystick events (struct js_event) -> the command as a fraction of its limit, buttons -> actions."""
+    from eval import gamepad as g
+
+    t = play.Teleop(limits=(0.8, 0.5, 1.5, 0.12), push_impulse=6.0)
+    m = g.PadMapper(t)
+    raw = b"".join([
+        _ev(0, g.JS_EVENT_AXIS | g.JS_EVENT_INIT, 1),   # the state sent at open: centred
+        _ev(-32767, g.JS_EVENT_AXIS, 1),                # left stick fully forward -> xdot +0.8
+        _ev(32767, g.JS_EVENT_AXIS, 0),                 # left stick fully right -> ydot -0.5 (right is -B_y)
+        _ev(-16384, g.JS_EVENT_AXIS, 3),                # right stick half left -> phidot > 0 (CCW)
+        _ev(-32767, g.JS_EVENT_AXIS, 2),                # left trigger at rest: unmapped, ignored
+    ])
+    for ev in g.parse(raw):
+        m.apply(ev)
+    cmd, push, reset = t.take()
+    half = (16384 / 32767 - g.DEADZONE) / (1 - g.DEADZONE)
+    np.testing.assert_allclose(cmd, [0.8, -0.5, 1.5 * half, 0.0])
+    assert push is None and not reset
+    # a stick resting inside the dead zone reads 0, and jitter there does not overwrite what the keyboard set
+    m.apply(next(g.parse(_ev(1000, g.JS_EVENT_AXIS, 4))))
+    t.on_key(268)  # Home: ddot + 0.02
+    m.apply(next(g.parse(_ev(-900, g.JS_EVENT_AXIS, 4))))
+    assert t.take()[0][3] == pytest.approx(0.02)
+    # buttons act on press only, not on release nor on the initial state
+    for ev in g.parse(_ev(1, g.JS_EVENT_BUTTON | g.JS_EVENT_INIT, 3) + _ev(1, g.JS_EVENT_BUTTON, 2)
+                      + _ev(0, g.JS_EVENT_BUTTON, 2)):
+        m.apply(ev)
+    np.testing.assert_allclose(t.take()[1], [0.0, 6.0])  # X: one push to the left
+    m.apply(next(g.parse(_ev(1, g.JS_EVENT_BUTTON, 0))))  # A: stop
+    assert np.all(t.take()[0] == 0)
+    m.apply(next(g.parse(_ev(1, g.JS_EVENT_BUTTON, 7))))  # Start: reset
+    assert t.take()[2]
+    with pytest.raises(ValueError, match="8-byte"):
+        list(g.parse(b"\x00" * 12))
+
+
+def test_gamepad_reader_thread_reads_a_device_and_reports_its_end():
+    """The reader on a pipe standing in for /dev/input/js0: events split across reads, then the device goes away."""
+    from eval import gamepad as g
+
+    t = play.Teleop(limits=(0.8, 0.5, 1.5, 0.12))
+    r, w = os.pipe()
+    reader = g.GamepadReader(t, fd=r)
+    data = _ev(-32767, g.JS_EVENT_AXIS, 1) + _ev(1, g.JS_EVENT_BUTTON, 7)
+    os.write(w, data[:5])
+    os.write(w, data[5:])
+    os.close(w)  # unplugged
+    reader.join(5.0)
+    assert reader.error is not None and "closed" in reader.error
+    assert reader.events == 2
+    cmd, _, reset = t.take()
+    assert cmd[0] == pytest.approx(0.8) and reset
+    reader.close()
+    with pytest.raises(ValueError, match="exactly one"):
+        g.GamepadReader(t)
