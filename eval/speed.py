@@ -61,10 +61,8 @@ def random_steps_per_second(env: gym.Env, n_steps: int, seed: int = 0) -> float:
 _STAND = {"command": [0.0, 0.0, 0.0, 0.0], "pitch": 0.0}
 
 
-def physics_share(env: gym.Env, n_steps: int, seed: int = 0) -> float:
-    """Share of the random protocol's time spent in ``mj_step`` (the backend's step timed around each call): the
-    rest is what the env adds, so ``steps/s / share`` would be reached with no Python at all."""
-    backend = env.unwrapped.task.plant.backend
+def _share_in_backend_step(backend, run: Callable[[], object]) -> float:
+    """Share of ``run()``'s wall-clock spent inside ``backend.step`` (timed around each call, then restored)."""
     inner = backend.step
     spent = [0.0]
 
@@ -74,11 +72,20 @@ def physics_share(env: gym.Env, n_steps: int, seed: int = 0) -> float:
         spent[0] += time.perf_counter() - t
 
     backend.step = timed
-    t0 = time.perf_counter()
-    random_steps_per_second(env, n_steps, seed)
-    total = time.perf_counter() - t0
-    backend.step = inner
+    try:
+        t0 = time.perf_counter()
+        run()
+        total = time.perf_counter() - t0
+    finally:
+        backend.step = inner
     return spent[0] / total
+
+
+def physics_share(env: gym.Env, n_steps: int, seed: int = 0) -> float:
+    """Share of the random protocol's time spent in ``mj_step``: the rest is what the env adds, so
+    ``steps/s / share`` would be reached with no Python at all."""
+    return _share_in_backend_step(env.unwrapped.task.plant.backend,
+                                  lambda: random_steps_per_second(env, n_steps, seed))
 
 
 def record_pid(n_steps: int, seed: int) -> np.ndarray:
@@ -117,21 +124,7 @@ def vector_steps_per_second(venv: OddVectorEnv, actions: np.ndarray, seed: int, 
 
 def vector_physics_share(venv: OddVectorEnv, actions: np.ndarray, seed: int) -> float:
     """Share of :func:`vector_steps_per_second`'s time spent in the batch's ``mj_step`` calls."""
-    backend = venv.task.plant.backend
-    inner = backend.step
-    spent = [0.0]
-
-    def timed(nstep: int = 1) -> None:
-        t = time.perf_counter()
-        inner(nstep)
-        spent[0] += time.perf_counter() - t
-
-    backend.step = timed
-    t0 = time.perf_counter()
-    vector_steps_per_second(venv, actions, seed)
-    total = time.perf_counter() - t0
-    backend.step = inner
-    return spent[0] / total
+    return _share_in_backend_step(venv.task.plant.backend, lambda: vector_steps_per_second(venv, actions, seed))
 
 
 def bare_mj_steps_per_second(n_steps: int) -> float:
