@@ -284,9 +284,10 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", type=Path, default=ROOT / "train/configs/sac.yaml", help="training config")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="training seeds (default 1 2 3)")
-    ap.add_argument("--grid", nargs="*", default=[], metavar="KEY=V1,V2",
+    ap.add_argument("--grid", nargs="*", action="extend", default=[], metavar="KEY=V1,V2",
                     help="config values to sweep (cartesian product, each point x every seed)")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="overrides for every trial")
+    ap.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE",
+                    help="overrides for every trial (repeatable)")
     ap.add_argument("--bench", default="--quick", help="eval.benchmark arguments (default: --quick)")
     ap.add_argument("--bench-workers", type=int, default=1, help="benchmark processes per trial (default 1)")
     ap.add_argument("--out", type=Path, default=Path("out/sweep"), help="sweep folder (default out/sweep)")

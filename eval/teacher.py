@@ -1,7 +1,7 @@
 """What the end-to-end policy imitates: the training config's teacher (:class:`train.teacher.TeacherPolicy`: the tuned
 PID's law with the config's changes and reflexes, driving the ``ik`` map) against the tuned PID.
 
-    python -m eval.teacher [--config train/configs/e2e.yaml] [--pushes]
+    python -m eval.teacher [--config train/configs/e2e.yaml] [--set KEY=VALUE ...] [--pushes]
 
 Runs both on every scenario with the nominal robot (seed 0, in this process) and prints, per scenario, the teacher's
 tracking RMSE of each component and its battery energy over the PID's, then the means over the paper scenarios; with
@@ -45,9 +45,15 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     ap = argparse.ArgumentParser(prog="python -m eval.teacher", description=__doc__.splitlines()[0])
     ap.add_argument("--config", type=Path, default=ROOT / "train/configs/e2e.yaml")
+    ap.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE",
+                    help="config overrides as train.ppo's, e.g. imitation.steering_gain_scale=1.25 (repeatable)")
     ap.add_argument("--pushes", action="store_true", help="also the largest push per direction (both policies)")
     args = ap.parse_args(argv)
-    cfg = train_config.load(args.config)
+    try:
+        cfg = train_config.load(args.config, args.set)
+    except (train_config.TrainConfigError, OSError) as exc:
+        print(f"eval.teacher: {exc}", file=sys.stderr)
+        return 2
     if cfg.env.action.base != "ik":
         print(f"eval.teacher: {args.config} has no ik map (env.action.base: {cfg.env.action.base})", file=sys.stderr)
         return 2

@@ -9,9 +9,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+from eval import teacher as eval_teacher
 from policies.action_map import ActionMapSpec
 from policies.learned import RESIDUAL_PATH, metadata_path
 from train import config as C
+from train import ppo as train_ppo
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = sorted((ROOT / "train/configs").glob("*.yaml"))
@@ -78,3 +80,12 @@ def test_the_residual_policys_config_in_the_old_layout_reads_as_the_committed_sa
     assert note.count("\n") == 1 and "algo_kwargs -> ppo" in note and "env.base -> env.action.base" in note
     with pytest.raises(C.TrainConfigError, match="both set"):
         C.from_dict({"sac_kwargs": {"gamma": 0.9}, "sac": {"gamma": 0.9}})
+
+
+@pytest.mark.parametrize("main", [train_ppo.main, eval_teacher.main], ids=["train.ppo", "eval.teacher"])
+def test_a_repeated_set_keeps_every_item(main, capsys):
+    """``--set a=1 --set b=2`` is ``--set a=1 b=2``: the first item is not dropped (it was, silently: a
+    ``--set seed=2 --set x=y`` run trained seed 1). Both items here are refused, the first one is reported."""
+    assert main(["--config", str(ROOT / "train/configs/e2e.yaml"),
+                 "--set", "total_timestep=1", "--set", "sac.gama=0.9"]) == 2
+    assert "total_timestep: unknown key" in capsys.readouterr().err

@@ -437,8 +437,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path, default=ROOT / "train/configs/ppo.yaml")
     ap.add_argument("--out", type=Path, default=None, help="run folder (default runs/<algo>_<UTC time>)")
     ap.add_argument("--resume", type=Path, default=None, help="continue the run in this folder")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="config overrides, e.g. seed=3 sac.gamma=0.98 env.action.base=null")
+    ap.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE",
+                    help="config overrides, e.g. seed=3 sac.gamma=0.98 env.action.base=null (repeatable)")
     ap.add_argument("--no-final-eval", action="store_true", help="skip the eval summary at the end")
     args = ap.parse_args(argv)
     try:
