@@ -11,8 +11,7 @@ forward-speed error (``x_int``), the integrated yaw error (``yaw_int``) and the 
 driven by measurements and by the applied action only. Its only own states are the speed-loop integrators of the
 steering and distance cascades, which integrate measured errors. The label is the ``ik`` map's output ``u`` that
 would make the map command what the PID would command from there: ``u_0`` from the PID's forward acceleration,
-``u_1 = 0`` (the PID passes ydot_B through; :class:`Reflex`'s lateral loop, off by default, adds to it),
-``u_2``/``u_3`` from the steering/distance cascades' outputs minus the
+``u_1 = 0`` (the PID passes ydot_B through), ``u_2``/``u_3`` from the steering/distance cascades' outputs minus the
 command (each through the inverse of the map's ``ik_scale u + ik_cubic u^3``). :class:`Reflex` adds what the PID
 lacks against pushes (off by default).
 
@@ -29,7 +28,6 @@ from typing import Any
 import numpy as np
 
 from odd_gym import layout
-from odd_gym.kinematics import body_velocity
 from odd_gym.params import RobotParams
 from policies.action_map import BatchMap
 from policies.pid import PITCH_REF_MAX, LoopGains, PidGains, load_gains
@@ -68,10 +66,6 @@ class Reflex:
       rate ``clip(-rate_gain * dz(ddot_meas - ddot_cmd, rate_deadzone) + accel_gain * dz(|a_y|, accel_deadzone),
       +-limit)`` (m/s; ``dz`` the dead zone, ``a_y`` the accelerometer's lateral reading, which sees the push within
       a sample, the draw-wire rate after ~5 samples). Standing still or driving, neither leaves its dead zone.
-    * the lateral speed loop: the PID passes the commanded ydot_B through (no feedback); with ``lateral_gain`` the
-      teacher adds ``clip(lateral_gain * (ydot_cmd - ydot_enc), +-lateral_limit)`` (m/s) to it, ``ydot_enc`` the
-      lateral speed of B the encoders give (the drive map's forward kinematics on the rolling rates over the floor,
-      the wheel rates plus the pitch rate, and the draw-wire d).
     """
 
     v_max: float | None = None
@@ -85,10 +79,6 @@ class Reflex:
     """m/s^2."""
     limit: float = 2.0
     """m/s: limit of the reflex's spacing rate."""
-    lateral_gain: float = 0.0
-    """(m/s) of lateral speed correction per (m/s) of the encoders' lateral speed error (0: the PID's pass-through)."""
-    lateral_limit: float = 0.3
-    """m/s: limit of the lateral correction (the ik map's ydot range is ``ik_scale[1]``)."""
 
 
 def _dz(x: np.ndarray, width: float) -> np.ndarray:
@@ -130,7 +120,6 @@ class PidTeacher:
         self.reflex = reflex if reflex is not None else Reflex()
         v_lim = self.reflex.v_max if self.reflex.v_max is not None else self.gains.balance.out_limit
         self._v_lim = min(float(v_lim), float(spec.v_max))
-        self._alpha = np.asarray(params.roller_angles, dtype=np.float64)
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         sel = slice(None) if rows is None else rows
@@ -162,15 +151,9 @@ class PidTeacher:
             ddot = ddot + np.clip(-rf.rate_gain * _dz(d_rate - cmd[:, 3], rf.rate_deadzone)
                                   + rf.accel_gain * np.maximum(np.abs(a_y) - rf.accel_deadzone, 0.0),
                                   -rf.limit, rf.limit)
-        dy = np.zeros_like(v_new)
-        if rf.lateral_gain:
-            rolling = x[:, _S["wheel_speed"]] + pitch_rate[:, None]
-            ydot_enc = body_velocity(rolling, x[:, _S["spacing"].start], p.wheel_radius, p.wheel_spacing,
-                                     self._alpha)[:, 1]
-            dy = np.clip(rf.lateral_gain * (cmd[:, 1] - ydot_enc), -rf.lateral_limit, rf.lateral_limit)
-        c = np.stack([(v_new - v_prev) / dt, dy, phidot - cmd[:, 2], ddot - cmd[:, 3]], axis=1)
+        c = np.stack([(v_new - v_prev) / dt, np.zeros_like(v_new), phidot - cmd[:, 2], ddot - cmd[:, 3]], axis=1)
         u = np.zeros_like(c)
-        for k in (0, 1, 2, 3):
+        for k in (0, 2, 3):
             if self._scale[k] > 0:
                 u[:, k] = invert_cubic(c[:, k], self._scale[k], self._cubic[k])
         return np.clip(u, -1.0, 1.0)
