@@ -296,8 +296,9 @@ def test_residual_policy_gives_the_recorded_actions():
 def test_shipped_policy_gives_the_recorded_actions():
     """``tests/data/learned_actions.npz``: 2 closed-loop episodes x 500 steps of the shipped end-to-end policy (a
     stand with a 12 N s push along +y at step 150, a drive of all four commands with a 10 N s push along +x),
-    recorded on 2026-12-15 with onnxruntime. The same observation sequence must give the same actions with either
-    runtime: the graph, and the state the policy keeps (the ik map's forward speed and its extra inputs)."""
+    recorded on 2026-12-15 with onnxruntime by ``tools/record_policy_actions.py``. The same observation sequence
+    must give the same actions with either runtime: the graph, and the state the policy keeps (the ik map's forward
+    speed and its extra inputs)."""
     rec = np.load(ROOT / "tests/data/learned_actions.npz")
     for runtime in ("onnxruntime", "numpy"):
         pol = learned.load(learned.SHIPPED_PATH, RobotParams.default(), 0.005, runtime=runtime)
