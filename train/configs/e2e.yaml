@@ -50,7 +50,6 @@ imitation:
   loop_integrators: false  # the teacher's steering/distance speed integrators off: labels a function of the input
   speed_gain_scale: 1.1    # the teacher's balance-loop speed gain x 1.1: xdot 2.6 % closer than the PID's
   steering_gain_scale: 1.5 # its steering speed gain x 1.5: phidot 4.6 % closer (ydot 1 % further)
-  speed_integral_scale: 5.0 # its balance-loop speed integral x 5: the clone learns to hold still (no creep standing)
   reflex:                  # what the teacher adds to the PID's law against pushes (train/teacher.py:Reflex)
     v_max: 3.0             # m/s: the forward-speed limit (the PID's 2.0 turns x pushes above ~16.75 N s into falls)
     rate_gain: 20.0        # squeeze reflex: spacing rate against the draw-wire rate beyond 0.15 m/s ...
