@@ -188,6 +188,48 @@ def ppo_samples_per_second(n_envs: int, updates: int, collect_threads: int,
     return n / wall, clock["collect"] / wall
 
 
+def backend_rates(n_robots: int, n_steps: int, threads: int) -> dict[str, float]:
+    """Robot mj_steps/s of three ways to step ``n_robots`` standing robots one ``mj_step`` per call (the plant's
+    motor loop reads the state between substeps, so a call cannot hold several steps): ``mujoco.batch`` (the
+    plant's backend, ``threads`` threads), ``mujoco.rollout`` with a persistent pool (``nstep=1``, the state in and
+    out each call), and a Python loop over one ``MjData`` per robot (one thread)."""
+    from mujoco import rollout
+
+    from odd_gym.backend import MujocoBatchBackend
+
+    m = build_model(RobotParams.default())
+    out: dict[str, float] = {}
+    be = MujocoBatchBackend(m, n_robots, nthread=threads)
+    be.forward(np.arange(n_robots))
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        be.step(1)
+    out["mujoco.batch"] = n_robots * n_steps / (time.perf_counter() - t0)
+    d0 = mujoco.MjData(m)
+    mujoco.mj_forward(m, d0)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    s0 = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d0, s0, spec)
+    with rollout.Rollout(nthread=threads) as r:
+        datas = [mujoco.MjData(m) for _ in range(threads)]
+        state = np.tile(s0, (n_robots, 1))
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            states, _ = r.rollout([m] * n_robots, datas, state, nstep=1)
+            state = states[:, -1, :]
+        out["mujoco.rollout, nstep 1"] = n_robots * n_steps / (time.perf_counter() - t0)
+    ds = [mujoco.MjData(m) for _ in range(n_robots)]
+    for d in ds:
+        mujoco.mj_forward(m, d)
+    k = max(1, n_steps // 4)
+    t0 = time.perf_counter()
+    for _ in range(k):
+        for d in ds:
+            mujoco.mj_step(m, d)
+    out["Python loop of mj_step, 1 thread"] = n_robots * k / (time.perf_counter() - t0)
+    return out
+
+
 def _per_call(fn: Callable[[], object], n: int, repeats: int = 5) -> float:
     """Seconds per call: the fastest of ``repeats`` batches of ``n // repeats`` calls (the shared machine's other
     jobs only ever add time)."""
@@ -246,6 +288,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--vec-steps", type=int, default=400, help="vector env steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="rounds; the table shows each figure's median")
     parser.add_argument("--ppo-updates", type=int, default=2, help="PPO updates timed (0: skip SB3)")
+    parser.add_argument("--backends", action="store_true",
+                        help="also compare mujoco.batch, mujoco.rollout and a Python loop for the vector env's physics")
     parser.add_argument("--ppo-target", type=float, default=25000.0, help="samples/s the PPO rows are compared with")
     parser.add_argument("--rollers-steps", type=int, default=1000, help="env steps of the rollers model (0: skip)")
     args = parser.parse_args(argv)
@@ -278,6 +322,9 @@ def main(argv: list[str] | None = None) -> None:
         add("vec_random", vector_steps_per_second(venv, rnd_vec, seed=0))
         add("vec_random_physics_share", vector_physics_share(venv, rnd_vec, seed=0))
         add("bare", bare_mj_steps_per_second(20000))
+        if args.backends:
+            for key, rate in backend_rates(n, args.vec_steps, cores).items():
+                add("backend:" + key, rate)
         if args.ppo_updates:
             for key, (ct, ut) in (("ppo_1thread", (1, 1)), ("ppo_threads", (cores, cores)),
                                   ("ppo_split", (1, cores))):
@@ -323,6 +370,10 @@ def main(argv: list[str] | None = None) -> None:
                            ("ppo_split", f"torch 1 thread collecting, {cores} updating")):
             line(f"  {label}", key, args.ppo_target, "target",
                  f"  collecting {100 * med[key + '_collect_share']:.0f} % of the time")
+    if args.backends:
+        print(f"physics of {n} standing robots, one mj_step per call; x = / mujoco.batch:")
+        for key in [k for k in rows if k.startswith("backend:")]:
+            line(f"  {key[len('backend:'):]}", key, "backend:mujoco.batch", "batch")
     for n_robots, label in ((1, "one env"), (n, f"vector env, {n} robots")):
         b = breakdown(n_robots, 20000)
         print(f"breakdown, {label}, balancing, us per robot-step:")

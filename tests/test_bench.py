@@ -25,8 +25,9 @@ def test_replayed_pid_actions_keep_the_vector_env_balancing():
 
 def test_main_prints_the_table(capsys):
     main(["--steps", "40", "--rollers-steps", "10", "--envs", "2", "--vec-steps", "20", "--rounds", "1",
-          "--ppo-updates", "0"])
+          "--ppo-updates", "0", "--backends"])
     out = capsys.readouterr().out
     for label in ("Hopper-v5, random", "ODD-v0 one env, random", "ODD-v0 one env, balancing", "x Hopper",
-                  "physics limit", "vector env 2 robots, balancing", "breakdown, one env"):
+                  "its mj_steps alone", "physics limit", "vector env 2 robots, balancing", "mujoco.rollout, nstep 1",
+                  "breakdown, one env"):
         assert label in out
