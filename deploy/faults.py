@@ -146,40 +146,6 @@ class FaultSpec:
                 raise ValueError(f"--inject: bad value in {item!r} (sources: {', '.join(SOURCE_IDS)}; "
                                  f"times in s, finite, >= 0)") from None
         return spec
-        for item in text.split(","):
-            item = item.strip()
-            if not item:
-                continue
-            if "=" not in item:
-                raise ValueError(f"--inject: {item!r} is not NAME=VALUE")
-            name, value = item.split("=", 1)
-            name = name.strip()
-            try:
-                if name in _PROBS:
-                    p = float(value)
-                    if not 0.0 <= p <= 1.0:
-                        raise ValueError
-                    spec.probs[name] = p
-                elif name in _TIMES:
-                    spec.times[name] = float(value)
-                    if spec.times[name] < 0:
-                        raise ValueError
-                elif name in ("silence", "freeze"):
-                    src, t = value.split("@")
-                    if src not in SOURCE_IDS:
-                        raise ValueError
-                    getattr(spec, name).append((frozenset(SOURCE_IDS[src]), float(t)))
-                elif name == "burst":
-                    t, d = value.split(":")
-                    spec.bursts.append((float(t), float(d)))
-                else:
-                    raise KeyError(name)
-            except KeyError:
-                raise ValueError(f"--inject: unknown fault {name!r}; known: {', '.join(_PROBS + _TIMES)}, "
-                                 f"silence, freeze, burst") from None
-            except ValueError:
-                raise ValueError(f"--inject: bad value in {item!r} (sources: {', '.join(SOURCE_IDS)})") from None
-        return spec
 
     def onset(self) -> float | None:
         """Earliest time at which a scheduled fault (``@T``, silence, freeze, burst, gap, ...) starts, or None."""

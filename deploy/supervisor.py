@@ -253,14 +253,7 @@ class Supervisor:
         # actuation checks (check_actuation)
         self._osc_decay = math.exp(-self.period / lim.oscillation_window_s)
         self._osc_h = max(lim.oscillation_amplitude * lim.current_limit, 2.0)
-        self._osc_sign = [0, 0, 0, 0]
-        self.osc_count = [0.0, 0.0, 0.0, 0.0]
-        self._osc_last = -math.inf
-        self._sat_since = [math.nan] * 4
-        self._stall_since = [math.nan] * 4
-        self._mismatch_since = [math.nan] * 4
         self._expect = MotorModel(params)
-        self._prev_sent = [0.0, 0.0, 0.0, 0.0]
         self.reset_actuation()
 
     # ------------------------------------------------------------------------------------------
