@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from odd_gym import layout
+from odd_gym import kinematics, layout
 from odd_gym.params import RobotParams
 from sysid.fit import LOWPASS_S, SCALES, StageResult, _lowpass, ground_signals
 from sysid.logs import RunLog
@@ -85,6 +85,15 @@ def plot_wheels_off(path: Path, log: RunLog, start: RobotParams, fitted: RobotPa
     plt.close(fig)
 
 
+def spacing_mode(p: RobotParams) -> np.ndarray:
+    """Weights of the four wheels in d's rate (the ddot row of the forward kinematics at ``d_init``), scaled to
+    unit absolute sum: (i1 - i2 - i3 + i4) / 4 for the default +-45 deg rollers."""
+    rows = [kinematics.body_velocity(e, p.d_init, p.wheel_radius, p.wheel_spacing, p.roller_angles)[3]
+            for e in np.eye(4)]
+    m = np.asarray(rows)
+    return m / np.abs(m).sum()
+
+
 def plot_ground(path: Path, log: RunLog, start: tuple[RobotParams, ImuBias], fitted: tuple[RobotParams, ImuBias],
                 contact: str) -> dict[str, list[float]]:
     """Measured vs replayed (start and fitted) spacing, currents (d and common mode), roll, yaw rate and the mean
@@ -97,7 +106,7 @@ def plot_ground(path: Path, log: RunLog, start: tuple[RobotParams, ImuBias], fit
     lp = {k: _lowpass(v, n) for k, v in meas.items()}
     ls = {k: _lowpass(v, n) for k, v in sim.items()}
     t = np.arange(len(log.obs)) * log.dt
-    dmode = np.array([0.25, -0.25, -0.25, 0.25])  # (i1 - i2 - i3 + i4) / 4: the spacing mode of +-45 deg rollers
+    dmode = spacing_mode(fitted[0])
     panels = [
         ("spacing d (mm)", lambda s: 1e3 * s["spacing"][..., 0]),
         ("d-mode current (A)", lambda s: s["current"] @ dmode),

@@ -119,3 +119,18 @@ def test_full_round_trip(tmp_path):
     r = np.array(est_offsets := [est[f"wheel_radius_offsets[{i}]"] for i in range(4)])
     t = np.array(truth.wheel_radius_offsets)
     assert np.abs((r - r.mean()) - (t - t.mean())).max() < 1e-4, est_offsets  # the differences between wheels
+
+
+def test_spacing_mode_is_the_kinematics_ddot_row():
+    """The report's d-mode current weights come from the forward kinematics: (i1 - i2 - i3 + i4) / 4 for the
+    default +-45 deg rollers, and driving the wheels along them moves d only."""
+    from odd_gym import kinematics
+    from odd_gym.params import RobotParams
+    from sysid.report import spacing_mode
+
+    p = RobotParams.default()
+    m = spacing_mode(p)
+    np.testing.assert_allclose(m, [0.25, -0.25, -0.25, 0.25], atol=1e-12)
+    v = kinematics.body_velocity(m, p.d_init, p.wheel_radius, p.wheel_spacing, p.roller_angles)
+    np.testing.assert_allclose(v[:3], 0.0, atol=1e-12)
+    assert v[3] > 0
