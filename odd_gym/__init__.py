@@ -3,9 +3,11 @@
 ``import odd_gym`` registers the env ids (when Gymnasium is installed), each with a vector version
 (``gym.make_vec``):
 
-* ``ODD-v0`` -- the fast "virtual" Mecanum contacts (training, the benchmark);
-* ``ODD-rollers-v0`` -- the same env on the explicit-roller contact model (``contact="rollers"``: validation,
-  about 7x slower).
+* ``ODD-v1`` -- the fast "virtual" Mecanum contacts (training, the benchmark), with the reward that measures what
+  the benchmark measures (:class:`odd_gym.config.MeasuredReward`);
+* ``ODD-rollers-v1`` -- the same env on the explicit-roller contact model (``contact="rollers"``: validation,
+  about 7x slower);
+* ``ODD-v0``, ``ODD-rollers-v0`` -- the same dynamics with the first release's exp-kernel reward.
 
 The pure-numpy parts (parameters, kinematics, actuator and sensor models, observation layout) import without
 MuJoCo, so the robot runtime can use them; ``build_model`` and ``OddEnv`` load MuJoCo on first use.
@@ -16,6 +18,7 @@ from __future__ import annotations
 import os
 from typing import Any
 
+from odd_gym.config import EnvConfig
 from odd_gym.errors import InvalidActionError, InvalidParamsError, OddGymError, PolicyMismatchError
 from odd_gym.params import RobotParams
 
@@ -35,9 +38,13 @@ __version__ = "0.1.0"
 
 #: Registered env ids -> the keyword arguments ``gym.make`` passes to :class:`odd_gym.env.OddEnv` (and
 #: ``gym.make_vec`` to :class:`odd_gym.vector_env.OddVectorEnv`).
+#: v1 is the current task (:class:`odd_gym.config.MeasuredReward`: the reward the benchmark's figures rank alike);
+#: v0 keeps the first release's exp-kernel reward (:class:`odd_gym.config.RewardWeights`), same dynamics.
 ENV_IDS: dict[str, dict[str, Any]] = {
-    "ODD-v0": {},
-    "ODD-rollers-v0": {"contact": "rollers"},
+    "ODD-v1": {},
+    "ODD-rollers-v1": {"contact": "rollers"},
+    "ODD-v0": {"config": EnvConfig.v0()},
+    "ODD-rollers-v0": {"contact": "rollers", "config": EnvConfig.v0()},
 }
 
 

@@ -62,6 +62,63 @@ class RewardWeights:
 
 
 @dataclass(frozen=True)
+class MeasuredReward:
+    """``ODD-v1``'s reward: per policy step, what the benchmark measures (docs/reward.md; checked against the
+    benchmark's ranking of controllers by ``python -m eval.reward_check``).
+
+    ``r = alive - sum_c w_c H(e_c / s_c) - energy * P / power_ref - end_stop * m^2``, and ``-fall`` on the step that
+    ends the episode (a fall or a slide at its end stop), where
+
+    * ``e_c``: the error of the true body velocity component ``c`` of [xdot_B, ydot_B, phidot_B, ddot] against the
+      command; ``s_c``: its scale, near the tuned PID's RMSE on command schedules with all four commands varying
+      (``eval.varied``), so a controller's return moves with its RMSE where controllers differ;
+    * ``H(x) = x^2 / (2 delta)`` for ``|x| < delta``, ``|x| - delta / 2`` beyond (Huber, slope 1 at ``delta``):
+      quadratic as the RMSE is, linear for the transients of a command step that no controller avoids;
+    * ``P``: battery power of the four motors from the motor model, ``sum_k (R i_k + K_e w_k) i_k`` (W; copper loss
+      plus mechanical power, regeneration not counted: the benchmark's energy);
+    * ``m = max(0, 1 - gap / end_stop_margin)``, ``gap`` the distance of d to the nearer slide end stop (m).
+    """
+
+    alive: float = 1.0
+    track_xdot: float = 0.25
+    track_ydot: float = 0.25
+    track_phidot: float = 0.25
+    track_ddot: float = 0.25
+    scale_xdot: float = 0.25
+    """m/s"""
+    scale_ydot: float = 0.04
+    """m/s"""
+    scale_phidot: float = 0.1
+    """rad/s"""
+    scale_ddot: float = 0.02
+    """m/s"""
+    huber_delta: float = 3.0
+    """in units of the scale: quadratic within +-delta scales, linear beyond."""
+    energy: float = 0.1
+    power_ref: float = 20.0
+    """W: the battery power that costs ``energy`` per step (the tuned PID draws ~5 W on varied commands)."""
+    end_stop: float = 1.0
+    end_stop_margin: float = 0.02
+    """m: the slide end-stop term grows from 0 at this gap to 1 at the stop."""
+    fall: float = 400.0
+    """one-off cost of a fall or end stop: the alive bonus of 2 s."""
+
+    def __post_init__(self) -> None:
+        for name in ("scale_xdot", "scale_ydot", "scale_phidot", "scale_ddot", "huber_delta", "power_ref",
+                     "end_stop_margin"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"reward: {name} must be > 0, got {getattr(self, name)}")
+        for name in ("track_xdot", "track_ydot", "track_phidot", "track_ddot", "energy", "end_stop", "fall"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"reward: {name} must be >= 0 (a weight of a cost), got {getattr(self, name)}")
+
+
+#: ``EnvConfig.reward_kind`` values: ``measured`` (:class:`MeasuredReward`, ODD-v1) or ``kernels``
+#: (:class:`RewardWeights`, ODD-v0's exp-kernel reward).
+REWARD_KINDS = ("measured", "kernels")
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """Task configuration of ``ODD-v0``."""
 
@@ -72,6 +129,10 @@ class EnvConfig:
     The motor speed loop runs at this rate."""
     commands: CommandRanges = field(default_factory=CommandRanges)
     reward: RewardWeights = field(default_factory=RewardWeights)
+    """ODD-v0's reward (``reward_kind: kernels``)."""
+    measured: MeasuredReward = field(default_factory=MeasuredReward)
+    """ODD-v1's reward (``reward_kind: measured``, the default)."""
+    reward_kind: str = "measured"
     max_pitch: float = 0.6
     """rad: the episode ends (a fall) when |pitch| exceeds this."""
     slide_stop_tol: float = 0.002
@@ -86,11 +147,18 @@ class EnvConfig:
             raise ConfigError(f"policy_dt must be > 0, got {self.policy_dt}")
         if self.physics_dt is not None and self.physics_dt <= 0:
             raise ConfigError(f"physics_dt must be > 0, got {self.physics_dt}")
+        if self.reward_kind not in REWARD_KINDS:
+            raise ConfigError(f"reward_kind must be one of {REWARD_KINDS}, got {self.reward_kind!r}")
         c = self.commands
         if not 0 < c.hold_min_s <= c.hold_max_s:
             raise ConfigError("commands: need 0 < hold_min_s <= hold_max_s")
         if min(c.xdot_max, c.ydot_max, c.phidot_max, c.ddot_max) < 0:
             raise ConfigError("commands: ranges must be >= 0")
+
+    @classmethod
+    def v0(cls, **changes: Any) -> EnvConfig:
+        """ODD-v0's task: the exp-kernel reward (:class:`RewardWeights`)."""
+        return cls(reward_kind="kernels", **changes)
 
     def replace(self, **changes: Any) -> EnvConfig:
         return dataclasses.replace(self, **changes)
@@ -98,7 +166,7 @@ class EnvConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
         data = dict(data)
-        sub = {"commands": CommandRanges, "reward": RewardWeights}
+        sub = {"commands": CommandRanges, "reward": RewardWeights, "measured": MeasuredReward}
         for key, klass in sub.items():
             if key in data:
                 data[key] = _build(klass, data[key], key)

@@ -38,7 +38,7 @@ from odd_gym.config import EnvConfig
 from odd_gym.errors import InvalidActionError
 from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
-from odd_gym.task import REWARD_TERMS, OddTask
+from odd_gym.task import OddTask
 
 DEFAULT_CAMERA = {"distance": 1.8, "elevation": -20.0, "azimuth": 135.0}
 
@@ -141,7 +141,7 @@ class OddEnv(gym.Env):
             raise InvalidActionError(f"action must have shape ({layout.ACTION_SIZE},), got {a.shape}")
         t.step(a[None])
         info = t.info(0)
-        info["reward_terms"] = dict(zip(REWARD_TERMS, t.reward_terms[0].tolist(), strict=True))
+        info["reward_terms"] = dict(zip(t.reward_term_names, t.reward_terms[0].tolist(), strict=True))
         info["fell"] = bool(t.fell[0])
         info["slide_end_stop"] = bool(t.end_stop[0])
         if self.render_mode == "human":

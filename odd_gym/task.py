@@ -27,8 +27,11 @@ from odd_gym.params import RobotParams
 from odd_gym.plant import N_TRUTH, T_D, T_IMU, T_PITCH, T_ROLL, T_VEL, T_WHEEL, Plant
 from odd_gym.sensors import SensorNoise
 
-#: Names of the reward terms, in the column order of :attr:`OddTask.reward_terms`.
+#: Names of ODD-v0's reward terms (``reward_kind: kernels``), in the column order of :attr:`OddTask.reward_terms`.
 REWARD_TERMS = ("track_lin", "track_yaw", "track_d", "alive", "tilt", "effort", "action_rate")
+#: Names of ODD-v1's reward terms (``reward_kind: measured``, :class:`odd_gym.config.MeasuredReward`).
+MEASURED_TERMS = ("track_xdot", "track_ydot", "track_phidot", "track_ddot", "alive", "energy", "end_stop", "fall")
+_FALL = MEASURED_TERMS.index("fall")
 RESET_OPTIONS = ("command", "d", "pitch", "yaw")
 
 _S = layout.OBS_SLICES
@@ -69,6 +72,48 @@ def _reward(truth: np.ndarray, cmd: np.ndarray, current: np.ndarray, action: np.
         terms[r, 5] = t5
         terms[r, 6] = t6
         reward[r] = 0.0 + t0 + t1 + t2 + t3 + t4 + t5 + t6
+
+
+@kernel
+def _huber(x: float, delta: float) -> float:
+    a = abs(x)
+    return 0.5 * a * a / delta if a < delta else a - 0.5 * delta
+
+
+@kernel
+def _reward_measured(truth: np.ndarray, cmd: np.ndarray, current: np.ndarray, w: np.ndarray, motor: np.ndarray,
+                     terms: np.ndarray, reward: np.ndarray) -> None:
+    """ODD-v1's reward terms (:data:`MEASURED_TERMS` but ``fall``, which :func:`_fall_cost` adds) and their sum.
+    ``w``: alive, track (4), 1 / scale (4), huber_delta, energy / power_ref, end_stop, 1 / end_stop_margin, fall.
+    ``motor`` per robot: phase resistance (ohm), back-EMF constant (V s/rad), d_min, d_max (m)."""
+    for r in range(truth.shape[0]):
+        total = w[0]
+        for c in range(4):
+            t = -w[1 + c] * _huber((truth[r, 9 + c] - cmd[r, c]) * w[5 + c], w[9])
+            terms[r, c] = t
+            total += t
+        p = 0.0
+        for k in range(4):
+            i = current[r, k]
+            p += (motor[r, 0] * i + motor[r, 1] * truth[r, 15 + k]) * i
+        t_e = -w[10] * max(p, 0.0)
+        d = truth[r, 13]
+        m = max(0.0, 1.0 - min(d - motor[r, 2], motor[r, 3] - d) * w[12])
+        t_s = -w[11] * min(m, 1.0) ** 2
+        terms[r, 4] = w[0]
+        terms[r, 5] = t_e
+        terms[r, 6] = t_s
+        terms[r, 7] = 0.0
+        reward[r] = total + t_e + t_s
+
+
+@kernel
+def _fall_cost(terminated: np.ndarray, cost: float, terms: np.ndarray, reward: np.ndarray) -> None:
+    """The one-off cost of an episode that ends in a fall or at an end stop, on its last step."""
+    for r in range(terminated.shape[0]):
+        if terminated[r]:
+            terms[r, 7] = -cost
+            reward[r] -= cost
 
 
 @kernel
@@ -176,7 +221,8 @@ class OddTask:
         self.prev_action = np.zeros((n, 4))
         self.obs = np.zeros((n, layout.OBS_SIZE), dtype=np.float32)
         self.reward = np.zeros(n)
-        self.reward_terms = np.zeros((n, len(REWARD_TERMS)))
+        self.reward_term_names = MEASURED_TERMS if self.config.reward_kind == "measured" else REWARD_TERMS
+        self.reward_terms = np.zeros((n, len(self.reward_term_names)))
         self.terminated = np.zeros(n, dtype=np.bool_)
         self.fell = np.zeros(n, dtype=np.bool_)
         self.end_stop = np.zeros(n, dtype=np.bool_)
@@ -194,7 +240,14 @@ class OddTask:
         w = cfg.reward
         self._w = np.array([w.track_lin, w.track_yaw, w.track_d, w.alive, w.tilt, w.effort, w.action_rate,
                             w.sigma_lin**2, w.sigma_yaw**2, w.sigma_d**2])
+        m = cfg.measured
+        self._measured = cfg.reward_kind == "measured"
+        self._wm = np.array([m.alive, m.track_xdot, m.track_ydot, m.track_phidot, m.track_ddot, 1.0 / m.scale_xdot,
+                             1.0 / m.scale_ydot, 1.0 / m.scale_phidot, 1.0 / m.scale_ddot, m.huber_delta,
+                             m.energy / m.power_ref, m.end_stop, 1.0 / m.end_stop_margin])
+        self._fall = float(m.fall)
         ps = self.plant.params
+        self._motor = np.array([[p.phase_resistance, p.back_emf_constant, p.d_min, p.d_max] for p in ps])
         self._inv_imax = np.array([1.0 / p.max_current for p in ps])
         self._scale = np.array([layout.action_scale(self.action_mode, p.max_current) for p in ps])[:, None]
         tol, m = cfg.slide_stop_tol, cfg.commands.d_margin
@@ -210,6 +263,8 @@ class OddTask:
         """Use another task config from the next step on (e.g. a command curriculum). The rates must not change."""
         if config.policy_dt != self.config.policy_dt or config.physics_dt != self.config.physics_dt:
             raise ValueError("set_config cannot change policy_dt or physics_dt")
+        if config.reward_kind != self.config.reward_kind:
+            raise ValueError("set_config cannot change reward_kind (the reward terms' layout)")
         self.config = config
         self._set_derived()
 
@@ -325,8 +380,12 @@ class OddTask:
             for r in np.flatnonzero(due).tolist():
                 self._sample_command(r)
         _limit_spacing(self.command, self.scripted, truth, self._cmd_lo, self._cmd_hi)
-        _reward(truth, self.command, plant.current, a, self.prev_action, self._w, self._inv_imax,
-                self.reward_terms, self.reward)
+        if self._measured:
+            _reward_measured(truth, self.command, plant.current, self._wm, self._motor, self.reward_terms,
+                             self.reward)
+        else:
+            _reward(truth, self.command, plant.current, a, self.prev_action, self._w, self._inv_imax,
+                    self.reward_terms, self.reward)
         self.prev_action[:] = a
         if skip is None:
             rows = self._rows
@@ -340,6 +399,8 @@ class OddTask:
         wheel = plant.read_wheel_feedback()
         _observe(self.command, self._imu, wheel, self._dw, self.prev_action, _OBS_OFFSETS, self.obs)
         _terminate(truth, self._max_pitch, self._d_lo, self._d_hi, self.fell, self.end_stop, self.terminated)
+        if self._measured:
+            _fall_cost(self.terminated, self._fall, self.reward_terms, self.reward)
 
     # ------------------------------------------------------------------------------------------------
     def info(self, robot: int) -> dict[str, Any]:

@@ -84,7 +84,8 @@ def test_info_contents(env):
     for key in ("body_velocity", "d", "pitch", "wheel_currents", "reward_terms", "command"):
         assert key in info
     assert info["body_velocity"].shape == (4,)
-    assert set(info["reward_terms"]) >= {"track_lin", "track_yaw", "track_d", "tilt", "effort", "action_rate"}
+    assert set(info["reward_terms"]) == {"track_xdot", "track_ydot", "track_phidot", "track_ddot", "alive", "energy",
+                                         "end_stop", "fall"}  # ODD-v1's (tests/test_reward.py)
 
 
 def test_observation_holds_only_measured_quantities(env):
@@ -127,7 +128,7 @@ def test_pid_balances_and_reward_is_positive(env):
         total += r
         assert not terminated
     assert abs(info["pitch"]) < 0.05
-    assert total / 600 > 1.5  # tracking a zero command while upright earns most of the 2.5 available
+    assert total / 600 > 0.95  # ODD-v1: standing upright on a zero command earns nearly all of the alive bonus 1
 
 
 def test_random_commands_change_within_episode(env):

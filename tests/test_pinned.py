@@ -96,9 +96,11 @@ MAX_CURRENT = 20.0  # A
 
 @pytest.fixture(scope="module")
 def env():
+    """ODD-v0's reward (the exp kernels); ODD-v1's is pinned in tests/test_reward.py."""
+    from odd_gym.config import EnvConfig
     from odd_gym.env import OddEnv
 
-    e = OddEnv()
+    e = OddEnv(config=EnvConfig.v0())
     yield e
     e.close()
 
@@ -124,9 +126,10 @@ def test_reward_terms_at_a_known_state(env, pitch0):
 
 
 def test_reward_prefers_upright():
+    from odd_gym.config import EnvConfig
     from odd_gym.env import OddEnv
 
-    e = OddEnv(action_mode="current")
+    e = OddEnv(action_mode="current", config=EnvConfig.v0())
     rewards = {}
     for p0 in (0.0, 0.2):
         e.reset(seed=0, options={"command": np.zeros(4), "d": 0.32, "pitch": p0, "yaw": 0.0})

@@ -21,7 +21,7 @@ import numpy as np
 import odd_gym
 from odd_gym.tasks.scenarios import Scenario
 
-LOG_KEYS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current", "wheel_speed")
+LOG_KEYS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current", "wheel_speed", "reward")
 
 
 def nominal_params(robot: str | None = None):
@@ -42,7 +42,8 @@ def make_env(params=None, noise=None, contact: str = "virtual"):
 def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndarray]:
     """Run ``policy`` through ``scenario`` on ``env``; return the log (see :mod:`odd_gym.tasks.metrics`).
 
-    Stops early when the env terminates (fall or slide end stop)."""
+    Stops early when the env terminates (fall or slide end stop). ``log["reward"][k]`` is the env's reward of step
+    ``k`` (0 at the reset), so ``log["reward"].sum()`` is the episode's return."""
     cmds = scenario.step_commands(env.dt)
     obs, info = env.reset(seed=int(seed), options={"command": cmds[0], "d": scenario.d0, "yaw": scenario.yaw0,
                                                    "pitch": 0.0})
@@ -52,6 +53,7 @@ def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndar
         "t": np.zeros(n + 1), "command": np.zeros((n + 1, 4)), "velocity": np.zeros((n + 1, 4)),
         "d": np.zeros(n + 1), "pitch": np.zeros(n + 1), "B": np.zeros((n + 1, 3)), "L": np.zeros((n + 1, 3)),
         "R": np.zeros((n + 1, 3)), "current": np.zeros((n + 1, 4)), "wheel_speed": np.zeros((n + 1, 4)),
+        "reward": np.zeros(n + 1),
     }
 
     def record(k: int, inf: dict) -> None:
@@ -75,8 +77,9 @@ def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndar
         if not np.array_equal(c, last):
             env.set_command(c)
             last = c
-        obs, _, terminated, _, info = env.step(policy.act(obs))
+        obs, reward, terminated, _, info = env.step(policy.act(obs))
         record(k, info)
+        log["reward"][k] = reward
         if terminated:
             fell, end_stop = bool(info["fell"]), bool(info["slide_end_stop"])
             break
