@@ -79,9 +79,19 @@ class PpoSettings:
     """the critic's hidden layers (None: ``policy.hidden``)."""
     log_std_init: float = 0.0
     """initial log std of the Gaussian policy (of outputs in [-1, 1])."""
+    bc_coef: float = 0.0
+    """weight of the behaviour-cloning anchor to the actor the RL phase starts from (the clone;
+    :class:`train.guided_ppo.GuidedPPO`); 0: plain PPO."""
+    bc_decay_steps: int = 1_000_000
+    """decisions over which ``bc_coef`` falls linearly to 0 (counted from the start of the RL phase)."""
+
+    def __post_init__(self) -> None:
+        if self.bc_coef < 0 or self.bc_decay_steps < 1:
+            raise TrainConfigError(f"ppo: need bc_coef >= 0 and bc_decay_steps >= 1, got {self.bc_coef}, "
+                                   f"{self.bc_decay_steps}")
 
     def algo_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of ``PPO(...)`` (the network keys go to ``policy_kwargs``)."""
+        """The keyword arguments of ``GuidedPPO(...)`` (the network keys go to ``policy_kwargs``)."""
         d = dataclasses.asdict(self)
         for k in ("vf_hidden", "log_std_init"):
             d.pop(k)

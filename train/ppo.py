@@ -55,13 +55,14 @@ from train import checkpoints
 from train import config as train_config
 from train.config import FinalEval, TrainConfig, TrainConfigError
 from train.export import export_run
+from train.guided_ppo import GuidedPPO
 from train.imitate import ActorFreeze, FrozenRunningMeanStd, actor_forward, find_train_env, imitate
 from train.vec_env import make_vec_env, set_progress
 
 odd_gym.use_headless_gl()
 
 ROOT = Path(__file__).resolve().parent.parent
-ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": GuidedPPO, "sac": SAC}
 #: exit status of a run stopped by Ctrl-C (128 + SIGINT), saved or not.
 EXIT_INTERRUPTED = 130
 
@@ -109,7 +110,7 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
         p = cfg.ppo
         pk = dict(net_arch=dict(pi=net, vf=list(p.vf_hidden if p.vf_hidden is not None else net)),
                   activation_fn=act, log_std_init=p.log_std_init, ortho_init=True)
-        return PPO("MlpPolicy", venv, policy_kwargs=pk, **common, **p.algo_kwargs())
+        return GuidedPPO("MlpPolicy", venv, policy_kwargs=pk, **common, **p.algo_kwargs())
     model = SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
                 **cfg.sac.algo_kwargs())
     if cfg.sac.log_std_init is not None:
@@ -344,6 +345,12 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
                 wall_offset = run_imitation(model, venv, cfg, run, meta)
 
         # --- learn, stopping cleanly on Ctrl-C / SIGTERM ----------------------------------------------------
+        if isinstance(model, GuidedPPO) and model.bc_coef > 0:
+            if ckpt is None:  # the RL phase starts here: the anchor is the actor as it is now (the clone)
+                model.set_anchor()
+            else:  # resumed: the clone the run started from, the decay where it was
+                src = Path(cfg.init_from) if cfg.init_from else run / "bc" / "model.zip"
+                model.set_anchor(GuidedPPO.load(str(src), device="cpu"), t0=model._anchor_t0)
         with StopRequest() as stop:
             warm = (cfg.imitation.enabled or cfg.init_from) and ckpt is None
             cb = TrainCallback(cfg, run, wall_offset, stop, ActorFreeze(model) if warm else None)
