@@ -26,6 +26,7 @@ from typing import Any
 import odd_gym
 from eval.push import DIRECTIONS, PushSpec, common_impulses, push_series, run_push
 from eval.runner import RunSpec, parallel_map, run_spec
+from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS, describe as solver_label
 from odd_gym.randomization import Randomization
 from odd_gym.tasks import scenarios as _scenarios
 
@@ -50,6 +51,8 @@ class BenchmarkConfig:
     """the simulated robot: a profile (``default``, ``realistic``) or a params YAML; None: the default robot."""
     randomization: str = "default"
     """``default`` (the benchmark's ranges) or ``extended`` (plus the built robot's imperfections)."""
+    solver: str | None = None
+    """contact-solver settings: a physics version (``v1``, ODD-v1's, the default; ``v0``, ODD-v0's)."""
 
 
 def _default_policies() -> tuple[str, ...]:
@@ -86,14 +89,15 @@ def build_tasks(cfg: BenchmarkConfig) -> tuple[list, list, list]:
     scen = _scenarios.get(list(cfg.scenarios))
     rscen = [s for s in _scenarios.get(list(cfg.robust_scenarios)) if s in scen]
     ranges = _ranges(cfg.randomization)
-    nominal = [("run", RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True, robot=cfg.robot))
+    nominal = [("run", RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True, robot=cfg.robot, solver=cfg.solver))
                for s in scen for p in cfg.policies]
-    robust = [("run", RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact, robot=cfg.robot))
+    robust = [("run", RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact, robot=cfg.robot, solver=cfg.solver))
               for s in rscen for i in range(cfg.seeds) for p in cfg.policies]
     pushes = []
     if cfg.push:
         kw = {"step": 2.0, "refine": 1, "observe_s": 2.0} if cfg.quick else {}
-        pushes = [("push", PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, robot=cfg.robot, **kw))
+        pushes = [("push", PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, robot=cfg.robot,
+                                         solver=cfg.solver, **kw))
                   for p in cfg.policies for d in DIRECTIONS]
     return nominal, robust, pushes
 
@@ -141,6 +145,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
         "policies": ", ".join(cfg.policies),
         "scenarios": ", ".join(s.name for s in scen),
         "contact model": cfg.contact,
+        "contact solver": solver_label(cfg.solver),
         **({"robot": cfg.robot} if cfg.robot is not None else {}),
         **({"randomisation": cfg.randomization} if cfg.randomization != "default" else {}),
         "nominal seed": cfg.seed,
@@ -177,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--robot", default=None,
                     help="the simulated robot: a profile (default, realistic) or a params YAML, e.g. one written by "
                          "python -m sysid fit (default: the default robot; policies are built for the default)")
+    ap.add_argument("--solver", default=None, choices=sorted(SOLVERS),
+                    help=f"contact-solver settings: a physics version (default {DEFAULT_SOLVER}, ODD-v1's; v0: ODD-v0's)")
     ap.add_argument("--randomization", default="default", choices=["default", "extended"],
                     help="randomised robots: the benchmark's ranges, or extended with the built robot's imperfections")
     args = ap.parse_args(argv)
@@ -204,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                           seeds=seeds if rscen else 0, seed=args.seed, contact=args.contact,
                           workers=max(1, args.workers), push=not args.no_push, quick=args.quick,
                           plots=not args.no_plots, progress=not args.no_progress, robot=args.robot,
-                          randomization=args.randomization)
+                          randomization=args.randomization, solver=args.solver)
     path = run_benchmark(cfg, args.out)
     print(f"report: {path}")
     print(f"tables: {path.parent / 'summary.csv'}, {path.parent / 'results.csv'}; plots: {path.parent / 'plots'}")

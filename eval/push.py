@@ -40,6 +40,8 @@ class PushSpec:
     contact: str = "virtual"
     robot: str | None = None
     """the simulated robot (``eval.runner.RunSpec.robot``); the policy is built for the default robot."""
+    solver: str | None = None
+    """contact-solver settings (``eval.runner.RunSpec.solver``)."""
 
 
 @dataclass
@@ -85,7 +87,7 @@ def push_series(spec: PushSpec, impulse: float) -> dict[str, np.ndarray]:
     ``survived``, ``impulse``, ``policy`` and ``direction``."""
     from eval.runner import make_env, make_policy
 
-    env = make_env(None, None, spec.contact)
+    env = make_env(None, None, spec.contact, spec.solver)
     try:
         policy = make_policy(spec.policy, env.dt)
         log: dict[str, list] = {k: [] for k in SERIES_KEYS}
@@ -109,7 +111,7 @@ def run_push(spec: PushSpec) -> PushResult:
     """Rising impulses then bisection in one direction (see the module docstring)."""
     from eval.runner import make_env, make_policy, nominal_params
 
-    env = make_env(None if spec.robot is None else nominal_params(spec.robot), None, spec.contact)
+    env = make_env(None if spec.robot is None else nominal_params(spec.robot), None, spec.contact, spec.solver)
     policy = make_policy(spec.policy, env.dt)
     u = np.asarray(DIRECTIONS[spec.direction])
     trials: list[tuple[float, bool]] = []

@@ -45,6 +45,8 @@ class RunSpec:
     robot: str | None = None
     """the simulated robot: a profile name or params YAML for :meth:`RobotParams.load` (None: the default robot);
     randomised robots are drawn around it. The policy is built for the default robot either way."""
+    solver: str | None = None
+    """contact-solver settings, a physics version of :mod:`odd_gym.model.solver` (None: the default, ``"v1"``)."""
 
 
 @dataclass
@@ -74,7 +76,7 @@ def run_spec(spec: RunSpec) -> RunResult:
         params, noise, drawn = nominal, None, {}
     else:
         params, noise, drawn = sample(spec.seed, spec.randomization, nominal)
-    env = make_env(params, noise, spec.contact)
+    env = make_env(params, noise, spec.contact, spec.solver)
     try:
         policy = make_policy(spec.policy, env.dt)
         log = run_episode(env, policy, spec.scenario, spec.seed)

@@ -1,4 +1,4 @@
-"""Speed benchmark: ``ODD-v0`` (one env, the vector env, SB3 PPO end to end) next to Gymnasium's ``Hopper-v5``.
+"""Speed benchmark: ``ODD-v1`` (one env, the vector env, SB3 PPO end to end) next to Gymnasium's ``Hopper-v5``.
 
 Run ``python -m eval.speed`` (or ``./odd bench``). One process; every figure of a round is measured in the same run,
 and the table gives the median of ``--rounds`` rounds (the ratios are what carries over between machines; the VM
@@ -35,7 +35,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-import odd_gym  # noqa: F401  (registers ODD-v0)
+import odd_gym  # noqa: F401  (registers ODD-v1)
 import policies
 from odd_gym.env import OddEnv
 from odd_gym.model import build_model
@@ -103,7 +103,7 @@ def record_pid(n_steps: int, seed: int) -> np.ndarray:
 
 
 def balancing_steps_per_second(actions: np.ndarray, seed: int = 0) -> float:
-    env = gym.make("ODD-v0", max_episode_steps=len(actions) + 1)
+    env = gym.make("ODD-v1", max_episode_steps=len(actions) + 1)
     env.reset(seed=seed, options=_STAND)
     t0 = time.perf_counter()
     for a in actions:
@@ -309,13 +309,13 @@ def main(argv: list[str] | None = None) -> None:
         hopper = gym.make("Hopper-v5")
         add("hopper", random_steps_per_second(hopper, args.steps))
         hopper.close()
-        env = gym.make("ODD-v0")
+        env = gym.make("ODD-v1")
         add("odd_random", random_steps_per_second(env, args.steps))
         add("odd_random_physics_share", physics_share(env, args.steps))
         env.close()
         add("odd_balancing", balancing_steps_per_second(bal_single))
         if args.rollers_steps:
-            env = gym.make("ODD-v0", contact="rollers")
+            env = gym.make("ODD-v1", contact="rollers")
             add("rollers_random", random_steps_per_second(env, args.rollers_steps))
             env.close()
         add("vec_balancing", vector_steps_per_second(venv, bal_vec, seed=0, options=_STAND))
@@ -351,14 +351,14 @@ def main(argv: list[str] | None = None) -> None:
               f"[{min(r):.2f}..{max(r):.2f}]{extra}")
 
     line("Hopper-v5, random", "hopper", "hopper", "Hopper")
-    line("ODD-v0 one env, random (resets)", "odd_random", "hopper", "Hopper")
+    line("ODD-v1 one env, random (resets)", "odd_random", "hopper", "Hopper")
     rows["odd_random_mj"] = [v / sh for v, sh in zip(rows["odd_random"], rows["odd_random_physics_share"], strict=True)]
     med["odd_random_mj"] = statistics.median(rows["odd_random_mj"])
     line("  ... its mj_steps alone (no env is faster)", "odd_random_mj", "hopper", "Hopper",
          f"  mj_step {100 * med['odd_random_physics_share']:.0f} % of the env's time")
-    line("ODD-v0 one env, balancing", "odd_balancing", "hopper", "Hopper")
+    line("ODD-v1 one env, balancing", "odd_balancing", "hopper", "Hopper")
     if "rollers_random" in med:
-        line("ODD-v0 rollers one env, random", "rollers_random", "hopper", "Hopper")
+        line("ODD-v1 rollers one env, random", "rollers_random", "hopper", "Hopper")
     print(f"{'bare mj_step/s (1 thread, standing)':<44} {med['bare']:>10.0f}  -> physics limit {med['limit']:.0f} "
           f"robot-steps/s ({cores} cores x mj_step/s / {frame_skip} mj_steps per step)")
     line(f"vector env {n} robots, balancing", "vec_balancing", "limit", "limit")

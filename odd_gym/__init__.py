@@ -3,9 +3,12 @@
 ``import odd_gym`` registers the env ids (when Gymnasium is installed), each with a vector version
 (``gym.make_vec``):
 
-* ``ODD-v0`` -- the fast "virtual" Mecanum contacts (training, the benchmark);
-* ``ODD-rollers-v0`` -- the same env on the explicit-roller contact model (``contact="rollers"``: validation,
-  about 7x slower).
+* ``ODD-v1`` -- the fast "virtual" Mecanum contacts (training, the benchmark) with the faithful contact-solver
+  settings (``solver="v1"``, the default: :mod:`odd_gym.model.solver`);
+* ``ODD-rollers-v1`` -- the same env on the explicit-roller contact model (``contact="rollers"``: validation,
+  about 7x slower);
+* ``ODD-v0``, ``ODD-rollers-v0`` -- the first release's physics (``solver="v0"``: pyramidal cones, whose virtual
+  wheels creep), kept so that results made on it can be reproduced.
 
 The pure-numpy parts (parameters, kinematics, actuator and sensor models, observation layout) import without
 MuJoCo, so the robot runtime can use them; ``build_model`` and ``OddEnv`` load MuJoCo on first use.
@@ -36,8 +39,10 @@ __version__ = "0.1.0"
 #: Registered env ids -> the keyword arguments ``gym.make`` passes to :class:`odd_gym.env.OddEnv` (and
 #: ``gym.make_vec`` to :class:`odd_gym.vector_env.OddVectorEnv`).
 ENV_IDS: dict[str, dict[str, Any]] = {
-    "ODD-v0": {},
-    "ODD-rollers-v0": {"contact": "rollers"},
+    "ODD-v1": {},
+    "ODD-rollers-v1": {"contact": "rollers"},
+    "ODD-v0": {"solver": "v0"},
+    "ODD-rollers-v0": {"contact": "rollers", "solver": "v0"},
 }
 
 

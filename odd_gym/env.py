@@ -36,6 +36,7 @@ from gymnasium import spaces
 from odd_gym import layout
 from odd_gym.config import EnvConfig
 from odd_gym.errors import InvalidActionError
+from odd_gym.model.solver import SolverSettings, solver_settings
 from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
 from odd_gym.task import REWARD_TERMS, OddTask
@@ -58,12 +59,14 @@ class OddEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
+        solver: str | SolverSettings | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.task = OddTask(1, params if params is not None else RobotParams.default(), config, contact,
-                            action_mode, sensor_noise)
+                            action_mode, sensor_noise, solver=solver)
         t = self.task
+        self.solver = solver_settings(solver, contact)
         self.params = t.plant.params[0]
         self.contact = contact
         self.action_mode = action_mode

@@ -38,7 +38,7 @@ from odd_gym.actuators import (
 )
 from odd_gym.backend import MujocoBatchBackend, PhysicsBackend
 from odd_gym.conventions import euler_zyx, heading_velocity
-from odd_gym.model import ModelIndex, build_model
+from odd_gym.model import ModelIndex, SolverSettings, build_model
 from odd_gym.params import RobotParams
 from odd_gym.sensors import DrawWireBank, ImuBank, SensorNoise, WheelEncoders, rpm_feedback
 
@@ -165,16 +165,17 @@ class Plant:
                  contact: str = "virtual", timestep: float | None = None,
                  noise: SensorNoise | Sequence[SensorNoise] | None = None, imu_period: float | None = None,
                  speed_gains: SpeedLoopGains | None = None, nthread: int = 1,
-                 backend: PhysicsBackend | None = None) -> None:
+                 backend: PhysicsBackend | None = None, solver: str | SolverSettings | None = None) -> None:
         plist = _per_robot(params if params is not None else RobotParams.default(), n, RobotParams, "params")
         n = len(plist)
         nlist = _per_robot(noise if noise is not None else SensorNoise(), n, SensorNoise, "noise")
         self.n = n
         self.contact = contact
+        self.solver = solver
         self.params: list[RobotParams] = list(plist)
         self.noise: list[SensorNoise] = list(nlist)
         self.speed_gains = speed_gains if speed_gains is not None else SpeedLoopGains()
-        self.model = build_model(plist[0], contact=contact, timestep=timestep)
+        self.model = build_model(plist[0], contact=contact, timestep=timestep, solver=solver)
         self.index = ModelIndex.from_model(self.model)
         self.dt = float(self.model.opt.timestep)
         self._timestep = timestep
@@ -218,7 +219,8 @@ class Plant:
         self._enc[r] = enc.feedback_constants
 
     def _set_model(self, r: int, p: RobotParams) -> None:
-        self.backend.set_model(r, build_model(p, contact=self.contact, timestep=self._timestep))
+        self.backend.set_model(r, build_model(p, contact=self.contact, timestep=self._timestep,
+                                                   solver=self.solver))
 
     def set_robot(self, robot: int, params: RobotParams | None = None, noise: SensorNoise | None = None) -> None:
         """Give robot ``robot`` other parameters and/or sensor noise, from its next :meth:`reset` on.

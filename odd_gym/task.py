@@ -149,7 +149,8 @@ class OddTask:
 
     def __init__(self, n: int = 1, params: RobotParams | Sequence[RobotParams] | None = None,
                  config: EnvConfig | None = None, contact: str = "virtual", action_mode: str = "speed",
-                 sensor_noise: SensorNoise | Sequence[SensorNoise] | None = None, nthread: int = 1) -> None:
+                 sensor_noise: SensorNoise | Sequence[SensorNoise] | None = None, nthread: int = 1,
+                 solver: Any = None) -> None:
         if action_mode not in layout.ACTION_MODES:
             raise ValueError(f"action_mode must be one of {layout.ACTION_MODES}, got {action_mode!r}")
         self.config = config if config is not None else EnvConfig()
@@ -160,7 +161,7 @@ class OddTask:
         policy_dt = self.config.policy_dt
         timestep = self.config.physics_dt
         self.plant = Plant(params, self.n, contact=contact, timestep=timestep, noise=sensor_noise,
-                           imu_period=policy_dt, nthread=nthread)
+                           imu_period=policy_dt, nthread=nthread, solver=solver)
         self.physics_dt = self.plant.dt
         frame_skip = policy_dt / self.physics_dt
         if abs(frame_skip - round(frame_skip)) > 1e-6 or round(frame_skip) < 1:

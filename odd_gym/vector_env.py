@@ -35,6 +35,7 @@ from gymnasium.vector.utils import batch_space
 from odd_gym import layout
 from odd_gym.config import EnvConfig
 from odd_gym.params import RobotParams
+from odd_gym.model.solver import SolverSettings, solver_settings
 from odd_gym.plant import T_D, T_PITCH, T_VEL
 from odd_gym.randomization import Randomization, sample
 from odd_gym.sensors import SensorNoise
@@ -50,7 +51,7 @@ class OddVectorEnv(VectorEnv):
                  contact: str = "virtual", action_mode: str = "speed", sensor_noise: SensorNoise | None = None,
                  max_episode_steps: int | None = 2000, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  randomization: Randomization | None = None, resample_steps: int = 20000,
-                 nthread: int | None = None) -> None:
+                 nthread: int | None = None, solver: str | SolverSettings | None = None) -> None:
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         mode = AutoresetMode(autoreset_mode)
@@ -61,7 +62,9 @@ class OddVectorEnv(VectorEnv):
         self.nominal_noise = sensor_noise if sensor_noise is not None else SensorNoise()
         if nthread is None:
             nthread = min(n, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
-        self.task = OddTask(n, self.nominal, config, contact, action_mode, self.nominal_noise, nthread=nthread)
+        self.task = OddTask(n, self.nominal, config, contact, action_mode, self.nominal_noise, nthread=nthread,
+                            solver=solver)
+        self.solver = solver_settings(solver, contact)
         self.params = self.nominal
         self.dt = self.task.dt
         self.contact, self.action_mode = contact, action_mode

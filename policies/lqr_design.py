@@ -268,6 +268,11 @@ def linearise(params: RobotParams, d: float, policy_dt: float = EnvConfig().poli
     steps = int(round(steps))
     model = build_model(params, contact="virtual", timestep=h)
     index = ModelIndex.from_model(model)
+    # Linearise the soft contacts without ODD-v1's noslip post-pass: finite differences through it give a
+    # degenerate model (it projects the perturbed contact velocities back onto no-slip: every closed loop of the
+    # design came out with spectral radius >= 1, measured 2026-12-21). noslip only removes the soft contacts'
+    # steady creep (docs/model.md, "Creep"), which a linear model about rest does not have.
+    model.opt.noslip_iterations = 0
     if not slide_friction:
         model.dof_frictionloss[:] = 0.0
     if loaded_equalities:

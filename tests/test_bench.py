@@ -27,7 +27,7 @@ def test_main_prints_the_table(capsys):
     main(["--steps", "40", "--rollers-steps", "10", "--envs", "2", "--vec-steps", "20", "--rounds", "1",
           "--ppo-updates", "0", "--backends"])
     out = capsys.readouterr().out
-    for label in ("Hopper-v5, random", "ODD-v0 one env, random", "ODD-v0 one env, balancing", "x Hopper",
+    for label in ("Hopper-v5, random", "ODD-v1 one env, random", "ODD-v1 one env, balancing", "x Hopper",
                   "its mj_steps alone", "physics limit", "vector env 2 robots, balancing", "mujoco.rollout, nstep 1",
                   "breakdown, one env"):
         assert label in out

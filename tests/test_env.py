@@ -1,4 +1,4 @@
-"""ODD-v0: Gymnasium/SB3 API conformance, determinism, bad input, termination, info, rendering."""
+"""ODD-v1 (the default env): Gymnasium/SB3 API conformance, determinism, bad input, termination, info, rendering."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import odd_gym  # noqa: F401  (registers ODD-v0)
+import odd_gym  # noqa: F401  (registers ODD-v1)
 from odd_gym import layout
 from odd_gym.env import OddEnv
 from odd_gym.errors import InvalidActionError
@@ -23,7 +23,7 @@ def env():
 def test_gymnasium_check_env():
     from gymnasium.utils.env_checker import check_env
 
-    e = gym.make("ODD-v0")
+    e = gym.make("ODD-v1")
     check_env(e.unwrapped, skip_render_check=True)
     e.close()
 
@@ -37,7 +37,7 @@ def test_sb3_check_env():
 
 
 def test_registration_and_rates():
-    e = gym.make("ODD-v0")
+    e = gym.make("ODD-v1")
     assert e.spec.max_episode_steps == 2000
     u = e.unwrapped
     assert u.physics_dt == pytest.approx(0.0025) and u.frame_skip == 2 and u.dt == pytest.approx(0.005)

@@ -14,7 +14,7 @@ import pytest  # noqa: E402
 
 from eval.creep import rolling_error  # noqa: E402
 from odd_gym.errors import InvalidParamsError  # noqa: E402
-from odd_gym.model import ModelIndex, build_model  # noqa: E402
+from odd_gym.model import SOLVERS, ModelIndex, build_model  # noqa: E402
 from odd_gym.model.builder import CENTERING_TENDON, STRIBECK_ACTUATORS, centering_stiffness_limit  # noqa: E402
 from odd_gym.params import ADDED_FIELDS, RobotParams  # noqa: E402
 from odd_gym.plant import Plant  # noqa: E402
@@ -58,7 +58,10 @@ def test_default_model_has_the_new_elements_idle():
     assert np.all(m.actuator_gainprm[act, 2] == 0.0)
     assert m.tendon_stiffness[ten] == 0.0 and not m.tendon_limited[ten]
     assert m.eq_active0[ModelIndex.from_model(m).equality_centering]
-    assert m.opt.noslip_iterations == 0 and m.opt.ls_iterations == 8
+    v1 = SOLVERS["v1"]["virtual"]
+    assert m.opt.noslip_iterations == v1.noslip_iterations and m.opt.ls_iterations == v1.ls_iterations == 8
+    m0 = build_model(D, solver="v0")  # ODD-v0's contact settings
+    assert m0.opt.noslip_iterations == 0 and m0.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
     real = build_model(RobotParams.realistic())
     for attr in ("nq", "nv", "nu", "nbody", "ngeom", "ntendon", "neq", "nmesh", "nmeshvert", "nsensordata"):
         assert getattr(real, attr) == getattr(m, attr), attr
@@ -145,11 +148,14 @@ def test_per_wheel_radius_reaches_the_contact():
 
 
 def test_noslip_removes_the_creep_at_10_mm_per_s():
-    """The issue's target: rolling error along the driven direction <= 1 % of ddot at 10 mm/s (virtual model)."""
-    e0, _ = rolling_error(D, (0.0, 0.0, 0.0, 0.01), seconds=2.0)
-    e2, _ = rolling_error(D.replace(noslip_iterations=2), (0.0, 0.0, 0.0, 0.01), seconds=2.0)
-    assert abs(e0[3]) > 0.05 * 0.01  # today's solver: ~8.5 % (docs/model.md)
+    """The issue's target: rolling error along the driven direction <= 1 % of ddot at 10 mm/s (virtual model), on
+    the default (v1) contact settings and with a robot's own noslip pass on v0's; v0 alone creeps."""
+    e0, _ = rolling_error(D, (0.0, 0.0, 0.0, 0.01), seconds=2.0, solver="v0")
+    e2, _ = rolling_error(D.replace(noslip_iterations=2), (0.0, 0.0, 0.0, 0.01), seconds=2.0, solver="v0")
+    e1, _ = rolling_error(D, (0.0, 0.0, 0.0, 0.01), seconds=2.0)
+    assert abs(e0[3]) > 0.05 * 0.01  # ODD-v0's solver: ~8.5 % (docs/model.md)
     assert abs(e2[3]) < 0.01 * 0.01
+    assert abs(e1[3]) < 0.01 * 0.01
 
 
 def test_default_randomization_is_unchanged_and_extended_draws_batchable_robots():
@@ -173,3 +179,18 @@ def test_default_randomization_is_unchanged_and_extended_draws_batchable_robots(
     plant.step(2)
     with pytest.raises(ValueError):
         Randomization(centering_stiffness=(0.0, 1e5))
+
+
+def test_v0_contact_settings_are_odd_v0s():
+    """``solver="v0"`` builds ODD-v0's solver options (written out here from the 0.2.x builder), so ODD-v0 keeps its
+    trajectories; the default (v1) differs from them."""
+    for contact, impratio, iters, ls in (("virtual", 1.5 * (D.roller_friction / D.ground_friction) ** 2, 20, 8),
+                                         ("rollers", 10.0, 30, 10)):
+        o = build_model(D, contact, solver="v0").opt
+        assert o.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and o.solver == mujoco.mjtSolver.mjSOL_NEWTON
+        assert o.impratio == pytest.approx(impratio, rel=1e-12) and o.iterations == iters and o.ls_iterations == ls
+        assert o.tolerance == 1e-8 and o.noslip_iterations == 0 and o.noslip_tolerance == 1e-6
+        assert o.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert build_model(D, solver="v0").opt.noslip_iterations == 0
+    with pytest.raises(ValueError, match="unknown solver"):
+        build_model(D, solver="v9")

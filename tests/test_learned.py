@@ -364,7 +364,7 @@ def test_shipped_policy_balances():
 
     import odd_gym  # noqa: F401
 
-    env = gym.make("ODD-v0")
+    env = gym.make("ODD-v1")
     pol = policies.make("learned", env)
     assert "learned" in policies.NAMES
     for seed, cmd in ((0, [0.0, 0.0, 0.0, 0.0]), (1, [0.3, 0.0, 0.0, 0.0]), (2, [0.0, 0.2, 0.5, 0.0])):

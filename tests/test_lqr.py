@@ -378,9 +378,9 @@ def test_forward_command_governor():
 def test_balances_and_tracks_in_the_env():
     import gymnasium as gym
 
-    import odd_gym  # noqa: F401 - registers ODD-v0
+    import odd_gym  # noqa: F401 - registers ODD-v1
 
-    env = gym.make("ODD-v0")
+    env = gym.make("ODD-v1")
     pol = policies.make("lqr", env)
     assert pol.dt == env.unwrapped.dt and pol.action_mode == env.unwrapped.action_mode
     for cmd in ((0.0, 0.0, 0.0, 0.0), (0.3, 0.0, 0.0, 0.0), (0.0, 0.2, 0.5, 0.0), (0.0, 0.0, 0.0, 0.05)):

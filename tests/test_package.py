@@ -20,12 +20,16 @@ def test_env_ids_are_registered_with_their_contact_model():
     gym = pytest.importorskip("gymnasium")
     pytest.importorskip("mujoco")
     import odd_gym
+    from odd_gym.model import solver_settings
 
-    assert odd_gym.ENV_IDS == {"ODD-v0": {}, "ODD-rollers-v0": {"contact": "rollers"}}
-    for env_id, contact in (("ODD-v0", "virtual"), ("ODD-rollers-v0", "rollers")):
+    assert odd_gym.ENV_IDS == {"ODD-v1": {}, "ODD-rollers-v1": {"contact": "rollers"}, "ODD-v0": {"solver": "v0"},
+                               "ODD-rollers-v0": {"contact": "rollers", "solver": "v0"}}
+    for env_id, contact in (("ODD-v1", "virtual"), ("ODD-rollers-v1", "rollers"), ("ODD-v0", "virtual"),
+                            ("ODD-rollers-v0", "rollers")):
         env = gym.make(env_id)
         try:
             assert env.unwrapped.contact == contact
+            assert env.unwrapped.solver == solver_settings(odd_gym.ENV_IDS[env_id].get("solver"), contact)
             assert env.spec.max_episode_steps == 2000
             # the rollers model steps at 0.5 ms, the virtual one at 2.5 ms (README's env table)
             assert env.unwrapped.physics_dt == pytest.approx(0.0005 if contact == "rollers" else 0.0025)
@@ -37,6 +41,7 @@ def test_env_ids_are_registered_with_their_contact_model():
         venv = gym.make_vec(env_id, num_envs=2)
         try:
             assert venv.contact == contact and venv.num_envs == 2
+            assert venv.solver == env.unwrapped.solver
         finally:
             venv.close()
 

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-import odd_gym  # noqa: F401  (registers ODD-v0)
+import odd_gym  # noqa: F401  (registers ODD-v1)
 from odd_gym.env import OddEnv
 from odd_gym.model import build_model
 from odd_gym.params import RobotParams
@@ -27,7 +27,7 @@ def _actions(seed: int, steps: int, n: int, scale: float) -> np.ndarray:
 
 
 def test_make_vec_builds_the_native_vector_env():
-    v = gym.make_vec("ODD-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    v = gym.make_vec("ODD-v1", num_envs=3, vectorization_mode="vector_entry_point")
     assert isinstance(v, OddVectorEnv) and v.num_envs == 3
     assert v.observation_space.shape == (3, 22) and v.action_space.shape == (3, 4)
     assert v.max_episode_steps == 2000

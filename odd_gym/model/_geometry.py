@@ -100,17 +100,3 @@ def roller_directions(alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """
     return (np.array([math.cos(alpha), math.sin(alpha), 0.0]),
             np.array([-math.sin(alpha), math.cos(alpha), 0.0]))
-
-
-def set_solver_options(spec: mujoco.MjSpec, impratio: float, iterations: int, ls_iterations: int) -> None:
-    """Solver settings shared by both contact models: pyramidal cone, Newton, Euler, no island bookkeeping."""
-    opt = spec.option
-    opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
-    opt.impratio = impratio
-    opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
-    opt.iterations = iterations
-    opt.ls_iterations = ls_iterations
-    opt.tolerance = 1e-8
-    opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
-    # one robot = one constraint island: island bookkeeping only costs time (~1 us/step measured)
-    opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)

@@ -42,6 +42,7 @@ from odd_gym.model._geometry import (
     suspension_springref,
 )
 from odd_gym.params import RobotParams
+from odd_gym.model.solver import SolverSettings, solver_settings
 
 CONTACT_MODELS = ("virtual", "rollers")
 DEFAULT_TIMESTEP = {"virtual": 0.0025, "rollers": 0.0005}
@@ -277,7 +278,8 @@ def _add_group(spec: mujoco.MjSpec, platform: mujoco.MjsBody, params: RobotParam
     return body
 
 
-def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | None = None) -> mujoco.MjSpec:
+def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | None = None,
+               solver: str | SolverSettings | None = None) -> mujoco.MjSpec:
     """The :class:`mujoco.MjSpec` of the robot (see :func:`build_model`)."""
     from odd_gym.model import contact_rollers, contact_virtual
 
@@ -384,8 +386,9 @@ def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | 
     groups[+1].add_site(name="L", pos=[0.0, 0.0, 0.0], size=[0.01, 0, 0], rgba=[0, 0, 1, 1], group=4)
     groups[-1].add_site(name="R", pos=[0.0, 0.0, 0.0], size=[0.01, 0, 0], rgba=[1, 0, 0, 1], group=4)
 
-    module.configure_options(spec, params, dt)
-    spec.option.noslip_iterations = int(params.noslip_iterations)
+    module.configure_options(spec, params, dt, solver_settings(solver, contact))
+    if params.noslip_iterations > 0:  # a robot's own noslip pass (the realistic profile's) on top of the version's
+        spec.option.noslip_iterations = max(spec.option.noslip_iterations, int(params.noslip_iterations))
     if params.centering_backlash > 0 or params.slide_stiction > 0:
         # the play's limit constraint switching on and off (and the Stribeck actuators) want a longer line search:
         # capped at 8, a randomised robot with 0.4 mm play went into a balance limit cycle at 2.5 ms (xdot RMSE
@@ -458,14 +461,17 @@ def _add_slide_friction(spec: mujoco.MjSpec, params: RobotParams) -> None:
             a.forcerange = [-float(stiction), float(stiction)]
 
 
-def build_model(params: RobotParams, contact: str = "virtual", timestep: float | None = None) -> mujoco.MjModel:
+def build_model(params: RobotParams, contact: str = "virtual", timestep: float | None = None,
+                solver: str | SolverSettings | None = None) -> mujoco.MjModel:
     """Compile the ODD robot for ``params``.
 
     ``contact``: ``"virtual"`` (default; cheap exact Mecanum kinematics, for training) or ``"rollers"``
     (explicit passive rollers, for validation). ``timestep`` defaults to 2.5 ms (virtual) / 0.5 ms (rollers).
-    Unknown ``contact`` raises :class:`ValueError`.
+    ``solver``: the contact-solver settings, a physics version (``"v1"``, the default, or ``"v0"``, ODD-v0's) or a
+    :class:`~odd_gym.model.solver.SolverSettings` (:mod:`odd_gym.model.solver`).
+    Unknown ``contact`` or ``solver`` raises :class:`ValueError`.
     """
-    model = build_spec(params, contact, timestep).compile()
+    model = build_spec(params, contact, timestep, solver).compile()
     if params.centering_stiffness > 0:
         k_max = centering_stiffness_limit(model)
         if params.centering_stiffness > k_max:

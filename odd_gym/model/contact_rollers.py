@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from odd_gym.model._geometry import GRAVITY, quat_z_to, set_solver_options
+from odd_gym.model._geometry import GRAVITY, quat_z_to
+from odd_gym.model.solver import SolverSettings, apply
 from odd_gym.params import RobotParams
 
 WANTS_ROLLER_MESH = False
@@ -125,6 +126,6 @@ def add_wheel_contact(spec: mujoco.MjSpec, carrier: mujoco.MjsBody, hub: mujoco.
     return ROLLER_MASS_FRACTION * params.wheel_mass, axle_inertia
 
 
-def configure_options(spec: mujoco.MjSpec, params: RobotParams, dt: float) -> None:
-    # impratio 10: stiffer friction, less creep of the roller contacts under the slide friction
-    set_solver_options(spec, impratio=10.0, iterations=30, ls_iterations=10)
+def configure_options(spec: mujoco.MjSpec, params: RobotParams, dt: float, settings: SolverSettings) -> None:
+    # impratio 10 (v0 and v1): stiffer friction, less creep of the roller contacts under the slide friction
+    apply(spec, settings, settings.impratio)

@@ -49,7 +49,8 @@ import math
 import mujoco
 import numpy as np
 
-from odd_gym.model._geometry import VIRTUAL_MASS_FRACTION, quat_z_to, roller_directions, set_solver_options
+from odd_gym.model._geometry import VIRTUAL_MASS_FRACTION, quat_z_to, roller_directions
+from odd_gym.model.solver import SolverSettings, apply
 from odd_gym.params import RobotParams
 
 WANTS_ROLLER_MESH = True
@@ -96,9 +97,10 @@ def add_wheel_contact(spec: mujoco.MjSpec, carrier: mujoco.MjsBody, hub: mujoco.
 
 
 IMPRATIO_SCALE = 1.5
+"""The v0 settings' factor on ``(mu_f / mu)^2`` (:data:`odd_gym.model.solver.SOLVERS`)."""
 
 
-def configure_options(spec: mujoco.MjSpec, params: RobotParams, dt: float) -> None:
+def configure_options(spec: mujoco.MjSpec, params: RobotParams, dt: float, settings: SolverSettings) -> None:
+    """``settings.impratio`` is a factor on ``(roller_friction / ground_friction)^2`` (clipped to [1e-6, 1])."""
     ratio = params.roller_friction / params.ground_friction
-    set_solver_options(spec, impratio=float(np.clip(IMPRATIO_SCALE * ratio * ratio, 1e-6, 1.0)), iterations=20,
-                       ls_iterations=8)
+    apply(spec, settings, float(np.clip(settings.impratio * ratio * ratio, 1e-6, 1.0)))

@@ -31,12 +31,13 @@ def nominal_params(robot: str | None = None):
     return RobotParams.default() if robot is None else RobotParams.load(robot)
 
 
-def make_env(params=None, noise=None, contact: str = "virtual"):
-    """An ``OddEnv`` (no time limit) for the given robot, sensor noise and contact model."""
+def make_env(params=None, noise=None, contact: str = "virtual", solver=None):
+    """An ``OddEnv`` (no time limit) for the given robot, sensor noise, contact model and contact-solver settings
+    (None: the default, :mod:`odd_gym.model.solver`)."""
     odd_gym.use_headless_gl()
     from odd_gym.env import OddEnv
 
-    return OddEnv(params=params, contact=contact, sensor_noise=noise)
+    return OddEnv(params=params, contact=contact, sensor_noise=noise, solver=solver)
 
 
 def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndarray]:
