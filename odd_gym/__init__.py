@@ -3,11 +3,13 @@
 ``import odd_gym`` registers the env ids (when Gymnasium is installed), each with a vector version
 (``gym.make_vec``):
 
-* ``ODD-v1`` -- the fast "virtual" Mecanum contacts (training, the benchmark), with the reward that measures what
-  the benchmark measures (:class:`odd_gym.config.MeasuredReward`);
+* ``ODD-v1`` -- the fast "virtual" Mecanum contacts (training, the benchmark) with the faithful contact-solver
+  settings (``solver="v1"``, the default: :mod:`odd_gym.model.solver`) and the reward that measures what the
+  benchmark measures (:class:`odd_gym.config.MeasuredReward`, docs/reward.md);
 * ``ODD-rollers-v1`` -- the same env on the explicit-roller contact model (``contact="rollers"``: validation,
   about 7x slower);
-* ``ODD-v0``, ``ODD-rollers-v0`` -- the same dynamics with the first release's exp-kernel reward.
+* ``ODD-v0``, ``ODD-rollers-v0`` -- the first release's physics (``solver="v0"``: pyramidal cones, whose virtual
+  wheels creep) and exp-kernel reward (``EnvConfig.v0()``), kept so that results made on them can be reproduced.
 
 The pure-numpy parts (parameters, kinematics, actuator and sensor models, observation layout) import without
 MuJoCo, so the robot runtime can use them; ``build_model`` and ``OddEnv`` load MuJoCo on first use.
@@ -38,13 +40,13 @@ __version__ = "0.1.0"
 
 #: Registered env ids -> the keyword arguments ``gym.make`` passes to :class:`odd_gym.env.OddEnv` (and
 #: ``gym.make_vec`` to :class:`odd_gym.vector_env.OddVectorEnv`).
-#: v1 is the current task (:class:`odd_gym.config.MeasuredReward`: the reward the benchmark's figures rank alike);
-#: v0 keeps the first release's exp-kernel reward (:class:`odd_gym.config.RewardWeights`), same dynamics.
+#: v1 is the current task: the faithful solver settings and :class:`odd_gym.config.MeasuredReward` (the reward the
+#: benchmark's figures rank alike); v0 keeps the first release's solver and exp-kernel reward.
 ENV_IDS: dict[str, dict[str, Any]] = {
     "ODD-v1": {},
     "ODD-rollers-v1": {"contact": "rollers"},
-    "ODD-v0": {"config": EnvConfig.v0()},
-    "ODD-rollers-v0": {"contact": "rollers", "config": EnvConfig.v0()},
+    "ODD-v0": {"solver": "v0", "config": EnvConfig.v0()},
+    "ODD-rollers-v0": {"contact": "rollers", "solver": "v0", "config": EnvConfig.v0()},
 }
 
 

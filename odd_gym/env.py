@@ -22,6 +22,10 @@ Version history
 * v0 (0.1.0): the first release. 0.2.0 moved the plant into :mod:`odd_gym.plant` (same trajectories to the last
   bit on the nominal robot), added touch sensors for the fall check, refused non-finite reset options and a
   reset pitch beyond ``max_pitch``; ``env.data`` became a snapshot of the robot's state (see :attr:`OddEnv.data`).
+* v1 (unreleased): the default. The faithful contact-solver settings (:mod:`odd_gym.model.solver`: MuJoCo's noslip
+  pass on the virtual wheels, which no longer creep) and the reward that measures what the benchmark measures
+  (:class:`odd_gym.config.MeasuredReward`, docs/reward.md; its terms ``odd_gym.task.MEASURED_TERMS``). ODD-v0 keeps
+  v0's solver and reward (``solver="v0"``, ``EnvConfig.v0()``).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from gymnasium import spaces
 from odd_gym import layout
 from odd_gym.config import EnvConfig
 from odd_gym.errors import InvalidActionError
+from odd_gym.model.solver import SolverSettings, solver_settings
 from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
 from odd_gym.task import OddTask
@@ -58,12 +63,14 @@ class OddEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
+        solver: str | SolverSettings | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.task = OddTask(1, params if params is not None else RobotParams.default(), config, contact,
-                            action_mode, sensor_noise)
+                            action_mode, sensor_noise, solver=solver)
         t = self.task
+        self.solver = solver_settings(solver, contact)
         self.params = t.plant.params[0]
         self.contact = contact
         self.action_mode = action_mode
