@@ -21,6 +21,7 @@ values on the first call after :meth:`reset`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -28,7 +29,7 @@ import numpy as np
 import yaml
 
 from odd_gym import layout
-from odd_gym.kinematics import wheel_rates
+from odd_gym._jit import kernel
 from odd_gym.params import RobotParams
 
 #: m: the spacing reference stays this far inside [d_min, d_max] (the slides' end stops).
@@ -98,123 +99,262 @@ def load_gains(path: str | Path = TUNED_GAINS_PATH) -> PidGains:
     return PidGains(**loops)
 
 
-class _Cascade:
-    """Position PD -> speed PI with conditional integration, plus the speed reference as feedforward.
+# ---------------------------------------------------------------------------------------------
+# The law, written once: kernels over N robots (odd_gym._jit: numba where installed, the same arithmetic without)
+# ---------------------------------------------------------------------------------------------
+#: Columns of a loop's gain row (:func:`gain_matrix`), in :class:`LoopGains`' field order.
+KP, KD, KP_V, KI_V, POS_LIMIT, OUT_LIMIT, I_LIMIT = range(7)
+#: Rows of the gain matrix: the balance, steering and distance loops.
+BALANCE, STEERING, DISTANCE = range(3)
 
-    ``speed_ref = feedforward + clip(kp * pos_err + kd * pos_rate_err, pos_limit)``;
-    ``out = clip(speed_ref + kp_v * e + I, out_limit)`` with ``e = speed_ref - speed`` and
-    ``I = clip(I + ki_v * e * dt, i_limit)`` integrated only while ``out`` is not saturated in the direction
-    of ``e``. Scalar, allocation-free.
-    """
+#: Columns of :attr:`CascadePid.state` (one row per robot): the integral of the forward-speed error (m), the
+#: integrated forward speed (m/s), the integrated yaw error (rad), the spacing reference (m, NaN until the first
+#: call), the steering and distance speed-loop integrators, the washout's low-passed correction (3) and whether the
+#: washout has seen its first correction yet (1.0: not yet).
+S_X, S_V, S_YAW, S_D_REF, S_I_STEER, S_I_DIST, S_C_LOW, S_C_FIRST = 0, 1, 2, 3, 4, 5, 6, 9
+N_STATE = 10
+#: rad: limit of the integrated yaw error (the ``ik`` map's ``yaw_int`` input keeps the same limit).
+YAW_ERR_MAX = 0.5
 
-    def __init__(self, g: LoopGains) -> None:
-        self.g = g
-        self.integral = 0.0
-
-    def reset(self) -> None:
-        self.integral = 0.0
-
-    def __call__(self, pos_err: float, pos_rate_err: float, feedforward: float, speed: float, dt: float) -> float:
-        g = self.g
-        speed_ref = feedforward + _clip(g.kp * pos_err + g.kd * pos_rate_err, g.pos_limit)
-        e = speed_ref - speed
-        out = speed_ref + g.kp_v * e + self.integral
-        if abs(out) < g.out_limit or out * e < 0:
-            self.integral = _clip(self.integral + g.ki_v * e * dt, g.i_limit)
-        return _clip(speed_ref + g.kp_v * e + self.integral, g.out_limit)
+# Columns of the constant row :class:`CascadePid` hands to :func:`cascade_pid_batch`.
+_P_DT, _P_R, _P_W, _P_X_LIM, _P_D_LO, _P_D_HI, _P_V_LIM, _P_WASH, _P_WASH_ON = range(9)
+_O_CMD = layout.OBS_SLICES["command"].start
+_O_PITCH = layout.OBS_SLICES["tilt"].start
+_O_GYRO = layout.OBS_SLICES["gyro"].start
+_O_WHEEL = layout.OBS_SLICES["wheel_speed"].start
+_O_D = layout.OBS_SLICES["spacing"].start
+_O_D_RATE = layout.OBS_SLICES["spacing_rate"].start
+_SCALE = float(layout.WHEEL_SPEED_SCALE)
 
 
+def loop_row(g: LoopGains) -> np.ndarray:
+    """A loop's gains as the kernels read them: shape (7,), columns :data:`KP` .. :data:`I_LIMIT`."""
+    return np.array([float(getattr(g, f.name)) for f in fields(LoopGains)])
+
+
+def gain_matrix(gains: PidGains) -> np.ndarray:
+    """The gains as the kernels read them: shape (3, 7), rows :data:`BALANCE`, :data:`STEERING`, :data:`DISTANCE`
+    (:func:`loop_row` each)."""
+    return np.stack([loop_row(g) for g in (gains.balance, gains.steering, gains.distance)])
+
+
+@kernel
 def _clip(x: float, limit: float) -> float:
     return limit if x > limit else (-limit if x < -limit else x)
 
 
+@kernel
+def cascade_update(g: np.ndarray, integral: float, pos_err: float, pos_rate_err: float, feedforward: float,
+                   speed: float, dt: float) -> tuple[float, float]:
+    """One cascade, one step: position PD -> speed PI with conditional integration, the speed reference as
+    feedforward. ``g``: a gain row. Returns ``(output, new integral)``:
+
+    ``speed_ref = feedforward + clip(kp * pos_err + kd * pos_rate_err, pos_limit)``;
+    ``out = clip(speed_ref + kp_v * e + I, out_limit)`` with ``e = speed_ref - speed`` and
+    ``I = clip(I + ki_v * e * dt, i_limit)`` integrated only while ``out`` is not saturated in the direction
+    of ``e``."""
+    speed_ref = feedforward + _clip(g[KP] * pos_err + g[KD] * pos_rate_err, g[POS_LIMIT])
+    e = speed_ref - speed
+    out = speed_ref + g[KP_V] * e + integral
+    if abs(out) < g[OUT_LIMIT] or out * e < 0:
+        integral = _clip(integral + g[KI_V] * e * dt, g[I_LIMIT])
+    return _clip(speed_ref + g[KP_V] * e + integral, g[OUT_LIMIT]), integral
+
+
+@kernel
+def forward_speed(obs: np.ndarray, r: int, radius: float) -> float:
+    """m/s: the forward speed of B from robot ``r``'s encoders and gyro (see :func:`pid_loops`)."""
+    w = obs[r, _O_WHEEL] + obs[r, _O_WHEEL + 1]
+    w = w + obs[r, _O_WHEEL + 2]
+    w = w + obs[r, _O_WHEEL + 3]
+    return radius * (w / 4.0 + obs[r, _O_GYRO + 1])
+
+
+@kernel
+def pid_loops(g: np.ndarray, obs: np.ndarray, r: int, v_meas: float, x_int: float, yaw_int: float, d_err: float,
+              c0: float, c1: float, c2: float, v: float, i_steer: float, i_dist: float, v_limit: float,
+              dt: float) -> tuple[float, float, float, float, float, float]:
+    """The cascade PID's law for robot ``r`` of ``obs`` (rows of at least ``OBS_SIZE``): its body rates from the
+    measurements, the loops' position inputs and their states. Returns ``(xdot, ydot, phidot, ddot, i_steer,
+    i_dist)``; ``xdot`` is the new integrated forward speed ``v``.
+
+    * balance: speed PI (``x_int`` the integral of the forward-speed error ``cmd_0 - v_meas``) -> pitch reference
+      (+ ``c0``, limited to +-:data:`PITCH_REF_MAX`) -> pitch PD -> forward acceleration, integrated into ``v``
+      (limited to +-``v_limit``);
+    * steering: :func:`cascade_update` on the yaw error ``yaw_int`` and the gyro's yaw rate, the commanded yaw rate
+      as feedforward;
+    * distance: :func:`cascade_update` on the spacing error ``d_err`` and the draw-wire rate, the commanded spacing
+      rate as feedforward, then + ``c2``;
+    * ydot_B: the command's, + ``c1``.
+    """
+    gb = g[BALANCE]
+    e_v = obs[r, _O_CMD] - v_meas
+    pitch_ref = _clip(_clip(gb[KP_V] * e_v + gb[KI_V] * x_int, gb[POS_LIMIT]) + c0, PITCH_REF_MAX)
+    accel = gb[KP] * (obs[r, _O_PITCH] - pitch_ref) + gb[KD] * obs[r, _O_GYRO + 1]
+    v = _clip(v + accel * dt, v_limit)
+    phidot, i_steer = cascade_update(g[STEERING], i_steer, yaw_int, 0.0, obs[r, _O_CMD + 2], obs[r, _O_GYRO + 2],
+                                     dt)
+    ddot, i_dist = cascade_update(g[DISTANCE], i_dist, d_err, 0.0, obs[r, _O_CMD + 3], obs[r, _O_D_RATE], dt)
+    return v, obs[r, _O_CMD + 1] + c1, phidot, ddot + c2, i_steer, i_dist
+
+
+@kernel
+def pid_loops_batch(g: np.ndarray, obs: np.ndarray, pos: np.ndarray, corr: np.ndarray, v: np.ndarray,
+                    integral: np.ndarray, v_limit: float, radius: float, dt: float, body: np.ndarray) -> None:
+    """:func:`pid_loops` for every robot, on position inputs kept elsewhere: ``pos`` (n, 3) = [x_int, yaw_int,
+    d_err], ``corr`` (n, 3) = [c0, c1, c2]; updates ``v`` (n,) and ``integral`` (n, 2) = [steering, distance] and
+    writes the body rates (n, 4) into ``body``. (The teacher, :mod:`train.teacher`, runs the law this way on the
+    ``ik`` map's integrals.)"""
+    for r in range(obs.shape[0]):
+        xd, yd, ph, dd, i_s, i_d = pid_loops(g, obs, r, forward_speed(obs, r, radius), pos[r, 0], pos[r, 1],
+                                             pos[r, 2], corr[r, 0], corr[r, 1], corr[r, 2], v[r], integral[r, 0],
+                                             integral[r, 1], v_limit, dt)
+        v[r] = xd
+        integral[r, 0] = i_s
+        integral[r, 1] = i_d
+        body[r, 0] = xd
+        body[r, 1] = yd
+        body[r, 2] = ph
+        body[r, 3] = dd
+
+
+@kernel
+def cascade_pid_batch(g: np.ndarray, prm: np.ndarray, tan: np.ndarray, obs: np.ndarray, corr: np.ndarray,
+                      has_corr: bool, state: np.ndarray, out: np.ndarray) -> None:
+    """:class:`CascadePid`'s step for every robot: the correction's washout, the loops' position inputs integrated
+    from the measurements (state columns ``S_*``), :func:`pid_loops`, and the kinematic mix into normalised
+    wheel-speed targets (``out``, (n, 4)) relative to the pitching body. ``prm``: the constant row (``_P_*``),
+    ``tan``: tan of the four roller angles."""
+    dt = prm[_P_DT]
+    radius = prm[_P_R]
+    for r in range(obs.shape[0]):
+        c0 = 0.0
+        c1 = 0.0
+        c2 = 0.0
+        if has_corr:  # washout: the correction minus its low-passed value
+            if state[r, S_C_FIRST] != 0.0:
+                if prm[_P_WASH_ON] != 0.0:  # the filter starts settled on the first correction: no start-up kick
+                    for k in range(3):
+                        state[r, S_C_LOW + k] = corr[r, k]
+                state[r, S_C_FIRST] = 0.0
+            c0 = corr[r, 0] - state[r, S_C_LOW]
+            c1 = corr[r, 1] - state[r, S_C_LOW + 1]
+            c2 = corr[r, 2] - state[r, S_C_LOW + 2]
+            for k in range(3):
+                state[r, S_C_LOW + k] += (corr[r, k] - state[r, S_C_LOW + k]) * prm[_P_WASH]
+        # The loops' position inputs, integrated from the measurements and the command.
+        v_meas = forward_speed(obs, r, radius)
+        state[r, S_X] = _clip(state[r, S_X] + (obs[r, _O_CMD] - v_meas) * dt, prm[_P_X_LIM])
+        state[r, S_YAW] = _clip(state[r, S_YAW] + (obs[r, _O_CMD + 2] - obs[r, _O_GYRO + 2]) * dt, YAW_ERR_MAX)
+        d = obs[r, _O_D]
+        d_ref = state[r, S_D_REF]
+        if d_ref != d_ref:  # NaN: the reference starts at the first measurement
+            d_ref = d
+        d_ref = min(max(d_ref + obs[r, _O_CMD + 3] * dt, prm[_P_D_LO]), prm[_P_D_HI])
+        state[r, S_D_REF] = d_ref
+        xb, yb, ph, dd, i_s, i_d = pid_loops(g, obs, r, v_meas, state[r, S_X], state[r, S_YAW], d_ref - d,
+                                             c0, c1, c2, state[r, S_V], state[r, S_I_STEER], state[r, S_I_DIST],
+                                             prm[_P_V_LIM], dt)
+        state[r, S_V] = xb
+        state[r, S_I_STEER] = i_s
+        state[r, S_I_DIST] = i_d
+        # The mix (odd_gym.kinematics.wheel_rates): rolling rates over the floor, expressed relative to the
+        # (pitching) body as the encoders see them, normalised.
+        w = prm[_P_W]
+        yo = 0.5 * (d + w)
+        yi = 0.5 * (d - w)
+        vl = yb + 0.5 * dd
+        vr = yb - 0.5 * dd
+        q = obs[r, _O_GYRO + 1]
+        out[r, 0] = _clip(((xb - yo * ph + tan[0] * vl) / radius - q) / _SCALE, 1.0)
+        out[r, 1] = _clip(((xb - yi * ph + tan[1] * vl) / radius - q) / _SCALE, 1.0)
+        out[r, 2] = _clip(((xb + yi * ph + tan[2] * vr) / radius - q) / _SCALE, 1.0)
+        out[r, 3] = _clip(((xb + yo * ph + tan[3] * vr) / radius - q) / _SCALE, 1.0)
+
+
 class CascadePid:
-    """Parallel cascade PID for ``ODD-v0`` (action mode "speed"). Pure numpy; runs in env and on the robot."""
+    """Parallel cascade PID for ``ODD-v0`` (action mode "speed") for ``n`` robots (one by default): :meth:`act`
+    for one robot, :meth:`act_batch` for all. Runs in the env, on the robot and in the training env (the PID base of
+    :mod:`policies.action_map`); the arithmetic is :func:`cascade_pid_batch`."""
 
     action_mode = "speed"
     obs_version = layout.OBS_VERSION
 
     def __init__(self, params: RobotParams, dt: float, gains: PidGains | None = None,
-                 correction_washout_s: float = CORRECTION_WASHOUT_S) -> None:
+                 correction_washout_s: float = CORRECTION_WASHOUT_S, n: int = 1) -> None:
         """``correction_washout_s`` (s): a correction passed to :meth:`act` goes through a first-order high-pass
         with this time constant, so it can shape transients but never holds a steady offset (the robot cannot
         drift because of it); ``inf`` disables the filter."""
         if not correction_washout_s > 0:
             raise ValueError(f"correction_washout_s must be > 0 s, got {correction_washout_s!r}")
+        if int(n) < 1:
+            raise ValueError(f"n must be >= 1, got {n!r}")
         self.params = params
         self.dt = float(dt)
+        self.n = int(n)
         self.correction_washout_s = float(correction_washout_s)
         self.gains = gains if gains is not None else load_gains()
         self._alpha = np.asarray(params.roller_angles)
-        self._balance = _Cascade(self.gains.balance)
-        self._steer = _Cascade(self.gains.steering)
-        self._dist = _Cascade(self.gains.distance)
+        gb = self.gains.balance
+        self._g = gain_matrix(self.gains)
+        prm = np.zeros(9)
+        prm[_P_DT] = self.dt
+        prm[_P_R] = float(params.wheel_radius)
+        prm[_P_W] = float(params.wheel_spacing)
+        prm[_P_X_LIM] = gb.i_limit / gb.ki_v if gb.ki_v > 0 else 0.0
+        prm[_P_D_LO] = params.d_min + D_REF_MARGIN
+        prm[_P_D_HI] = params.d_max - D_REF_MARGIN
+        prm[_P_V_LIM] = gb.out_limit
+        prm[_P_WASH] = min(1.0, self.dt / self.correction_washout_s)
+        prm[_P_WASH_ON] = 1.0 if math.isfinite(self.correction_washout_s) else 0.0
+        self._prm = prm
+        self._tan = np.array([math.tan(a) for a in params.roller_angles])
+        self.state = np.zeros((self.n, N_STATE))
+        """the robots' states, columns ``S_*``."""
+        self._no_corr = np.zeros((self.n, 3))
         self.reset()
 
-    def reset(self) -> None:
-        self._balance.reset()
-        self._steer.reset()
-        self._dist.reset()
-        self._v_offset = 0.0  # m/s, integrated balance acceleration
-        self._yaw_err = 0.0  # rad, integral of (commanded - measured) yaw rate
-        self._d_ref: float | None = None  # m, integrated spacing reference
-        self._x_err = 0.0
-        self._c_low = np.zeros(3)  # low-passed correction (the washout's state)
-        self._c_first = True
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Start over (robots ``rows``; all when None): integrators and the washout at zero, the position references
+        taken from the next measurement."""
+        sel = slice(None) if rows is None else rows
+        self.state[sel] = 0.0
+        self.state[sel, S_D_REF] = np.nan
+        self.state[sel, S_C_FIRST] = 1.0
 
     def act(self, observation: np.ndarray, correction: np.ndarray | None = None) -> np.ndarray:
-        """Normalised wheel-speed targets for one observation.
+        """Normalised wheel-speed targets (4,) for one observation (``n`` = 1).
 
         ``correction`` (optional, see :data:`CORRECTION_NAMES`): [rad, m/s, m/s], after the washout filter
         (``correction_washout_s``), added to the balance loop's pitch reference (then limited to
         +-:data:`PITCH_REF_MAX`), to the commanded ydot_B and to the distance loop's ddot before the mix. A
         learned policy uses it to reshape the loops' references while the PID keeps the robot balanced
         (``policies.learned``, ``correction: loops``)."""
-        o = layout.split_observation(np.asarray(observation, dtype=float))
-        c0 = c1 = c2 = 0.0
-        if correction is not None:  # washout: the correction minus its low-passed value
+        if self.n != 1:
+            raise ValueError(f"act() is for one robot; this PID runs {self.n} (act_batch)")
+        c = None
+        if correction is not None:
             c = np.asarray(correction, dtype=float)
-            if c.shape != (3,) or not np.all(np.isfinite(c)):  # a NaN would poison the filter until reset()
+            if c.shape != (3,):
                 raise ValueError(f"correction must be 3 finite values {CORRECTION_NAMES}, got {correction!r}")
-            if self._c_first and np.isfinite(self.correction_washout_s):
-                self._c_low[:] = c  # the filter starts settled on the first correction: no start-up kick
-            self._c_first = False
-            c0, c1, c2 = (float(v) for v in c - self._c_low)
-            self._c_low += (c - self._c_low) * min(1.0, self.dt / self.correction_washout_s)
-        p, dt = self.params, self.dt
-        cmd = o["command"]
-        pitch = float(o["tilt"][0])
-        pitch_rate = float(o["gyro"][1])
-        yaw_rate = float(o["gyro"][2])
-        d = float(o["spacing"][0])
-        d_rate = float(o["spacing_rate"][0])
-        wheel = o["wheel_speed"]
-        # Forward speed of B from the encoders: the encoders measure the wheel relative to the body, so the
-        # rolling rate over the floor is that plus the body's pitch rate; the mean over the four wheels
-        # cancels the yaw and lateral terms of the map for mirror-symmetric rollers.
-        v_fwd = p.wheel_radius * (float(np.mean(wheel)) + pitch_rate)
+            c = c.reshape(1, 3)
+        return self.act_batch(np.asarray(observation, dtype=float).reshape(1, -1), c)[0]
 
-        # Balance: speed PI -> pitch reference -> pitch PD -> forward acceleration -> speed offset.
-        gb = self.gains.balance
-        e_v = float(cmd[0]) - v_fwd
-        x_lim = gb.i_limit / gb.ki_v if gb.ki_v > 0 else 0.0
-        self._x_err = _clip(self._x_err + e_v * dt, x_lim)
-        pitch_ref = _clip(_clip(gb.kp_v * e_v + gb.ki_v * self._x_err, gb.pos_limit) + c0, PITCH_REF_MAX)
-        accel = gb.kp * (pitch - pitch_ref) + gb.kd * pitch_rate
-        self._v_offset = _clip(self._v_offset + accel * dt, gb.out_limit)
-        xdot = self._v_offset
-
-        # Steering: yaw PD on the integrated yaw error -> yaw-rate PI on the gyro.
-        self._yaw_err = _clip(self._yaw_err + (float(cmd[2]) - yaw_rate) * dt, 0.5)
-        phidot = self._steer(self._yaw_err, 0.0, float(cmd[2]), yaw_rate, dt)
-
-        # Distance: d PD on the draw-wire -> ddot PI on its rate.
-        if self._d_ref is None:
-            self._d_ref = d
-        self._d_ref = min(max(self._d_ref + float(cmd[3]) * dt, p.d_min + D_REF_MARGIN), p.d_max - D_REF_MARGIN)
-        ddot = self._dist(self._d_ref - d, 0.0, float(cmd[3]), d_rate, dt) + c2
-
-        body = np.array([xdot, float(cmd[1]) + c1, phidot, ddot])
-        # Rolling rates over the floor, expressed relative to the (pitching) body as the encoders see them.
-        target = wheel_rates(body, d, p.wheel_radius, p.wheel_spacing, self._alpha) - pitch_rate
-        return np.clip(target / layout.WHEEL_SPEED_SCALE, -1.0, 1.0)
+    def act_batch(self, observations: np.ndarray, correction: np.ndarray | None = None) -> np.ndarray:
+        """Normalised wheel-speed targets (n, 4) for the observations (n, OBS_SIZE) of all robots; ``correction``:
+        (n, 3) or None (see :meth:`act`)."""
+        obs = np.ascontiguousarray(observations, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[0] != self.n or obs.shape[1] < layout.OBS_SIZE:
+            raise ValueError(f"observations must have shape ({self.n}, {layout.OBS_SIZE}), got {obs.shape}")
+        if correction is None:
+            c, has = self._no_corr, False
+        else:
+            c = np.ascontiguousarray(correction, dtype=np.float64)
+            # a NaN would poison the filter until reset()
+            if c.shape != (self.n, 3) or not np.all(np.isfinite(c)):
+                raise ValueError(f"correction must be 3 finite values {CORRECTION_NAMES} per robot, "
+                                 f"got {correction!r}")
+            has = True
+        out = np.empty((self.n, layout.ACTION_SIZE))
+        cascade_pid_batch(self._g, self._prm, self._tan, obs, c, has, self.state, out)
+        return out

@@ -7,7 +7,17 @@ import pytest
 
 from odd_gym import RobotParams, layout
 from odd_gym.kinematics import body_velocity, wheel_rates
-from policies.pid import PITCH_REF_MAX, CascadePid, LoopGains, PidGains, _Cascade, load_gains
+from policies.pid import (
+    PITCH_REF_MAX,
+    S_D_REF,
+    S_V,
+    CascadePid,
+    LoopGains,
+    PidGains,
+    cascade_update,
+    load_gains,
+    loop_row,
+)
 
 P = RobotParams.default()
 DT = 0.005
@@ -72,7 +82,7 @@ def test_spacing_reference_stays_inside_the_end_stops():
     pid = CascadePid(P, DT)
     for _ in range(2000):
         pid.act(obs(command=(0, 0, 0, 0.2), d=P.d_max - 0.05))
-    assert pid._d_ref <= P.d_max - 0.015 + 1e-12
+    assert pid.state[0, S_D_REF] <= P.d_max - 0.015 + 1e-12
 
 
 def test_outputs_are_normalised_and_finite_under_extremes():
@@ -80,7 +90,7 @@ def test_outputs_are_normalised_and_finite_under_extremes():
     for _ in range(500):
         a = pid.act(obs(command=(5, 5, 10, 1), pitch=0.5, pitch_rate=5, yaw_rate=-9, d=0.1, wheel=(60, -60, 60, -60)))
         assert np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0)
-    assert abs(pid._v_offset) <= pid.gains.balance.out_limit
+    assert abs(pid.state[0, S_V]) <= pid.gains.balance.out_limit
 
 
 def test_zero_correction_is_the_plain_pid():
@@ -145,15 +155,17 @@ def test_pitch_reference_correction_leans_the_robot_forward_and_is_limited():
 
 def test_cascade_anti_windup():
     g = LoopGains(kp=1.0, kd=0.0, kp_v=1.0, ki_v=10.0, pos_limit=1.0, out_limit=1.0, i_limit=0.8)
-    c = _Cascade(g)
+    row, integral = loop_row(g), 0.0
     for _ in range(1000):  # speed stuck at 0 while the reference asks for much more: saturated
-        out = c(pos_err=5.0, pos_rate_err=0.0, feedforward=0.0, speed=0.0, dt=0.01)
+        out, integral = cascade_update(row, integral, pos_err=5.0, pos_rate_err=0.0, feedforward=0.0, speed=0.0,
+                                       dt=0.01)
     assert out == pytest.approx(1.0)
-    assert abs(c.integral) <= g.i_limit
-    held = c.integral
+    assert abs(integral) <= g.i_limit
+    held = integral
     assert held < g.i_limit  # conditional integration stopped before the clamp: it did not wind up
     # The error reverses: the output leaves saturation at once (no stored excess to unwind).
-    out = c(pos_err=-0.5, pos_rate_err=0.0, feedforward=0.0, speed=0.0, dt=0.01)
+    out, integral = cascade_update(row, integral, pos_err=-0.5, pos_rate_err=0.0, feedforward=0.0, speed=0.0,
+                                   dt=0.01)
     assert out < 0.0
 
 
