@@ -28,11 +28,12 @@ forward speed before this period's update), ``x_int`` (m, the integral of the fo
 ``d_ref = d_0 + int ddot_cmd``, kept :data:`policies.pid.D_REF_MARGIN` inside the slides' range, minus the measured
 d). They are the integrals a tracking controller needs and a stateless network cannot form.
 
-The training env (:mod:`train.randomization`) applies it after SB3's action, ``train/export.py`` writes the network
-alone into the ONNX graph and :meth:`ActionMapSpec.to_metadata` beside it, and :mod:`policies.learned` rebuilds the
-same map from the metadata (:meth:`ActionMapSpec.from_metadata`). :class:`NetworkPolicy` holds each decision for
-``decimation`` control periods (the map, and a PID base, still act every period), for the loader and for training-time
-evaluation alike. Pure numpy.
+The training env (:mod:`train.vec_train`, :class:`BatchMap`: all robots at once) applies it after SB3's action,
+``train/export.py`` writes the network alone into the ONNX graph and :meth:`ActionMapSpec.to_metadata` beside it,
+and :mod:`policies.learned` rebuilds the same map from the metadata (:meth:`ActionMapSpec.from_metadata`).
+:class:`NetworkPolicy` holds each decision for ``decimation`` control periods (the map, and a PID base, still act
+every period), for the loader and for training-time evaluation alike. Pure numpy, and the PID base's kernels
+(:mod:`policies.pid`).
 """
 
 from __future__ import annotations
@@ -147,7 +148,8 @@ class ActionMapSpec:
         return layout.OBS_SIZE + len(self.inputs)
 
     def build_batch(self, params: RobotParams, dt: float, n: int) -> BatchMap:
-        """The map for ``n`` robots at once (no PID base): what the vectorised training env runs."""
+        """The map for ``n`` robots at once: what the vectorised training env runs (a PID base is built for
+        ``params``: pass the nominal robot)."""
         return BatchMap(self, params, dt, n)
 
     def build(self, params: RobotParams, dt: float) -> ActionMap:
@@ -220,25 +222,20 @@ class ActionMapSpec:
 
 class ActionMap:
     """Network output ``u`` (shape (output_size,), clipped to [-1, 1]) -> normalised ODD-v0 action (shape (4,));
-    stateful with a PID base (call :meth:`reset` with the episode), one call per control period."""
+    stateful (call :meth:`reset` with the episode), one call per control period: :class:`BatchMap` for one robot."""
 
     def __init__(self, spec: ActionMapSpec, params: RobotParams, dt: float) -> None:
         self.spec = spec
         self.size = spec.output_size
-        self.pid = CascadePid(params, dt, correction_washout_s=spec.washout_s) if spec.base == "pid" else None
-        self._batch = None if spec.base == "pid" else BatchMap(spec, params, dt, 1)
-        self._loop_scale = np.asarray(spec.loop_scale, dtype=np.float64)
+        self._batch = BatchMap(spec, params, dt, 1)
 
     def reset(self) -> None:
-        if self.pid is not None:
-            self.pid.reset()
-        if self._batch is not None:
-            self._batch.reset()
+        self._batch.reset()
 
     def inputs(self, obs: np.ndarray) -> np.ndarray:
         """The network's input for this observation (the observation, then the map's :attr:`ActionMapSpec.inputs`,
         whose integrals this call advances): call it once per control period, before :meth:`__call__`."""
-        if self._batch is None or not self.spec.inputs:
+        if not self.spec.inputs:
             return np.asarray(obs, dtype=np.float64).reshape(-1)
         return self._batch.inputs(np.asarray(obs, dtype=np.float64).reshape(1, -1))[0]
 
@@ -246,26 +243,21 @@ class ActionMap:
         u = np.asarray(u, dtype=np.float64).reshape(-1)
         if u.shape != (self.size,):
             raise ValueError(f"network output must have {self.size} values, got shape {u.shape}")
-        if self._batch is not None:
-            return self._batch(u[None], np.asarray(obs, dtype=np.float64).reshape(1, -1))[0]
-        u = np.clip(u, -1.0, 1.0)
-        s = self.spec
-        if s.correction == "loops":
-            return self.pid.act(obs, correction=self._loop_scale * u)
-        if s.correction == "forward":
-            u = np.repeat(u, layout.ACTION_SIZE)
-        return np.clip(self.pid.act(obs) + s.residual_scale * u, -1.0, 1.0)
+        return self._batch(u[None], np.asarray(obs, dtype=np.float64).reshape(1, -1))[0]
 
 
 class BatchMap:
-    """The maps without a PID base (direct, residual, ``ik``) and their extra inputs, for ``n`` robots at once:
-    ``u`` (n, output_size) and observations (n, OBS_SIZE) -> normalised actions (n, 4). :class:`ActionMap` runs it
-    with n = 1 (the loader); the vectorised training env with one row per robot. Built for the nominal robot."""
+    """Every map (direct, residual, PID base, ``ik``) and its extra inputs, for ``n`` robots at once: ``u``
+    (n, output_size) and observations (n, OBS_SIZE) -> normalised actions (n, 4). :class:`ActionMap` runs it with
+    n = 1 (the loader); the vectorised training env with one row per robot. Built for the nominal robot; a PID base
+    is one :class:`~policies.pid.CascadePid` of ``n`` robots."""
 
     def __init__(self, spec: ActionMapSpec, params: RobotParams, dt: float, n: int) -> None:
-        if spec.base == "pid":
-            raise ValueError("BatchMap: a PID base runs per robot (ActionMap)")
         self.spec, self.n, self.dt = spec, int(n), float(dt)
+        self.pid = (CascadePid(params, dt, correction_washout_s=spec.washout_s, n=self.n) if spec.base == "pid"
+                    else None)
+        """the PID base (None without one)."""
+        self._loop_scale = np.asarray(spec.loop_scale, dtype=np.float64)
         self.size = spec.output_size
         self.r, self.w = float(params.wheel_radius), float(params.wheel_spacing)
         self.alpha = np.asarray(params.roller_angles, dtype=np.float64)
@@ -282,6 +274,8 @@ class BatchMap:
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Start new episodes of ``rows`` (all robots when None): every state back to zero, d_ref unset."""
         sel = slice(None) if rows is None else rows
+        if self.pid is not None:
+            self.pid.reset(rows)
         self.v[sel] = 0.0
         self.x_int[sel] = 0.0
         self.yaw_int[sel] = 0.0
@@ -315,6 +309,12 @@ class BatchMap:
         u = np.clip(u, -1.0, 1.0)
         obs = np.asarray(obs, dtype=np.float64)
         s = self.spec
+        if self.pid is not None:
+            if s.correction == "loops":
+                return self.pid.act_batch(obs, correction=self._loop_scale * u)
+            if s.correction == "forward":
+                u = np.repeat(u, layout.ACTION_SIZE, axis=1)
+            return np.clip(self.pid.act_batch(obs) + s.residual_scale * u, -1.0, 1.0)
         if s.base == "ik":
             c = self.scale * u + self.cubic * u**3
             self.v = np.clip(self.v + c[:, 0] * self.dt, -s.v_max, s.v_max)
@@ -342,7 +342,7 @@ class NetworkPolicy:
         self._k, self._u = 0, None
 
     def reset(self) -> None:
-        """A new decision count and a reset PID base (the network itself is stateless)."""
+        """A new decision count and a reset map (the network itself is stateless)."""
         self._k, self._u = 0, None
         self.action_map.reset()
 
