@@ -4,19 +4,22 @@ with what was applied.
 The trap of a "shadow" PID beside a network: the PID is stateful, and its states (the integrated forward speed, the
 integrators of its loops) follow its *own* outputs, not the network's; along the network's path they drift away
 from anything the network can see, and labels from them are inconsistent (cloning or DAgger on them falls, with the
-currents at the limit). :class:`PidTeacher` removes that: it evaluates the PID's law (:class:`policies.pid.CascadePid`,
-the same gains and formulas) on the states of the *student's* map and inputs
+currents at the limit). :class:`PidTeacher` removes that: it evaluates the PID's law (the kernel
+:func:`policies.pid.pid_loops_batch`, the very code :class:`policies.pid.CascadePid` runs) on the states of the
+*student's* map and inputs
 (:class:`policies.action_map.BatchMap`): the forward speed the map applied last (``v``), the integral of the
 forward-speed error (``x_int``), the integrated yaw error (``yaw_int``) and the spacing reference (``d_err``), all
 driven by measurements and by the applied action only. Its only own states are the speed-loop integrators of the
 steering and distance cascades, which integrate measured errors. The label is the ``ik`` map's output ``u`` that
 would make the map command what the PID would command from there: ``u_0`` from the PID's forward acceleration,
 ``u_1 = 0`` (the PID passes ydot_B through), ``u_2``/``u_3`` from the steering/distance cascades' outputs minus the
-command (each through the inverse of the map's ``ik_scale u + ik_cubic u^3``). :class:`Reflex` adds what the PID
-lacks against pushes (off by default).
+command (each through the inverse of the map's ``ik_scale u + ik_cubic u^3``). What the teacher changes is a
+parameter of that law: its gains (``train.imitate.teacher_gains``: speed gains scaled, loop integrators off), the
+forward-speed limit (:attr:`Reflex.v_max`) and, as the law's spacing-rate correction, the squeeze reflex
+(:class:`Reflex`, off by default).
 
 Run by itself (the map driven by its own labels) it is the tuned PID: the same wheel commands
-(tests/test_teacher.py), as long as no label leaves [-1, 1] and ``|x_int|`` stays within
+(tests/test_vec_train.py), as long as no label leaves [-1, 1] and ``|x_int|`` stays within
 :data:`policies.action_map.X_INT_MAX` (the PID integrates to ``i_limit / ki_v``).
 """
 
@@ -30,29 +33,11 @@ import numpy as np
 from odd_gym import layout
 from odd_gym.params import RobotParams
 from policies.action_map import BatchMap
-from policies.pid import PITCH_REF_MAX, LoopGains, PidGains, load_gains
+from policies.pid import PidGains, gain_matrix, load_gains, pid_loops_batch
 
 _S = layout.OBS_SLICES
 #: The map inputs the teacher reads (the ``ik`` map must compute them).
 NEEDS = ("x_int", "yaw_int", "d_err")
-
-
-class _Cascades:
-    """:class:`policies.pid._Cascade` (position PD -> speed PI, conditional integration) for ``n`` robots."""
-
-    def __init__(self, g: LoopGains, n: int) -> None:
-        self.g = g
-        self.integral = np.zeros(n)
-
-    def __call__(self, pos_err: np.ndarray, feedforward: np.ndarray, speed: np.ndarray, dt: float) -> np.ndarray:
-        g = self.g
-        speed_ref = feedforward + np.clip(g.kp * pos_err, -g.pos_limit, g.pos_limit)  # kd acts on a zero rate
-        e = speed_ref - speed
-        out = speed_ref + g.kp_v * e + self.integral
-        grow = (np.abs(out) < g.out_limit) | (out * e < 0)
-        self.integral = np.where(grow, np.clip(self.integral + g.ki_v * e * dt, -g.i_limit, g.i_limit),
-                                 self.integral)
-        return np.clip(speed_ref + g.kp_v * e + self.integral, -g.out_limit, g.out_limit)
 
 
 @dataclass(frozen=True)
@@ -65,7 +50,9 @@ class Reflex:
       ~40 ms, faster than the distance loop (limited to 0.3 m/s) spreads the groups; the teacher adds to the spacing
       rate ``clip(-rate_gain * dz(ddot_meas - ddot_cmd, rate_deadzone) + accel_gain * dz(|a_y|, accel_deadzone),
       +-limit)`` (m/s; ``dz`` the dead zone, ``a_y`` the accelerometer's lateral reading, which sees the push within
-      a sample, the draw-wire rate after ~5 samples). Standing still or driving, neither leaves its dead zone.
+      a sample, the draw-wire rate after ~5 samples). Standing still or driving, neither leaves its dead zone. It
+      enters the PID's law where a ``loops`` correction's spacing rate does (:func:`policies.pid.pid_loops`'s
+      ``c2``).
     """
 
     v_max: float | None = None
@@ -111,10 +98,10 @@ class PidTeacher:
         self.amap, self.params = amap, params
         self.gains = gains if gains is not None else load_gains()
         self.dt = amap.dt
-        n = amap.n
-        self._steer = _Cascades(self.gains.steering, n)
-        self._dist = _Cascades(self.gains.distance, n)
+        self._g = gain_matrix(self.gains)
+        self._integral = np.zeros((amap.n, 2))  # the steering and distance speed-loop integrators
         self._col = {k: layout.OBS_SIZE + spec.inputs.index(k) for k in NEEDS}
+        self._pos = [self._col[k] for k in NEEDS]  # the law's position inputs: x_int, yaw_int, d_err
         self._scale = np.asarray(spec.ik_scale, dtype=np.float64)
         self._cubic = np.asarray(spec.ik_cubic, dtype=np.float64)
         self.reflex = reflex if reflex is not None else Reflex()
@@ -123,35 +110,28 @@ class PidTeacher:
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         sel = slice(None) if rows is None else rows
-        self._steer.integral[sel] = 0.0
-        self._dist.integral[sel] = 0.0
+        self._integral[sel] = 0.0
 
     def label(self, x: np.ndarray) -> np.ndarray:
         """(n, 4) labels in [-1, 1] for network inputs ``x`` (n, input_size) of all robots."""
-        x = np.asarray(x, dtype=np.float64)
-        p, gb, dt = self.params, self.gains.balance, self.dt
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        dt = self.dt
         cmd = x[:, _S["command"]]
-        pitch = x[:, _S["tilt"].start]
-        gyro = x[:, _S["gyro"]]
-        pitch_rate, yaw_rate = gyro[:, 1], gyro[:, 2]
-        v_meas = p.wheel_radius * (x[:, _S["wheel_speed"]].mean(axis=1) + pitch_rate)
-        e_v = cmd[:, 0] - v_meas
-        x_int = x[:, self._col["x_int"]]
-        pitch_ref = np.clip(np.clip(gb.kp_v * e_v + gb.ki_v * x_int, -gb.pos_limit, gb.pos_limit),
-                            -PITCH_REF_MAX, PITCH_REF_MAX)
-        accel = gb.kp * (pitch - pitch_ref) + gb.kd * pitch_rate
-        v_prev = self.amap.v
-        v_new = np.clip(v_prev + accel * dt, -self._v_lim, self._v_lim)
-        phidot = self._steer(x[:, self._col["yaw_int"]], cmd[:, 2], yaw_rate, dt)
-        d_rate = x[:, _S["spacing_rate"].start]
-        ddot = self._dist(x[:, self._col["d_err"]], cmd[:, 3], d_rate, dt)
+        corr = np.zeros((len(x), 3))
         rf = self.reflex
         if rf.rate_gain or rf.accel_gain:
+            d_rate = x[:, _S["spacing_rate"].start]
             a_y = x[:, _S["accel"].start + 1]
-            ddot = ddot + np.clip(-rf.rate_gain * _dz(d_rate - cmd[:, 3], rf.rate_deadzone)
-                                  + rf.accel_gain * np.maximum(np.abs(a_y) - rf.accel_deadzone, 0.0),
-                                  -rf.limit, rf.limit)
-        c = np.stack([(v_new - v_prev) / dt, np.zeros_like(v_new), phidot - cmd[:, 2], ddot - cmd[:, 3]], axis=1)
+            corr[:, 2] = np.clip(-rf.rate_gain * _dz(d_rate - cmd[:, 3], rf.rate_deadzone)
+                                 + rf.accel_gain * np.maximum(np.abs(a_y) - rf.accel_deadzone, 0.0),
+                                 -rf.limit, rf.limit)
+        v_prev = self.amap.v
+        v_new = v_prev.copy()
+        body = np.empty((len(x), 4))
+        pid_loops_batch(self._g, x, np.ascontiguousarray(x[:, self._pos]), corr, v_new, self._integral, self._v_lim,
+                        float(self.params.wheel_radius), dt, body)
+        c = np.stack([(v_new - v_prev) / dt, np.zeros_like(v_new), body[:, 2] - cmd[:, 2], body[:, 3] - cmd[:, 3]],
+                     axis=1)
         u = np.zeros_like(c)
         for k in (0, 2, 3):
             if self._scale[k] > 0:
