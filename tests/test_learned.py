@@ -25,6 +25,14 @@ ROOT = Path(__file__).resolve().parent.parent
 PREV = layout.OBS_SLICES["prev_action"]
 
 
+def _train_env(spec):
+    """One robot of the training env as an SB3 VecEnv (the spaces SB3 builds a model for)."""
+    from train.vec_adapter import Sb3VecEnv
+    from train.vec_train import TrainVecEnv
+
+    return Sb3VecEnv(TrainVecEnv(spec, 1, seed=0, nthread=1), seed=0)
+
+
 def _observations(n_random: int = 3000, seed: int = 0) -> np.ndarray:
     """Observations from ODD-v0 rollouts (random actions) plus wide random vectors."""
     from odd_gym.env import OddEnv
@@ -49,14 +57,14 @@ def exported(tmp_path_factory):
     """An SB3 PPO + VecNormalize with non-trivial weights and statistics, exported with train/export.py."""
     torch = pytest.importorskip("torch")
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from train.export import export
-    from train.randomization import EnvSpec, TrainEnv
+    from train.randomization import EnvSpec
 
     torch.manual_seed(0)
     spec = ActionMapSpec(residual_scale=0.05)
-    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, spec=EnvSpec(action=spec))]), norm_reward=False)
+    venv = VecNormalize(_train_env(EnvSpec(action=spec)), norm_reward=False)
     model = PPO("MlpPolicy", venv, policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]),
                                                       activation_fn=torch.nn.Tanh), device="cpu", seed=0)
     with torch.no_grad():  # larger weights than the init, so the test exercises saturation too
@@ -100,14 +108,14 @@ def test_forward_correction_parity(exported, tmp_path):
     """A one-output network (``correction: forward``): the graph spreads ``s * u`` over the four wheels."""
     torch = pytest.importorskip("torch")
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from train.export import export
-    from train.randomization import EnvSpec, TrainEnv
+    from train.randomization import EnvSpec
 
     torch.manual_seed(1)
     spec = ActionMapSpec(base="pid", residual_scale=0.2, correction="forward")
-    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, spec=EnvSpec(action=spec))]), norm_reward=False)
+    venv = VecNormalize(_train_env(EnvSpec(action=spec)), norm_reward=False)
     venv.obs_rms = exported.venv.obs_rms
     model = PPO("MlpPolicy", venv, policy_kwargs=dict(net_arch=dict(pi=[32, 32], vf=[32, 32])), device="cpu")
     with torch.no_grad():
@@ -134,14 +142,14 @@ def exported_loops(exported, tmp_path_factory):
     """A three-output network (``correction: loops``) exported with its loop scales."""
     torch = pytest.importorskip("torch")
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from train.export import export
-    from train.randomization import EnvSpec, TrainEnv
+    from train.randomization import EnvSpec
 
     torch.manual_seed(2)
     spec = ActionMapSpec(base="pid", correction="loops", loop_scale=(0.15, 0.3, 0.3))
-    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0, spec=EnvSpec(action=spec))]), norm_reward=False)
+    venv = VecNormalize(_train_env(EnvSpec(action=spec)), norm_reward=False)
     venv.obs_rms = exported.venv.obs_rms
     model = PPO("MlpPolicy", venv, policy_kwargs=dict(net_arch=dict(pi=[32, 32], vf=[32, 32])), device="cpu")
     with torch.no_grad():
@@ -157,7 +165,8 @@ def exported_loops(exported, tmp_path_factory):
 def test_loops_correction_parity_and_composition(exported, exported_loops):
     """The graph outputs clip(u); the loader's map passes loop_scale * u ([rad, m/s, m/s]) into the PID's loops,
     the same as the training env's map."""
-    from train.randomization import EnvSpec, TrainEnv
+    from train.randomization import EnvSpec
+    from train.vec_train import TrainVecEnv
 
     params = RobotParams.default()
     meta = json.loads(exported_loops.json.read_text())
@@ -167,13 +176,13 @@ def test_loops_correction_parity_and_composition(exported, exported_loops):
     for runtime in ("onnxruntime", "numpy"):
         pol = learned.load(exported_loops.onnx, params, 0.005, runtime=runtime)
         assert np.max(np.abs(pol.act_batch(exported.obs) - np.clip(u, -1, 1))) <= 1e-5
-    env = TrainEnv(seed=0, spec=EnvSpec(action=ActionMapSpec(base="pid", correction="loops")))
-    ref_pid, amap = CascadePid(params, 0.005), env.amap  # the training env's own map
+    env = TrainVecEnv(EnvSpec(action=ActionMapSpec(base="pid", correction="loops")), 1, seed=0, nthread=1)
+    ref_pid, amap = CascadePid(params, 0.005), env.amap  # the training env's own map (one row)
     pol.reset()
     for i in range(0, 1000, 7):  # consecutive env observations: the PID's state evolves the same in all three
         a = pol.act(exported.obs[i])
         np.testing.assert_allclose(a, ref_pid.act(exported.obs[i], correction=want[i]), atol=1e-5)
-        np.testing.assert_allclose(a, amap(u[i], exported.obs[i]), atol=1e-5)
+        np.testing.assert_allclose(a, amap(u[i:i + 1], exported.obs[i:i + 1])[0], atol=1e-5)
 
 
 def test_loops_correction_refuses_other_loop_inputs(exported_loops, tmp_path):

@@ -80,7 +80,7 @@ def test_local_sweep_of_two_seeds(tmp_path):
     """Ray Tune, locally (2 CPUs, no dashboard): 2 seeds x 256 PPO steps, each exported and benchmarked on
     ``stand`` (nominal robot, no push); ~30 s on the 2-core VM."""
     out = tmp_path / "sweep"
-    tiny = ["n_envs=2", "vec_env=dummy", "ppo.n_steps=64", "ppo.batch_size=64", "ppo.n_epochs=1",
+    tiny = ["n_envs=2", "ppo.n_steps=64", "ppo.batch_size=64", "ppo.n_epochs=1",
             "total_timesteps=256", "eval_every=0", "policy.hidden=[16]", "ppo.vf_hidden=[16]"]
     r = subprocess.run([sys.executable, "-m", "eval.sweep", "--config", str(ROOT / "train/configs/ppo.yaml"),
                         "--seeds", "1", "2", "--out", str(out), "--set", *tiny,

@@ -20,10 +20,10 @@ import yaml
 pytest.importorskip("stable_baselines3")
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = ["n_envs=4", "vec_env=dummy", "ppo.n_steps=64", "ppo.batch_size=128",
+TINY = ["n_envs=4", "ppo.n_steps=64", "ppo.batch_size=128",
         "ppo.n_epochs=2", "policy.hidden=[32,32]", "ppo.vf_hidden=[32,32]", "eval_every=0",
         "progress=false", "final_eval.seeds=0"]
-TINY_SAC = ["n_envs=2", "vec_env=dummy", "policy.hidden=[32,32]", "eval_every=0", "progress=false",
+TINY_SAC = ["n_envs=2", "policy.hidden=[32,32]", "eval_every=0", "progress=false",
             "sac.buffer_size=20000", "sac.batch_size=64", "sac.learning_starts=100", "sac.train_freq=4",
             "sac.gradient_steps=1", "final_eval.seeds=0"]
 
@@ -102,17 +102,19 @@ def test_resume_ignores_a_checkpoint_cut_off_while_saving(tmp_path):
 
 
 def test_decision_holds_for_decimation_env_steps():
-    """TrainEnv(decimation=k): one step() advances the env k steps (the reward is their mean); 0 is refused."""
+    """TrainVecEnv(decimation=k), PID base: one step() advances the env k steps (the reward is their mean); 0 is
+    refused."""
     from policies.action_map import ActionMapSpec
-    from train.randomization import EnvSpec, Pushes, TrainEnv, TrainRandomization
+    from train.randomization import EnvSpec, Pushes, TrainRandomization
+    from train.vec_train import TrainVecEnv
 
     kw = dict(action=ActionMapSpec(base="pid", correction="loops"), randomization=TrainRandomization(enabled=False),
               pushes=Pushes(enabled=False))
-    env = TrainEnv(seed=0, spec=EnvSpec(decimation=3, **kw))
+    env = TrainVecEnv(EnvSpec(decimation=3, **kw), 1, seed=0, nthread=1)
     env.reset(seed=0)
-    t0 = env.env.task.time[0]
-    env.step(np.zeros(3))
-    assert env._steps == 3 and abs(env.env.task.time[0] - t0 - 3 * env.env.dt) < 1e-9
+    t0 = env.venv.task.time[0]
+    env.step(np.zeros((1, 3)))
+    assert env._steps[0] == 3 and abs(env.venv.task.time[0] - t0 - 3 * env.dt) < 1e-9
     with pytest.raises(ValueError, match="decimation"):
         EnvSpec(decimation=0, **kw)
 
@@ -134,7 +136,7 @@ def test_vecnormalize_discounts_with_the_running_algorithms_gamma():
     from train.vec_env import make_vec_env
 
     for algo in ("ppo", "sac"):
-        cfg = train_config.load(ROOT / f"train/configs/{algo}.yaml", ["n_envs=1", "vec_env=dummy"])
+        cfg = train_config.load(ROOT / f"train/configs/{algo}.yaml", ["n_envs=1"])
         assert cfg.ppo.gamma != cfg.sac.gamma  # 0.995 vs 0.99: the test can tell them apart
         vn = make_normalizer(cfg, make_vec_env(cfg, 0))
         assert vn.gamma == cfg.algo_settings.gamma == (cfg.ppo.gamma if algo == "ppo" else cfg.sac.gamma)
@@ -196,12 +198,14 @@ def test_checkpoints_keep_the_newest_replay_buffers_only(tmp_path):
     """checkpoints.save: companions first under partial_* names, the model last; old checkpoints pruned to
     ``keep``, replay buffers to ``keep_replay``."""
     from stable_baselines3 import SAC
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from train import checkpoints
-    from train.randomization import TrainEnv
+    from train.randomization import EnvSpec
+    from train.vec_adapter import Sb3VecEnv
+    from train.vec_train import TrainVecEnv
 
-    venv = VecNormalize(DummyVecEnv([lambda: TrainEnv(seed=0)]))
+    venv = VecNormalize(Sb3VecEnv(TrainVecEnv(EnvSpec(), 1, seed=0, nthread=1), seed=0))
     model = SAC("MlpPolicy", venv, buffer_size=500, learning_starts=10**6, policy_kwargs=dict(net_arch=[8]),
                 device="cpu")
     for n in (100, 200, 300):

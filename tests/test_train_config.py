@@ -38,7 +38,7 @@ def test_committed_configs_load_and_round_trip(path, tmp_path):
     ("seed=abc", "seed: expected an integer, got str 'abc'"),
     ("total_timesteps=1.5", "total_timesteps: expected an integer, got float 1.5"),
     ("progress=3", "progress: expected true or false, got 3"),
-    ("vec_env=block", "vec_env: must be one of ['blocks', 'dummy', 'subproc'], got 'block' (did you mean 'blocks'?)"),
+    ("algo=sacc", "algo: must be one of ['ppo', 'sac'], got 'sacc' (did you mean 'sac'?)"),
     ("policy.hidden=64", "policy.hidden: expected a list"),
     ("policy.hidden=[64,x]", "policy.hidden[1]: expected an integer"),
     ("env.randomization.motor_friction_scale=[1]", "expected 2 values, got 1"),
@@ -78,6 +78,7 @@ def test_the_residual_policys_config_in_the_old_layout_reads_as_the_committed_sa
     assert C.to_dict(C.from_dict(old, source="shipped")) == C.to_dict(C.load(ROOT / "train/configs/sac.yaml"))
     note = capsys.readouterr().err
     assert note.count("\n") == 1 and "algo_kwargs -> ppo" in note and "env.base -> env.action.base" in note
+    assert "vec_env dropped (retired)" in note
     with pytest.raises(C.TrainConfigError, match="both set"):
         C.from_dict({"sac_kwargs": {"gamma": 0.9}, "sac": {"gamma": 0.9}})
 

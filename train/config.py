@@ -191,9 +191,9 @@ class TrainConfig:
     """torch threads during the network updates (PPO/SAC ``train``, the imitation fits), when the envs wait;
     0: ``torch_threads``. More than one thread changes the order of the sums, so a run's last bits differ from a
     1-thread run's (docs/training.md, "Throughput")."""
-    vec_env: Literal["blocks", "dummy", "subproc"] = "blocks"
-    """blocks: ``n_workers`` processes x a block of envs each (train/vec_env.py); dummy: in-process; subproc: SB3."""
     n_workers: int = 2
+    """physics threads of the training env (MuJoCo's, :class:`train.vec_train.TrainVecEnv`: all robots in one
+    process)."""
     n_envs: int = 64
     checkpoint_every: int = 250_000
     """decisions between checkpoints; a kill loses at most this many."""
@@ -425,8 +425,19 @@ LEGACY_MOVES = (
 )
 
 
+#: Keys retired with what they chose: ``vec_env`` (blocks / dummy / subproc: how the per-robot training envs were
+#: vectorised; every config now trains on the one native vector env, train/vec_train.py).
+LEGACY_DROPS = ("vec_env",)
+
+
 def migrate_legacy(raw: dict[str, Any], notes: list[str] | None = None) -> dict[str, Any]:
-    """Move the keys of :data:`LEGACY_MOVES` to their typed place (a note per key moved)."""
+    """Move the keys of :data:`LEGACY_MOVES` to their typed place and drop those of :data:`LEGACY_DROPS` (a note
+    per key)."""
+    for old in LEGACY_DROPS:
+        if old in raw:
+            raw.pop(old)
+            if notes is not None:
+                notes.append(f"{old} dropped (retired)")
     for old, new in LEGACY_MOVES:
         *opath, okey = old.split(".")
         node = raw

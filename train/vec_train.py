@@ -1,10 +1,10 @@
-"""The training env on the native vector env: N robots of :class:`odd_gym.vector_env.OddVectorEnv` with the training
-features of :class:`train.randomization.TrainEnv`, vectorised.
+"""The training env: N robots of the native vector env (:class:`odd_gym.vector_env.OddVectorEnv`, one process) with
+the training features of the config's ``env`` section (:class:`train.randomization.EnvSpec`), for every action map.
 
 :class:`TrainVecEnv` is a Gymnasium ``VectorEnv`` (``SAME_STEP`` autoreset: an ended robot is reset within the
 step, its last network input in ``infos["final_obs"]``) whose observation is the network's input (the observation,
 then the action map's extra inputs, :meth:`policies.action_map.BatchMap.inputs`) and whose action is the network's
-output ``u``; :class:`train.vec_adapter.Sb3VecEnv` makes it an SB3 ``VecEnv``. Per robot, as ``TrainEnv`` does:
+output ``u``; :class:`train.vec_adapter.Sb3VecEnv` makes it an SB3 ``VecEnv``. Per robot:
 
 * randomised robots: the benchmark's ranges (:func:`odd_gym.randomization.sample`, widened by ``widen``) plus motor
   and slide friction, ``nominal_p`` nominal robots with the default sensor noise, a new robot at the first reset after
@@ -14,7 +14,8 @@ output ``u``; :class:`train.vec_adapter.Sb3VecEnv` makes it an SB3 ``VecEnv``. P
 * the command curriculum (``set_progress``: the task config's command ranges scaled, :meth:`OddVectorEnv.set_config`)
   and push impulses scaled alike;
 * the extra reward terms (:class:`train.randomization.ExtraReward`), the action map
-  (:meth:`policies.action_map.ActionMapSpec.build_batch`, for the nominal robot as on the robot), decisions held for
+  (:meth:`policies.action_map.ActionMapSpec.build_batch`, for the nominal robot as on the robot; a PID base is one
+  :class:`policies.pid.CascadePid` of N robots), decisions held for
   ``decimation`` env steps (the reward is their mean). A robot whose episode ends inside a held decision is reset at
   once and runs the rest of that decision on the held output of its old episode (a start-up of at most
   ``decimation - 1`` steps that its new episode does not count).
@@ -64,8 +65,6 @@ class TrainVecEnv(VectorEnv):
 
     def __init__(self, spec: EnvSpec, n: int, seed: int = 0, nthread: int | None = None,
                  contact: str = "virtual") -> None:
-        if spec.action.base == "pid":
-            raise ValueError("TrainVecEnv: a PID base runs per robot (BlockSubprocVecEnv, vec_env: blocks)")
         self.spec = spec
         self.num_envs = n = int(n)
         self.nominal = RobotParams.default()

@@ -4,8 +4,7 @@ algo: ppo
 seed: 1
 total_timesteps: 3000000    # decisions (SB3 timesteps) = env steps / decimation
 torch_threads: 1           # see docs/training.md: the envs and the network share the 2 cores
-vec_env: blocks            # blocks: 2 worker processes x 32 envs each (train/vec_env.py); dummy; subproc
-n_workers: 2
+n_workers: 2               # physics threads of the training env (all robots in one process)
 n_envs: 64
 checkpoint_every: 250000   # decisions; a kill loses at most this many
 keep_checkpoints: 3

@@ -1,12 +1,11 @@
-# SAC on ODD-v0 (train/ppo.py, algo: sac): the config of the shipped policy (policies/shipped/learned.*, run
+# SAC on ODD-v0 (train/ppo.py, algo: sac): the config of the shipped policy (policies/shipped/residual.*, run
 # sac_effort). The keys of ppo.yaml (train/config.py), the sac section instead of the ppo one; what differs is marked
 # "sac:". docs/training.md explains the choices.
 algo: sac                  # sac: off-policy; its replay buffer replays the rare 40 ms slide squeezes
 seed: 1
 total_timesteps: 1000000    # sac: decisions (SB3 timesteps) = env steps / decimation
 torch_threads: 1           # see docs/training.md: the envs and the network share the 2 cores
-vec_env: blocks            # blocks: 2 worker processes x 32 envs each (train/vec_env.py); dummy; subproc
-n_workers: 2
+n_workers: 2               # physics threads of the training env (all robots in one process)
 n_envs: 64
 checkpoint_every: 250000   # decisions; a kill loses at most this many
 keep_checkpoints: 10       # sac: every checkpoint of the run kept
