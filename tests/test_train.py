@@ -119,6 +119,14 @@ def test_decision_holds_for_decimation_env_steps():
         EnvSpec(decimation=0, **kw)
 
 
+def test_python_m_train_is_the_training_command():
+    """``python -m train`` (named for what it does: imitation, PPO or SAC) is ``python -m train.ppo``."""
+    r = subprocess.run([sys.executable, "-m", "train", "--help"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.startswith("usage: python -m train ") and "--config" in r.stdout and "--resume" in r.stdout
+
+
 def test_a_config_typo_is_refused_before_training(tmp_path):
     """``--set total_timestep=20000`` (a missing s) used to train the full run silently."""
     out = tmp_path / "run"
