@@ -50,7 +50,14 @@ from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
 from odd_gym.kinematics import wheel_rates
 from odd_gym.params import RobotParams
-from policies.pid import CORRECTION_NAMES, CORRECTION_WASHOUT_S, D_REF_MARGIN, TUNED_GAINS_PATH, CascadePid
+from policies.pid import (
+    CORRECTION_NAMES,
+    CORRECTION_WASHOUT_S,
+    D_REF_MARGIN,
+    TUNED_GAINS_PATH,
+    YAW_ERR_MAX,
+    CascadePid,
+)
 
 BASES = (None, "pid", "ik")
 CORRECTIONS = ("full", "forward", "loops")
@@ -64,8 +71,8 @@ IK_SCALE = (40.0, 0.3, 1.0, 0.6)
 INPUT_NAMES = ("v_cmd", "x_int", "yaw_int", "d_err")
 #: m: limit of the ``x_int`` input (integral of the forward-speed error).
 X_INT_MAX = 1.0
-#: rad: limit of the ``yaw_int`` input (integral of the yaw-rate error; the PID's limit too).
-YAW_INT_MAX = 0.5
+#: rad: limit of the ``yaw_int`` input (integral of the yaw-rate error; the PID's limit).
+YAW_INT_MAX = YAW_ERR_MAX
 _S = layout.OBS_SLICES
 
 

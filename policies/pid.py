@@ -17,6 +17,12 @@ The three speed outputs and the commanded body motion are mixed into the four wh
 ODD kinematics (:func:`odd_gym.kinematics.wheel_rates`). Every loop has output limits and conditional
 integration (anti-windup); integrators start at zero and the position references start at the measured
 values on the first call after :meth:`reset`.
+
+The law is written once, as kernels over N robots (:func:`cascade_update`, :func:`pid_loops`,
+:func:`pid_loops_batch`, :func:`cascade_pid_batch`; compiled with numba where it is installed, the same arithmetic
+interpreted where not, :mod:`odd_gym._jit`). :class:`CascadePid` runs it for one robot or ``n``; the PID base of
+:mod:`policies.action_map` is one :class:`CascadePid` of N robots; the imitation teacher (:mod:`train.teacher`) runs
+:func:`pid_loops_batch` on the ``ik`` map's integrals (docs/pid.md).
 """
 
 from __future__ import annotations

@@ -44,6 +44,23 @@ def test_each_parameterisation_is_its_formula(spec, formula):
         amap(np.zeros(spec.output_size + 1), o)
 
 
+@pytest.mark.parametrize("spec", [ActionMapSpec(base="pid", residual_scale=0.2),
+                                  ActionMapSpec(base="pid", correction="forward", residual_scale=0.2),
+                                  ActionMapSpec(base="pid", correction="loops", loop_scale=(0.1, 0.2, 0.3))])
+def test_each_row_of_a_pid_base_batch_map_is_the_loaders_map(spec):
+    """The training env's map (BatchMap, one CascadePid of n robots) and n loader maps (ActionMap), bit for bit."""
+    rng = np.random.default_rng(3)
+    n = 3
+    batch, single = spec.build_batch(PARAMS, 0.005, n), [spec.build(PARAMS, 0.005) for _ in range(n)]
+    for k in range(40):
+        o = _obs(rng, n)
+        u = rng.uniform(-1.5, 1.5, (n, spec.output_size))
+        if k == 20:
+            batch.reset(np.array([2]))
+            single[2].reset()
+        np.testing.assert_array_equal(batch(u, o), np.stack([m(u[i], o[i]) for i, m in enumerate(single)]))
+
+
 @pytest.mark.parametrize("kw, words", [
     ({"base": "lqr"}, "base"),
     ({"correction": "loops"}, "needs base: pid"),

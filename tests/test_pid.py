@@ -153,6 +153,29 @@ def test_pitch_reference_correction_leans_the_robot_forward_and_is_limited():
                                   capped.act(obs(), correction=[PITCH_REF_MAX, 0, 0]))
 
 
+def test_n_robots_are_n_one_robot_pids():
+    """CascadePid(n=3).act_batch: each row is a CascadePid of its own (states apart, a row reset alone), bit for
+    bit; a wrong shape or a NaN correction is refused."""
+    rng = np.random.default_rng(4)
+    many = CascadePid(P, DT, correction_washout_s=0.3, n=3)
+    one = [CascadePid(P, DT, correction_washout_s=0.3) for _ in range(3)]
+    for k in range(60):
+        o = np.stack([obs(command=rng.uniform(-0.5, 0.5, 4) * [1, 1, 1, 0.1], pitch=rng.normal(0, 0.05),
+                          pitch_rate=rng.normal(0, 0.3), yaw_rate=rng.normal(0, 0.2), d=0.3 + rng.uniform(-0.05, 0.05),
+                          d_rate=rng.normal(0, 0.02), wheel=rng.normal(0, 3, 4)) for _ in range(3)])
+        c = rng.normal(0, 0.1, (3, 3))
+        if k == 30:
+            many.reset(np.array([1]))
+            one[1].reset()
+        np.testing.assert_array_equal(many.act_batch(o, c), np.stack([p.act(o[i], c[i]) for i, p in enumerate(one)]))
+    with pytest.raises(ValueError, match="observations"):
+        many.act_batch(o[:2])
+    with pytest.raises(ValueError, match="correction"):
+        many.act_batch(o, np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match="one robot"):
+        many.act(o[0])
+
+
 def test_cascade_anti_windup():
     g = LoopGains(kp=1.0, kd=0.0, kp_v=1.0, ki_v=10.0, pos_limit=1.0, out_limit=1.0, i_limit=0.8)
     row, integral = loop_row(g), 0.0
