@@ -124,3 +124,15 @@ def test_analysis_counts_reversed_clear_pairs_and_unseparated_variants():
     res = reward_check.analyse(_rows(flat, scores))
     assert res["separation"]["pid_speed_x0.5"]["clearly_worse"]
     assert not res["separation"]["pid_speed_x0.5"]["separated"] and not reward_check.targets_met(res)
+
+
+def test_ablation_summarises_groups_over_seeds_from_a_benchmark_folder():
+    from pathlib import Path
+
+    from eval.ablation import summarise
+
+    bench = Path(__file__).resolve().parent.parent / "reports" / "benchmark"
+    text = summarise(bench, {"a": ["learned", "learned"], "b": ["lqr"]})
+    lines = {ln.split(" | ")[0].strip("| "): ln for ln in text.splitlines() if ln.startswith("| ")}
+    assert "+- 0.000" in lines["xdot"]  # two copies of one policy: no spread
+    assert ">= 1.5" in lines["push"] and "<= 0.95" in lines["ydot"] and ">= lqr's" in lines["success"]

@@ -5,7 +5,7 @@
 # initial std. docs/training.md "The RL phase".
 algo: ppo
 seed: 1
-total_timesteps: 1200000   # decisions of the RL phase after imitation (the first critic_warmup of them: the critic only)
+total_timesteps: 800000    # decisions of the RL phase after imitation (the first critic_warmup of them: the critic only)
 torch_threads: 1
 n_workers: 2               # physics threads of the native vector env (all robots in one process)
 n_envs: 64
@@ -34,7 +34,7 @@ ppo:
   target_kl: 0.02
   log_std_init: -3.0       # the clone is precise: explore around it gently
   bc_coef: 20.0            # the anchor to the clone (train/guided_ppo.py) ...
-  bc_decay_steps: 1000000  # ... falling to 0 over the RL phase
+  bc_decay_steps: 800000   # ... falling to 0 over the RL phase
 
 imitation:
   enabled: true
