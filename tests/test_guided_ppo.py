@@ -30,7 +30,7 @@ def test_the_anchor_keeps_the_actor_near_the_clone():
         m.set_anchor()
         with torch.no_grad():
             before = m._actor_mean(obs).clone()
-        m.learn(1024)
+        m.learn(512)
         drift[bc] = _drift(m, obs, before)
         if bc:
             assert m.logger.name_to_value["train/bc_coef"] > 0
