@@ -11,9 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from odd_gym.errors import OddGymError
+from odd_gym.yamlio import YamlError, load_file
 
 
 class ConfigError(OddGymError, ValueError):
@@ -106,8 +105,15 @@ class EnvConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> EnvConfig:
-        with open(path) as f:
-            return cls.from_dict(yaml.safe_load(f) or {})
+        """Read the fields from a YAML file (:mod:`odd_gym.yamlio`: duplicate keys and non-text refused, one line);
+        an empty file is refused too (name at least one field, or use ``EnvConfig()``)."""
+        try:
+            data = load_file(path, "env config file")
+        except YamlError as exc:
+            raise ConfigError(str(exc)) from None
+        if data is None:
+            raise ConfigError(f"env config file {path} is empty: name the fields that differ from the defaults")
+        return cls.from_dict(data)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -119,7 +125,10 @@ def _build(klass: type, data: Any, where: str) -> Any:
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
     names = {f.name for f in dataclasses.fields(klass)}
-    unknown = sorted(set(data) - names)
+    unknown = sorted(set(map(str, data)) - names)
     if unknown:
         raise ConfigError(f"{where}: unknown keys {unknown}; known: {sorted(names)}")
-    return klass(**data)
+    try:
+        return klass(**data)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None

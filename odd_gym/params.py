@@ -23,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from odd_gym.errors import InvalidParamsError
+from odd_gym.yamlio import YamlError, load_file
 
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("data") / "robot_default.yaml"
 #: The "realistic" profile: the default robot with the imperfections of a built one (docs/parameters.md).
@@ -294,6 +294,7 @@ class RobotParams:
                 f"static suspension sag {sag * 1000:.1f} mm (load / suspension_stiffness) must be below "
                 f"suspension_travel ({self.suspension_travel * 1000:.1f} mm): the robot would rest on its bump stops"
             )
+        problems += _plausibility(self)
         if problems:
             raise InvalidParamsError("invalid robot parameters: " + "; ".join(problems))
 
@@ -378,19 +379,13 @@ class RobotParams:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> RobotParams:
-        """Load from a YAML file (see :meth:`from_dict`); every problem is one :class:`InvalidParamsError` line."""
+        """Load from a YAML file (see :meth:`from_dict`); every problem is one :class:`InvalidParamsError` line
+        (the strict reader :mod:`odd_gym.yamlio`: not text, not YAML or a duplicate key refused, ``2e-5`` a float)."""
         p = Path(path)
         try:
-            text = p.read_text()
-        except OSError as exc:
-            raise InvalidParamsError(f"robot parameters file {p}: {exc.strerror or exc}") from exc
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}" if mark is not None else ""
-            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-            raise InvalidParamsError(f"robot parameters file {p}: not valid YAML{where}: {problem}") from exc
+            data = load_file(p, "robot parameters file")
+        except YamlError as exc:
+            raise InvalidParamsError(str(exc)) from None
         return cls.from_dict(data, source=f"robot parameters file {p}")
 
     @classmethod
@@ -431,6 +426,47 @@ def _field_default(name: str) -> Any:
     """The default of an added field as :meth:`RobotParams.to_dict` writes it (floats; tuples as lists)."""
     v: Any = RobotParams.__dataclass_fields__[name].default
     return [float(x) for x in v] if isinstance(v, tuple) else float(v)
+
+#: rad: the tilt at which the four motors at the current limit must still be able to hold the robot
+#: (:func:`_plausibility`): ODD-v0's fall limit (``EnvConfig.max_pitch``); a robot that cannot be held there cannot
+#: be brought back from a tilt the env still counts as upright.
+HOLD_PITCH = 0.6
+GRAVITY = 9.81
+
+
+def gravity_moment(p: RobotParams) -> float:
+    """kg m: sum of mass x height above the wheel axle of every part (the rigid-body fall model of
+    ``deploy/budgets.py``: payload at its height, the platform under it at half that height, the groups at theirs,
+    the wheels on the axle). Positive for an inverted pendulum, which the ODD robot is."""
+    return (p.payload_mass * p.payload_com_height + p.platform_mass * 0.5 * p.payload_com_height
+            + 2.0 * p.group_mass * p.group_com_height)
+
+
+def _plausibility(p: RobotParams) -> list[str]:
+    """Bounds from the dynamics and the hardware (docs/parameters.md, "Plausibility bounds"): values that pass the
+    type and sign checks but describe no robot that balances on these motors."""
+    problems: list[str] = []
+    if not -p.wheel_radius < p.group_com_height < p.payload_com_height:
+        problems.append(f"group_com_height {p.group_com_height} m must lie between the floor (-wheel_radius = "
+                        f"{-p.wheel_radius} m) and the payload it carries (payload_com_height = "
+                        f"{p.payload_com_height} m)")
+        return problems
+    moment = gravity_moment(p)
+    if moment <= 0:
+        problems.append(f"the centre of mass lies {moment:.3g} kg m below the wheel axle (sum of mass x height): "
+                        "not an inverted pendulum, so no fall time constant (docs/parameters.md)")
+        return problems
+    need = moment * GRAVITY * math.sin(HOLD_PITCH)
+    have = 4.0 * p.torque_constant * p.max_current
+    if need >= have:
+        problems.append(f"the four motors at the current limit ({have:.3g} N m = 4 x torque_constant x max_current) "
+                        f"cannot hold the robot at {HOLD_PITCH} rad of tilt (gravity torque {need:.3g} N m from "
+                        f"{moment:.3g} kg m of mass x height): CoM too high or too heavy for these motors")
+    if p.wheel_inertia > p.wheel_mass * p.wheel_radius ** 2:
+        problems.append(f"wheel_inertia {p.wheel_inertia} kg m^2 exceeds wheel_mass x wheel_radius^2 "
+                        f"({p.wheel_mass * p.wheel_radius ** 2:.3g}): more than a ring with all its mass at the rim")
+    return problems
+
 
 def _as_float(name: str, value: Any, length: int | None) -> Any:
     """``value`` as a float (or a tuple of ``length`` floats); refuses booleans, strings and wrong lengths."""

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import re
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +23,8 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 
 def _steps(p: Path) -> int:
-    return int(re.findall(r"\d+", p.stem)[-1])
+    digits = re.findall(r"\d+", p.stem)
+    return int(digits[-1]) if digits else -1
 
 
 def checkpoint_dir(run: Path) -> Path:
@@ -32,6 +35,42 @@ def latest(run: Path) -> Path | None:
     """The newest complete checkpoint's model file of a run folder (None: none yet)."""
     ckpts = sorted(checkpoint_dir(run).glob("model_*.zip"), key=_steps)
     return ckpts[-1] if ckpts else None
+
+
+def problem(model_zip: Path) -> str | None:
+    """Why checkpoint ``model_zip`` cannot be resumed from (one phrase), or None when it looks intact: the model a
+    readable zip whose members pass their CRC, its ``vecnormalize`` beside it and unpickling. (A kill cannot leave a
+    cut checkpoint -- files are renamed when complete -- but a full disk, a copy cut short or a hand edit can.)"""
+    try:
+        with zipfile.ZipFile(model_zip) as z:
+            bad = z.testzip()
+            if bad is not None:
+                return f"{model_zip.name}: member {bad} is corrupt"
+            if "data" not in z.namelist():
+                return f"{model_zip.name}: not an SB3 model (no 'data' member)"
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+        return f"{model_zip.name}: not a readable zip ({exc})"
+    vn = companion(model_zip, "vecnormalize")
+    try:
+        with open(vn, "rb") as f:
+            pickle.load(f)
+    except FileNotFoundError:
+        return f"{vn.name} is missing"
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means the file is unusable
+        return f"{vn.name}: unreadable ({type(exc).__name__})"
+    return None
+
+
+def latest_intact(run: Path) -> tuple[Path | None, list[str]]:
+    """The newest checkpoint of a run that passes :func:`problem`, and one note per newer one skipped (None and the
+    notes when no checkpoint is intact; None and no notes when there is none)."""
+    notes: list[str] = []
+    for ckpt in sorted(checkpoint_dir(run).glob("model_*.zip"), key=_steps, reverse=True):
+        why = problem(ckpt)
+        if why is None:
+            return ckpt, notes
+        notes.append(why)
+    return None, notes
 
 
 def companion(model_zip: Path, kind: str) -> Path:
@@ -70,6 +109,10 @@ def save(model: BaseAlgorithm, run: Path, wall_s: float, keep: int, keep_replay:
 
 
 def state(run: Path) -> dict[str, Any]:
-    """``{"timesteps", "wall_s"}`` of the newest save (empty if none)."""
+    """``{"timesteps", "wall_s"}`` of the newest save (empty if none or unreadable)."""
     p = checkpoint_dir(run) / "state.json"
-    return json.loads(p.read_text()) if p.is_file() else {}
+    try:
+        data = json.loads(p.read_text()) if p.is_file() else {}
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}

@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import difflib
+import math
 import sys
 import types
 import typing
@@ -31,12 +32,32 @@ from typing import Any, Literal
 import yaml
 
 from odd_gym.errors import OddGymError
+from odd_gym.yamlio import YamlError, load_file, load_text
 from train.randomization import EnvSpec
 from train.teacher import Reflex
 
 
 class TrainConfigError(OddGymError, ValueError):
     """A training config with an unknown key, a value of the wrong type or an inconsistent setting."""
+
+
+def _check_algo(obj: Any, positive: tuple[str, ...] = (), nonneg: tuple[str, ...] = (),
+                unit: tuple[str, ...] = ()) -> None:
+    """Refuse (ValueError, one line) an algorithm setting out of its range: SB3 would fail only after the envs and
+    the run folder exist, or worse, train with it (a negative learning rate climbs the loss)."""
+    for name in positive + nonneg + unit:
+        v = getattr(obj, name)
+        if not math.isfinite(v):
+            raise ValueError(f"{name} must be finite, got {v}")
+    for name in positive:
+        if not getattr(obj, name) > 0:
+            raise ValueError(f"{name} must be > 0, got {getattr(obj, name)}")
+    for name in nonneg:
+        if not getattr(obj, name) >= 0:
+            raise ValueError(f"{name} must be >= 0, got {getattr(obj, name)}")
+    for name in unit:
+        if not 0 < getattr(obj, name) <= 1:
+            raise ValueError(f"{name} must lie in (0, 1], got {getattr(obj, name)}")
 
 
 @dataclass(frozen=True)
@@ -80,6 +101,14 @@ class PpoSettings:
     log_std_init: float = 0.0
     """initial log std of the Gaussian policy (of outputs in [-1, 1])."""
 
+    def __post_init__(self) -> None:
+        _check_algo(self, positive=("n_steps", "n_epochs", "learning_rate", "clip_range", "max_grad_norm"),
+                    nonneg=("ent_coef", "vf_coef"), unit=("gamma", "gae_lambda"))
+        if self.batch_size < 2:
+            raise ValueError(f"batch_size must be >= 2 (PPO normalises advantages over a batch), got {self.batch_size}")
+        if self.target_kl is not None and not (math.isfinite(self.target_kl) and self.target_kl > 0):
+            raise ValueError(f"target_kl must be > 0 or null, got {self.target_kl}")
+
     def algo_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``PPO(...)`` (the network keys go to ``policy_kwargs``)."""
         d = dataclasses.asdict(self)
@@ -109,6 +138,17 @@ class SacSettings:
     exploration noise around a cloned actor small)."""
     log_std_init: float | None = None
     """start the actor's log std head at this constant (weights 0; None: SB3's init). After imitation, e.g. -3."""
+
+    def __post_init__(self) -> None:
+        _check_algo(self, positive=("buffer_size", "batch_size", "learning_rate", "train_freq", "tau"),
+                    nonneg=("learning_starts",), unit=("gamma", "tau"))
+        if self.gradient_steps == 0 or self.gradient_steps < -1:
+            raise ValueError(f"gradient_steps must be >= 1 (or -1: as many as env steps), got {self.gradient_steps}")
+        if isinstance(self.ent_coef, str):
+            if not (self.ent_coef == "auto" or self.ent_coef.startswith("auto_")):
+                raise ValueError(f"ent_coef must be a number >= 0, 'auto' or 'auto_<init>', got {self.ent_coef!r}")
+        elif not (math.isfinite(self.ent_coef) and self.ent_coef >= 0):
+            raise ValueError(f"ent_coef must be >= 0, got {self.ent_coef}")
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``SAC(...)`` (``log_std_init`` is applied to the built actor)."""
@@ -410,7 +450,10 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
             if not isinstance(nxt, dict):
                 nxt = node[p] = {}
             node = nxt
-        node[parts[-1]] = yaml.safe_load(value)
+        try:
+            node[parts[-1]] = load_text(value, f"--set {item}")
+        except YamlError as exc:
+            raise TrainConfigError(str(exc)) from None
     return raw
 
 
@@ -459,10 +502,22 @@ def from_dict(raw: dict[str, Any], overrides: list[str] | None = None, source: s
 
 def load(path: str | Path, overrides: list[str] | None = None) -> TrainConfig:
     """The YAML config at ``path`` with ``--set`` overrides."""
-    raw = yaml.safe_load(Path(path).read_text()) or {}
+    try:
+        raw = load_file(path, "training config")
+    except YamlError as exc:
+        raise TrainConfigError(str(exc)) from None
+    if raw is None:
+        raise TrainConfigError(f"training config {path} is empty (or only comments): refused rather than starting a "
+                               f"{TrainConfig.total_timesteps:,}-step run of the defaults; name at least algo and "
+                               "total_timesteps (train/configs/ppo.yaml is an example)")
     if not isinstance(raw, dict):
-        raise TrainConfigError(f"{path}: expected a mapping at the top, got {type(raw).__name__}")
-    return from_dict(raw, overrides, str(path))
+        raise TrainConfigError(f"training config {path}: expected a mapping at the top, got {type(raw).__name__}")
+    cfg = from_dict(raw, overrides, str(path))
+    if "total_timesteps" not in raw and not any(o.partition("=")[0] == "total_timesteps" for o in overrides or []):
+        raise TrainConfigError(f"training config {path} names no total_timesteps: refused rather than starting a "
+                               f"{TrainConfig.total_timesteps:,}-step run of the default (a file cut short?); "
+                               "name it in the file or with --set total_timesteps=N")
+    return cfg
 
 
 def load_run(run: str | Path) -> TrainConfig:

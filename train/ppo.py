@@ -295,12 +295,62 @@ def _resume_cmd(run: Path) -> str:
     return f"{Path(sys.executable).name} -m train.ppo --resume {run}"
 
 
+class ResumeError(TrainConfigError):
+    """A run folder that cannot be resumed (one line: what is wrong, what to do)."""
+
+
+def read_meta(run: Path, cfg: TrainConfig) -> tuple[dict[str, Any], str | None]:
+    """A run's ``meta.json`` and a note, or -- missing, cut or not an object -- a fresh one rebuilt from the config
+    (the note says so; the unreadable file is kept as ``meta.json.broken``, so nothing is lost)."""
+    path = run / "meta.json"
+    try:
+        meta = json.loads(path.read_text())
+        if isinstance(meta, dict) and isinstance(meta.get("resumed", []), list):
+            return meta, None
+        why = "not a JSON object with a 'resumed' list"
+    except FileNotFoundError:
+        why = "missing"
+    except (OSError, ValueError) as exc:
+        why = f"unreadable ({type(exc).__name__})"
+    meta = {"seed": cfg.seed, "git": git_revision(), "config_file": None, "host": platform.node(),
+            "cpus": os.cpu_count(), "torch_threads": cfg.torch_threads,
+            "rebuilt": f"{_dt.datetime.now(_dt.timezone.utc).isoformat()}: meta.json was {why}"}
+    return meta, f"{path} was {why}: rebuilt from config.yaml (earlier resumes and stops not known)"
+
+
+def resume_checkpoint(run: Path, report: bool = True) -> Path | None:
+    """The checkpoint a ``--resume`` continues from: the newest intact one (with ``report``, a line on stderr for
+    each newer one skipped); None when the run has none yet. :class:`ResumeError` when it has some and none is
+    intact."""
+    ckpt, notes = checkpoints.latest_intact(run)
+    for n in notes if report else ():
+        print(f"train.ppo: skipping a damaged checkpoint: {n}", file=sys.stderr)
+    if ckpt is None and notes:
+        raise ResumeError(f"--resume {run}: no intact checkpoint ({len(notes)} damaged: {notes[0]}); nothing was "
+                          "changed. Start a new run, or restore the checkpoints folder")
+    return ckpt
+
+
+def _commit_resume(run: Path, meta: dict[str, Any]) -> None:
+    """Write a resumed run's ``meta.json``; an unreadable one it replaces is kept as ``meta.json.broken``."""
+    if meta.pop("_broken", False) and (run / "meta.json").exists():
+        os.replace(run / "meta.json", run / "meta.json.broken")
+    _write_json(run / "meta.json", meta)
+
+
 def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str | None = None,
           final_eval: bool = True) -> int:
-    """Train (or continue) the run in folder ``run``; 0 when done, :data:`EXIT_INTERRUPTED` when stopped."""
+    """Train (or continue) the run in folder ``run``; 0 when done, :data:`EXIT_INTERRUPTED` when stopped.
+
+    A resume continues from the newest intact checkpoint (:func:`resume_checkpoint`) and records itself in
+    ``meta.json`` only once that checkpoint has loaded (a failed resume leaves the file as it was)."""
     run.mkdir(parents=True, exist_ok=True)
+    ckpt = resume_checkpoint(run) if resume else None
     if resume:
-        meta = json.loads((run / "meta.json").read_text())
+        meta, note = read_meta(run, cfg)
+        if note:
+            print(f"train.ppo: {note}", file=sys.stderr)
+            meta["_broken"] = True
         meta.setdefault("resumed", []).append({"at": _dt.datetime.now(_dt.timezone.utc).isoformat(),
                                                "git": git_revision()})
     else:
@@ -308,11 +358,10 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
         meta = {"seed": cfg.seed, "git": git_revision(), "config_file": config_file,
                 "started": _dt.datetime.now(_dt.timezone.utc).isoformat(), "host": platform.node(),
                 "cpus": os.cpu_count(), "torch_threads": cfg.torch_threads}
-    _write_json(run / "meta.json", meta)
+        _write_json(run / "meta.json", meta)
     torch.set_num_threads(cfg.torch_threads)
 
     # --- envs (+ normalisation) and model, fresh or from the last checkpoint ---------------------------
-    ckpt = checkpoints.latest(run) if resume else None
     venv = make_vec_env(cfg, cfg.seed + len(meta.get("resumed", [])) * 7919)
     wall_offset, model = 0.0, None
     try:
@@ -333,9 +382,11 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
             wall_offset = float(state["wall_s"]) if state.get("timesteps") == start else 0.0
             print(f"resuming {run} from {ckpt.name} ({start} steps, {wall_offset:.0f} s{buffer_note})",
                   file=sys.stderr)
+            _commit_resume(run, meta)  # the resume counts from here: the checkpoint has loaded
         else:
             if resume:
                 print(f"no checkpoint in {run}: starting it from the beginning", file=sys.stderr)
+                _commit_resume(run, meta)
             venv = make_normalizer(cfg, venv)
             model = make_model(cfg, venv, run / "tb")
             if cfg.init_from:
@@ -448,6 +499,7 @@ def main(argv: list[str] | None = None) -> int:
             if not (args.resume / "config.yaml").is_file():
                 ap.error(f"--resume {args.resume}: no config.yaml there (not a train.ppo run folder)")
             cfg, run = train_config.load_run(args.resume), args.resume
+            resume_checkpoint(run, report=False)  # refuses here, before anything is built, when no checkpoint is intact
         else:
             cfg = train_config.load(args.config, args.set)
             stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d_%H%M%S")
