@@ -48,6 +48,10 @@ class PhysicsBackend(Protocol):
     def set_model(self, robot: int, model: mujoco.MjModel) -> None:
         """Run robot ``robot`` on ``model`` (same sizes as the others) from its next call on."""
 
+    def unstable(self, out: np.ndarray) -> np.ndarray:
+        """Into bool ``out`` ``(N,)``: the robots whose simulation MuJoCo found unstable (NaN, inf or huge ``qpos``,
+        ``qvel`` or ``qacc``; it then resets that simulation to the model's defaults) since their last reset."""
+
     def model(self, robot: int) -> mujoco.MjModel:
         """The model robot ``robot`` runs on."""
 
@@ -68,7 +72,12 @@ class MujocoBatchBackend:
         self._base = model
         self._models: list[mujoco.MjModel] = [model] * self.nsim
         self._own_models = False
-        self._b = mj_batch.Batch(model, nsim=self.nsim, nthread=self.nthread)
+        self._bind()
+
+    def _bind(self) -> None:
+        self._b = mj_batch.Batch(self._base, nsim=self.nsim, nthread=self.nthread)
+        if self._own_models:
+            self._b.set_models(self._models)
         b = self._b
         self.qpos = b.bind("qpos")
         self.qvel = b.bind("qvel")
@@ -82,7 +91,25 @@ class MujocoBatchBackend:
         self._none = int(mujoco.mjtStage.mjSTAGE_NONE)
         self._acc = int(mujoco.mjtStage.mjSTAGE_ACC)
         self._raw = b._b  # the C++ batch: skips the Python wrapper's argument checks in the hot loop
+        w = mujoco.mjtWarning
+        lo, hi = int(w.mjWARN_BADQPOS), int(w.mjWARN_BADQACC)
+        assert int(w.mjWARN_BADQVEL) == lo + 1 and hi == lo + 2
+        self._bad_counts = b.warning[:, lo:hi + 1, 1]  # live counters (mjWarningStat: lastinfo, number)
         self._all = np.arange(self.nsim, dtype=np.int32)
+
+    # A batch lives in C++: pickling (and so copy.deepcopy) keeps the models and each robot's integration state
+    # (``mjSTATE_INTEGRATION``: time, qpos, qvel, act, warm start, controls, applied forces) and rebuilds the batch;
+    # the derived fields are recomputed (``mj_forward``), and the next step continues bit for bit.
+    def __getstate__(self) -> dict:
+        return {"nsim": self.nsim, "nthread": self.nthread, "base": self._base, "models": self._models,
+                "own": self._own_models, "state": np.array(self._b.state, copy=True)}
+
+    def __setstate__(self, st: dict) -> None:
+        self.nsim, self.nthread, self._base = st["nsim"], st["nthread"], st["base"]
+        self._models, self._own_models = list(st["models"]), st["own"]
+        self._bind()
+        self._b.state[:] = st["state"]
+        self.forward(self._all)
 
     def reset(self, ids: Sequence[int] | np.ndarray) -> None:
         self._b.reset(np.asarray(ids, dtype=np.int32), stage=self._none)
@@ -106,6 +133,9 @@ class MujocoBatchBackend:
 
     def model(self, robot: int) -> mujoco.MjModel:
         return self._models[robot]
+
+    def unstable(self, out: np.ndarray) -> np.ndarray:
+        return np.any(self._bad_counts, axis=1, out=out)
 
     def data(self, robot: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
         m = self._models[robot]

@@ -26,6 +26,8 @@ Version history
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -35,12 +37,34 @@ from gymnasium import spaces
 
 from odd_gym import layout
 from odd_gym.config import EnvConfig
-from odd_gym.errors import InvalidActionError
+from odd_gym.errors import InvalidActionError, OddGymError
 from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
-from odd_gym.task import REWARD_TERMS, OddTask
+from odd_gym.task import REWARD_TERMS, OddTask, real_array
 
 DEFAULT_CAMERA = {"distance": 1.8, "elevation": -20.0, "azimuth": 135.0}
+
+#: The MjData fields a write to the :attr:`OddEnv.data` snapshot could mean as an input to the simulation. A write to
+#: ``xfrc_applied`` is applied at the next step (how Gymnasium MuJoCo envs are perturbed); a write to any other is
+#: refused there with :class:`SnapshotWriteError` (it cannot act on the batched simulation).
+SNAPSHOT_INPUTS = ("qpos", "qvel", "act", "ctrl", "qfrc_applied", "mocap_pos", "mocap_quat", "xfrc_applied")
+
+
+class SnapshotWriteError(OddGymError, RuntimeError):
+    """A write to ``env.unwrapped.data`` (a snapshot of the robot's state) that cannot act on the simulation."""
+
+
+class NoDisplayError(OddGymError, RuntimeError):
+    """``render_mode="human"`` where there is no display to open a window on."""
+
+
+def _check_display() -> None:
+    """Refuse ``render_mode="human"`` without a display, before GLFW aborts the process (SIGABRT) on it."""
+    if sys.platform in ("darwin", "win32"):
+        return
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise NoDisplayError('render_mode="human" needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); '
+                             'use render_mode="rgb_array" headless (MUJOCO_GL=osmesa or egl)')
 
 
 class OddEnv(gym.Env):
@@ -61,6 +85,8 @@ class OddEnv(gym.Env):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if render_mode == "human":
+            _check_display()
         self.task = OddTask(1, params if params is not None else RobotParams.default(), config, contact,
                             action_mode, sensor_noise)
         t = self.task
@@ -79,6 +105,8 @@ class OddEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(layout.ACTION_SIZE,), dtype=np.float32)
         self._renderer: Any = None
         self._data: mujoco.MjData | None = None
+        self._handed: dict[str, np.ndarray] | None = None  # the input fields of the snapshot as handed out
+        self._warned = False  # the divergence warning of this episode was given
 
     @property
     def config(self) -> EnvConfig:
@@ -96,9 +124,36 @@ class OddEnv(gym.Env):
     @property
     def data(self) -> mujoco.MjData:
         """A snapshot of the robot's state as an ``MjData`` with its derived fields computed (``mj_forward``),
-        refreshed at every access. Writing to it does not change the simulation."""
+        refreshed at every access (the same object each time), for reading and for MuJoCo's functions.
+
+        Writes: ``data.xfrc_applied`` (a force and torque on a body, world frame, as in Gymnasium's MuJoCo envs)
+        acts from the next :meth:`step` on and stays until written again (or the next reset); a write to another
+        input of the simulation (``qpos``, ``qvel``, ``ctrl``, ...) is refused at the next step with
+        :class:`SnapshotWriteError`: set the state with ``reset(options=...)``, push with :meth:`push`."""
         self._data = self.task.plant.data(0, self._data)
+        self._handed = {k: getattr(self._data, k).copy() for k in SNAPSHOT_INPUTS}
         return self._data
+
+    def _apply_snapshot_writes(self) -> None:
+        """Act on what was written into the :attr:`data` snapshot since it was handed out (see there)."""
+        d, handed = self._data, self._handed
+        assert d is not None and handed is not None
+        changed = [k for k in SNAPSHOT_INPUTS if not np.array_equal(getattr(d, k), handed[k], equal_nan=True)]
+        if not changed:
+            return
+        other = [k for k in changed if k != "xfrc_applied"]
+        if other:
+            self._handed = None
+            raise SnapshotWriteError(
+                f"env.unwrapped.data is a snapshot of the robot's state: the writes to {', '.join(other)} cannot act "
+                "on the simulation (set the initial state with reset(options={'d', 'pitch', 'yaw', 'command'}), "
+                "push the robot with env.unwrapped.push(impulse_Ns) or data.xfrc_applied)")
+        f = np.asarray(d.xfrc_applied, dtype=float)
+        if not np.all(np.isfinite(f)):
+            self._handed = None
+            raise SnapshotWriteError("data.xfrc_applied holds NaN or inf: refused")
+        self.task.plant.backend.xfrc_applied[0] = f
+        handed["xfrc_applied"] = f.copy()
 
     # ------------------------------------------------------------------------------------------
     # Commands
@@ -126,6 +181,8 @@ class OddEnv(gym.Env):
         ``pitch`` and ``yaw`` (rad) of the initial state; otherwise they are drawn from the config."""
         super().reset(seed=seed)
         d0 = self.task.reset(0, self.np_random, options)
+        self._handed = None  # a snapshot handed out before the reset is out of date
+        self._warned = False
         info = self.task.info(0)
         info["d"] = d0
         info["reward_terms"] = {}
@@ -134,16 +191,24 @@ class OddEnv(gym.Env):
     def step(self, action: np.ndarray):
         t = self.task
         try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidActionError(f"action must be {layout.ACTION_SIZE} numbers, got {action!r}") from None
+            a = real_array(action, "action")
+        except (TypeError, ValueError) as exc:
+            raise InvalidActionError(f"action must be {layout.ACTION_SIZE} real numbers, got {action!r}"
+                                     + (" (complex)" if "complex" in str(exc) else "")) from None
         if a.shape != (layout.ACTION_SIZE,):
             raise InvalidActionError(f"action must have shape ({layout.ACTION_SIZE},), got {a.shape}")
+        if self._handed is not None:
+            self._apply_snapshot_writes()
         t.step(a[None])
         info = t.info(0)
         info["reward_terms"] = dict(zip(REWARD_TERMS, t.reward_terms[0].tolist(), strict=True))
         info["fell"] = bool(t.fell[0])
         info["slide_end_stop"] = bool(t.end_stop[0])
+        if t.diverged[0]:
+            info["diverged"] = True
+            if not self._warned:
+                self._warned = True
+                gym.logger.warn("the simulation became unstable (MuJoCo reset it): the episode ends here")
         if self.render_mode == "human":
             self.render()
         return t.obs[0].copy(), float(t.reward[0]), bool(t.terminated[0]), False, info
@@ -155,7 +220,11 @@ class OddEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        data = self.data  # refreshes the snapshot the renderer draws
+        if self.render_mode == "human":
+            _check_display()
+        data = self._data = self.task.plant.data(0, self._data)  # refreshes the snapshot the renderer draws
+        if self._handed is not None:
+            self._handed = {k: getattr(data, k).copy() for k in SNAPSHOT_INPUTS}
         if self._renderer is None:
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
@@ -169,3 +238,16 @@ class OddEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+    # Pickling and copy.deepcopy: the whole env -- task, plant, the physics of the batch (its integration state),
+    # random streams -- without the renderer (a GL context; a copy opens its own on its first render) and the
+    # snapshot (refreshed on access). A copy continues bit for bit as the original would.
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_data"] = None
+        state["_handed"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)

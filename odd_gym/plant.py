@@ -201,6 +201,9 @@ class Plant:
         self._push_force = np.zeros((n, 3))
         self._push_left = np.zeros(n, dtype=np.int64)
         self.held = np.zeros(n, dtype=np.bool_)
+        self.diverged = np.zeros(n, dtype=np.bool_)
+        """robots whose simulation became unstable since their last :meth:`reset` (set by :meth:`step`: MuJoCo reset
+        them to the model's defaults, so their state is not the continuation of the episode)."""
         self._any_held = False
         self._held_root = np.zeros((n, 7))
         for r, p in enumerate(plist):
@@ -327,9 +330,12 @@ class Plant:
             _hold(be.qpos, be.qvel, self.held, self._held_root, self.index.root_qpos, self.index.root_qvel)
 
     def step(self, nsub: int, speed_mode: bool = True) -> None:
-        """``nsub`` substeps (:meth:`substep`) with the inputs held."""
+        """``nsub`` substeps (:meth:`substep`) with the inputs held. Flags in :attr:`diverged` the robots whose
+        simulation MuJoCo found unstable (NaN, inf or huge ``qpos``/``qvel``/``qacc``) and reset to the model's
+        defaults within them, since their last :meth:`reset` (MuJoCo's warning counters)."""
         for _ in range(nsub):
             self.substep(speed_mode)
+        self.backend.unstable(self.diverged)
 
     def read_truth(self) -> np.ndarray:
         """Fill and return :attr:`truth` (columns ``T_*``): the true state after the last substep. As with

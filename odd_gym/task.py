@@ -30,6 +30,12 @@ from odd_gym.sensors import SensorNoise
 #: Names of the reward terms, in the column order of :attr:`OddTask.reward_terms`.
 REWARD_TERMS = ("track_lin", "track_yaw", "track_d", "alive", "tilt", "effort", "action_rate")
 RESET_OPTIONS = ("command", "d", "pitch", "yaw")
+#: A push may change the robot's velocity by at most this many times its top speed (no-load wheel speed x wheel
+#: radius, 4.7 m/s for the default robot): 102 N s on the default robot, five times the benchmark's largest push
+#: (20 N s). Far beyond it MuJoCo's solver blows up and resets the simulation (:attr:`OddTask.diverged`).
+MAX_PUSH_SPEEDS = 2.0
+#: s: the longest push (a push is a short force; a longer one is a different experiment).
+MAX_PUSH_DURATION = 10.0
 
 _S = layout.OBS_SLICES
 _OBS_OFFSETS = np.array([_S[name].start for name in ("command", "tilt", "gyro", "accel", "wheel_speed", "spacing",
@@ -180,6 +186,9 @@ class OddTask:
         self.terminated = np.zeros(n, dtype=np.bool_)
         self.fell = np.zeros(n, dtype=np.bool_)
         self.end_stop = np.zeros(n, dtype=np.bool_)
+        self.diverged = np.zeros(n, dtype=np.bool_)
+        """robots whose simulation became unstable in the last step (:attr:`Plant.diverged`): terminated, reward 0."""
+        self._any_diverged = False
         self._imu = np.zeros((n, 8))
         self._dw = np.zeros((n, 2))
         self._rows = np.arange(n, dtype=np.int64)
@@ -224,7 +233,7 @@ class OddTask:
     def set_command(self, robot: int, command: Any) -> None:
         """Robot ``robot`` follows ``command`` = [xdot_B, ydot_B, phidot_B, ddot] until its next reset."""
         try:
-            cmd = np.asarray(command, dtype=float)
+            cmd = real_array(command, "command")
         except (TypeError, ValueError):
             raise InvalidActionError(f"command must be 4 finite numbers, got {command!r}") from None
         if cmd.shape != (4,) or not np.all(np.isfinite(cmd)):
@@ -289,13 +298,27 @@ class OddTask:
         wheel = self.plant.read_wheel_feedback()
         _observe(self.command[r:r + 1], self._imu[r:r + 1], wheel[r:r + 1], self._dw[r:r + 1],
                  self.prev_action[r:r + 1], _OBS_OFFSETS, self.obs[r:r + 1])
-        self.terminated[r] = self.fell[r] = self.end_stop[r] = False
+        self.terminated[r] = self.fell[r] = self.end_stop[r] = self.diverged[r] = False
         return float(d0)
 
     def push(self, robot: int, impulse: Any, duration: float = 0.01) -> None:
         """Push robot ``robot`` (N s, world [x, y] or [x, y, z], over ``duration`` s) from the next step on."""
         try:
-            self.plant.push(robot, impulse, duration)
+            imp = real_array(impulse, "impulse")
+            dur = float(duration)
+        except (TypeError, ValueError) as exc:
+            raise InvalidActionError(f"push: {exc}") from None
+        if not (math.isfinite(dur) and 0.0 <= dur <= MAX_PUSH_DURATION):
+            raise InvalidActionError(f"push duration must lie in [0, {MAX_PUSH_DURATION:g}] s, got {duration!r}")
+        p = self.plant.params[robot]
+        limit = MAX_PUSH_SPEEDS * p.no_load_wheel_speed * p.wheel_radius * p.total_mass
+        if imp.shape in ((2,), (3,)) and np.all(np.isfinite(imp)) and float(np.linalg.norm(imp)) > limit:
+            raise InvalidActionError(
+                f"push impulse {float(np.linalg.norm(imp)):.4g} N s exceeds {limit:.0f} N s: it would throw the "
+                f"{p.total_mass:.1f} kg robot at {MAX_PUSH_SPEEDS:g}x its top speed (no-load wheel speed x radius); "
+                "beyond that the physics stops being a push (odd_gym/task.py, MAX_PUSH_SPEEDS)")
+        try:
+            self.plant.push(robot, imp, dur)
         except (TypeError, ValueError) as exc:
             raise InvalidActionError(str(exc)) from None
 
@@ -307,7 +330,7 @@ class OddTask:
         their next episode starts from the same stream state as a single env's would; their observation rows are
         left stale."""
         try:
-            a_in = np.asarray(actions, dtype=np.float64)
+            a_in = real_array(actions, "actions")
         except (TypeError, ValueError) as exc:
             raise InvalidActionError(f"actions must be numbers of shape ({self.n}, {layout.ACTION_SIZE}): "
                                      f"{exc}") from None
@@ -340,6 +363,14 @@ class OddTask:
         wheel = plant.read_wheel_feedback()
         _observe(self.command, self._imu, wheel, self._dw, self.prev_action, _OBS_OFFSETS, self.obs)
         _terminate(truth, self._max_pitch, self._d_lo, self._d_hi, self.fell, self.end_stop, self.terminated)
+        if plant.diverged.any():  # MuJoCo reset an unstable simulation: the episode cannot go on from there
+            self.diverged[:] = plant.diverged
+            self.terminated |= plant.diverged
+            self.reward[plant.diverged] = 0.0
+            self.reward_terms[plant.diverged] = 0.0
+        elif self._any_diverged:
+            self.diverged[:] = False
+        self._any_diverged = bool(self.diverged.any())
 
     # ------------------------------------------------------------------------------------------------
     def info(self, robot: int) -> dict[str, Any]:
@@ -360,6 +391,16 @@ class OddTask:
             "position_L": left,
             "position_R": right,
         }
+
+
+def real_array(x: Any, what: str) -> np.ndarray:
+    """``x`` as a float64 array; refuses (ValueError) what ``np.asarray(x, float)`` would silently truncate or
+    mangle: complex numbers (their imaginary part dropped), strings, bytes, objects."""
+    a = np.asarray(x)
+    if a.dtype.kind not in "biuf":
+        kind = "complex numbers" if a.dtype.kind == "c" else f"{a.dtype} values"
+        raise ValueError(f"{what} must be real numbers, got {kind}: {x!r}")
+    return a.astype(np.float64, copy=False)
 
 
 def _finite_option(options: dict[str, Any], key: str, default: float) -> float:

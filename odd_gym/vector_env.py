@@ -18,11 +18,13 @@ randomised robot (:func:`odd_gym.randomization.sample`) at a reset once it has r
 current one (a model change compiles that robot's model, ~17 ms, so robots are kept for many episodes).
 
 ``infos`` (arrays over robots): ``body_velocity`` (N, 4), ``d``, ``pitch``, ``wheel_currents`` (N, 4), ``fell``,
-``slide_end_stop``, ``command`` (N, 4), ``reward_terms`` (N, 7; names in :data:`odd_gym.task.REWARD_TERMS`).
+``slide_end_stop``, ``command`` (N, 4), ``reward_terms`` (N, 7; names in :data:`odd_gym.task.REWARD_TERMS`),
+``diverged`` (the simulation became unstable and MuJoCo reset it: the episode is terminated, reward 0).
 """
 
 from __future__ import annotations
 
+import operator
 import os
 from typing import Any
 
@@ -51,8 +53,11 @@ class OddVectorEnv(VectorEnv):
                  max_episode_steps: int | None = 2000, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  randomization: Randomization | None = None, resample_steps: int = 20000,
                  nthread: int | None = None) -> None:
-        if int(num_envs) < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        num_envs = _whole("num_envs", num_envs, 1)
+        max_episode_steps = None if max_episode_steps is None else _whole("max_episode_steps", max_episode_steps, 1)
+        resample_steps = _whole("resample_steps", resample_steps, 0)
+        if nthread is not None:
+            nthread = _whole("nthread", nthread, 1)
         mode = AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {mode}")
@@ -85,17 +90,39 @@ class OddVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------------------------
     # Per-robot control
     # ------------------------------------------------------------------------------------------------
+    def _robot(self, robot: Any) -> int:
+        """``robot`` as a robot index in [0, num_envs): a negative index (Python's "from the end") or a float is
+        refused rather than addressing another robot."""
+        try:
+            r = operator.index(robot)
+        except TypeError:
+            raise IndexError(f"robot must be a whole number in [0, {self.num_envs}), got {robot!r}") from None
+        if isinstance(robot, bool) or not 0 <= r < self.num_envs:
+            raise IndexError(f"robot must be a whole number in [0, {self.num_envs}), got {robot!r}")
+        return r
+
     def set_command(self, robot: int, command: Any) -> None:
         """Robot ``robot`` follows ``command`` = [xdot_B, ydot_B, phidot_B, ddot] until its next reset."""
-        self.task.set_command(robot, command)
+        self.task.set_command(self._robot(robot), command)
 
     def push(self, robot: int, impulse: Any, duration: float = 0.01) -> None:
         """Push robot ``robot`` (N s, world frame) from the next step on; see :meth:`odd_gym.env.OddEnv.push`."""
-        self.task.push(robot, impulse, duration)
+        self.task.push(self._robot(robot), impulse, duration)
 
     def set_robot(self, robot: int, params: RobotParams | None = None, noise: SensorNoise | None = None) -> None:
         """Robot ``robot`` becomes another robot (parameters / sensor noise) from its next reset on."""
-        self.task.set_robot(robot, params, noise)
+        self.task.set_robot(self._robot(robot), params, noise)
+
+    def set_autoreset_mode(self, mode: AutoresetMode | str) -> None:
+        """Switch between ``NEXT_STEP`` and ``SAME_STEP`` autoreset (e.g. for the SB3 adapter, which needs
+        ``SAME_STEP``); refused while a robot waits for its ``NEXT_STEP`` reset."""
+        m = AutoresetMode(mode)
+        if m not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {m}")
+        if m != self.autoreset_mode and self._pending.any():
+            raise ValueError("set_autoreset_mode: robots wait for their NEXT_STEP reset; call reset() first")
+        self.autoreset_mode = m
+        self.metadata = dict(self.metadata, autoreset_mode=m)
 
     def set_config(self, config: EnvConfig) -> None:
         """Another task config (e.g. command ranges of a curriculum) for all robots, from the next step on."""
@@ -195,7 +222,19 @@ class OddVectorEnv(VectorEnv):
             "slide_end_stop": t.end_stop.copy(),
             "command": t.command.copy(),
             "reward_terms": t.reward_terms.copy(),
+            "diverged": t.diverged.copy(),
         }
 
     def close(self, **kwargs: Any) -> None:
         self.closed = True
+
+
+def _whole(name: str, value: Any, least: int) -> int:
+    """``value`` as an int >= ``least``; a float, a bool or a string is refused (``int(2.5)`` would be 2)."""
+    try:
+        v = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a whole number >= {least}, got {value!r}") from None
+    if isinstance(value, bool) or v < least:
+        raise ValueError(f"{name} must be a whole number >= {least}, got {value!r}")
+    return v

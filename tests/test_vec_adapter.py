@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
+import odd_gym  # noqa: F401  (registers ODD-v0)
 from odd_gym.env import OddEnv
 from odd_gym.vector_env import OddVectorEnv
 from train.vec_adapter import Sb3VecEnv
@@ -29,8 +32,14 @@ def test_adapter_reports_terminal_observations_and_time_limits():
 
 
 def test_adapter_needs_same_step_autoreset():
+    # the ODD vector env as gym.make_vec gives it (NEXT_STEP) is switched (issue 22: the README's snippet)
+    venv = gym.make_vec("ODD-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert Sb3VecEnv(venv).venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    # another vector env in NEXT_STEP mode cannot be switched: refused
+    other = gym.vector.SyncVectorEnv([lambda: gym.make("ODD-v0")])
     with pytest.raises(ValueError, match="SAME_STEP"):
-        Sb3VecEnv(OddVectorEnv(1))
+        Sb3VecEnv(other)
 
 
 def test_ppo_learns_on_the_adapter():

@@ -19,12 +19,20 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 
 class Sb3VecEnv(VecEnv):
-    """SB3 ``VecEnv`` over ``venv``, a Gymnasium ``VectorEnv`` in ``SAME_STEP`` autoreset mode."""
+    """SB3 ``VecEnv`` over ``venv``, a Gymnasium ``VectorEnv`` in ``SAME_STEP`` autoreset mode. The ODD vector env
+    as ``gym.make_vec`` gives it (``NEXT_STEP``, Gymnasium's default) is switched to ``SAME_STEP`` here
+    (``OddVectorEnv.set_autoreset_mode``); or make it so: ``gym.make_vec("ODD-v0", num_envs=64,
+    vectorization_mode="vector_entry_point", autoreset_mode="SameStep")``."""
 
     def __init__(self, venv: VectorEnv, seed: int | None = None) -> None:
         mode = venv.metadata.get("autoreset_mode")
+        target = getattr(venv, "unwrapped", venv)
+        if mode != AutoresetMode.SAME_STEP and hasattr(target, "set_autoreset_mode"):
+            target.set_autoreset_mode(AutoresetMode.SAME_STEP)
+            mode = venv.metadata.get("autoreset_mode")
         if mode != AutoresetMode.SAME_STEP:
-            raise ValueError(f"Sb3VecEnv needs a vector env in SAME_STEP autoreset mode, got {mode}")
+            raise ValueError(f"Sb3VecEnv needs a vector env in SAME_STEP autoreset mode, got {mode} (for ODD-v0: "
+                             "gym.make_vec(..., vectorization_mode='vector_entry_point', autoreset_mode='SameStep'))")
         self.venv = venv
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: np.ndarray | None = None
