@@ -9,7 +9,9 @@ identification").
 
 ``fit`` writes ``OUT/params.yaml`` (the identified robot; ``python -m eval.benchmark --robot OUT/params.yaml``),
 ``OUT/imu_bias.json`` and ``OUT/fit_report.md`` with plots of the measured against the replayed signals.
-Exit status 0, or 2 with one line for a bad argument or an unusable log.
+Exit status 0, or 2 with one line for a bad argument or an unusable log: one that never armed, faulted or fell
+(the supervisor latched a fault or the fallback), does not follow the schedule of the run it is given for (a log in
+the wrong role), or is given twice; a cut last line is dropped with a warning.
 """
 
 from __future__ import annotations
@@ -33,6 +35,16 @@ def _runs() -> str:
                      f"--policy excite:{r.name} --seconds {r.duration + 2:.0f} --log {r.name}.csv")
     lines += ["", "In simulation: python -m sysid roundtrip (makes the logs with the simulated robot and fits them)."]
     return "\n".join(lines)
+
+
+def _digest(path: Path) -> str:
+    """sha256 of a log's content (the same log twice, under two names, is refused); OSError if unreadable."""
+    import hashlib
+
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise OSError(f"{path}: {exc.strerror or exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,12 +90,26 @@ def main(argv: list[str] | None = None) -> int:
     try:
         start = RobotParams.load(a.params) if a.params else None
         logs = []
+        seen: dict[str, str] = {}  # content digest -> the --log item that gave it
         for item in a.log:
             run, sep, path = item.partition("=")
             if not sep or run not in RUNS:
                 print(f"error: --log wants RUN=CSV with RUN one of {', '.join(RUNS)}, got {item!r}", file=sys.stderr)
                 return 2
-            logs.append(read_log(path, run))
+            if run == "wheels_off" and any(lg.run == run for lg in logs):
+                print(f"error: --log {item}: a second wheels_off log (the motor fit uses one); give one",
+                      file=sys.stderr)
+                return 2
+            digest = _digest(Path(path))
+            if digest in seen:
+                print(f"error: --log {item}: the same log as --log {seen[digest]} (identical content): each run "
+                      "once", file=sys.stderr)
+                return 2
+            seen[digest] = item
+            log = read_log(path, run)
+            for note in log.notes:
+                print(f"warning: {note}", file=sys.stderr)
+            logs.append(log)
     except (LogError, InvalidParamsError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import json
 import pickle
+import re
 import zipfile
 from pathlib import Path
 
@@ -355,3 +356,81 @@ def test_a_lost_or_cut_meta_json_is_rebuilt_and_kept(tmp_path, content):
     assert json.loads((run / "meta.json").read_text())["seed"] == cfg.seed
     if content is not None:
         assert (run / "meta.json.broken").read_bytes() == content  # nothing lost
+
+
+# ------------------------------------------------------------------------------------------------
+# System identification (python -m sysid fit): the logs
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def stand_log(tmp_path_factory) -> Path:
+    """A real runtime log of the ``stand`` excitation run on the simulated robot (2.5 s)."""
+    from simrobot import run_virtual
+
+    path = tmp_path_factory.mktemp("sysid") / "stand.csv"
+    res, *_ = run_virtual(2.5, policy="excite:stand", seed=7, log_path=str(path))
+    assert not res.fault
+    return path
+
+
+def _sysid(argv: list[str], capsys) -> tuple[int, str]:
+    from sysid.__main__ import main
+
+    rc = main(argv)
+    return rc, capsys.readouterr().err.strip()
+
+
+def test_sysid_tolerates_a_cut_last_line_and_refuses_a_bad_earlier_one(stand_log, tmp_path):
+    from sysid.logs import LogError, read_log
+
+    text = stand_log.read_text()
+    whole = read_log(stand_log, "stand")
+    assert whole.notes == []
+    cut = tmp_path / "cut.csv"
+    last = text.rstrip("\n").rsplit("\n", 1)[1]
+    cut.write_text(text.rstrip("\n")[: -len(last) // 2])  # killed while writing the last row
+    log = read_log(cut, "stand")
+    assert len(log.notes) == 1 and "\n" not in log.notes[0]
+    assert log.notes[0].startswith(f"{cut}: its last line ({text.count(chr(10))}) is cut (")
+    assert len(log.t_c) >= len(whole.t_c) - 5  # one row less, nothing else lost
+    lines = text.splitlines()
+    lines[len(lines) // 2] = lines[len(lines) // 2][:10]
+    broken = tmp_path / "broken.csv"
+    broken.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError) as exc:
+        read_log(broken, "stand")
+    assert one_line(exc) == (f"{broken}: line {len(lines) // 2 + 1} is not a log row "
+                             f"({lines[len(lines) // 2].count(',') + 1} fields, the header has "
+                             f"{lines[0].count(',') + 1})")
+
+
+def test_sysid_refuses_a_run_that_faulted_and_fell(stand_log, tmp_path, capsys):
+    from deploy.runtime import log_columns
+
+    cols = log_columns()
+    lines = stand_log.read_text().splitlines()
+    rows = [line.split(",") for line in lines[1:]]
+    for r in rows[-300:]:  # the last 0.3 s: a tilt fault latched (the robot fell)
+        r[cols.index("state")], r[cols.index("fault")] = "3", "20"
+    fell = tmp_path / "fell.csv"
+    fell.write_text("\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n")
+    rc, err = _sysid(["fit", "--log", f"stand={fell}", "--out", str(tmp_path / "out")], capsys)
+    assert rc == 2 and "\n" not in err
+    assert err.startswith(f"error: {fell}: the run faulted (tilt, code 20) ") and "fell or was stopped" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_sysid_refuses_a_log_in_the_wrong_role_and_the_same_log_twice(stand_log, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc, err = _sysid(["fit", "--log", f"x_moves={stand_log}", "--out", str(out)], capsys)
+    assert rc == 2 and "\n" not in err
+    assert re.fullmatch(rf"error: {re.escape(str(stand_log))}: not a x_moves log: it reproduces \d+% of the x_moves "
+                        rf"schedule \(need 25%\); it looks like a stand run: give it as --log stand=.*", err), err
+    rc, err = _sysid(["fit", "--log", f"wheels_off={stand_log}", "--out", str(out)], capsys)
+    assert rc == 2 and "not a wheels_off log" in err
+    twin = tmp_path / "twin.csv"
+    twin.write_bytes(stand_log.read_bytes())
+    for second in (f"d_moves={twin}", f"stand={stand_log}"):
+        rc, err = _sysid(["fit", "--log", f"stand={stand_log}", "--log", second, "--out", str(out)], capsys)
+        assert rc == 2 and err == (f"error: --log {second}: the same log as --log stand={stand_log} (identical "
+                                   "content): each run once")
+    assert not out.exists()
