@@ -434,3 +434,33 @@ def test_sysid_refuses_a_log_in_the_wrong_role_and_the_same_log_twice(stand_log,
         assert rc == 2 and err == (f"error: --log {second}: the same log as --log stand={stand_log} (identical "
                                    "content): each run once")
     assert not out.exists()
+
+
+def test_resume_falls_back_to_the_last_intact_checkpoint_and_rebuilds_meta(tmp_path):
+    """A real tiny run; then its newest checkpoint is cut and its meta.json lost: the resume continues from the
+    previous checkpoint, says so in one line each, and keeps what it replaced."""
+    pytest.importorskip("stable_baselines3")
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, MUJOCO_GL="osmesa", OMP_NUM_THREADS="1")
+    tiny = ["n_envs=4", "vec_env=dummy", "ppo.n_steps=64", "ppo.batch_size=128", "ppo.n_epochs=1",
+            "policy.hidden=[16,16]", "ppo.vf_hidden=[16,16]", "eval_every=0", "progress=false",
+            "total_timesteps=1024", "checkpoint_every=512"]
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "train.ppo", "--config", str(ROOT / "train/configs/ppo.yaml"), "--out",
+                        str(out), "--no-final-eval", "--set", *tiny], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    newest = out / "checkpoints" / "model_1024.zip"
+    newest.write_bytes(newest.read_bytes()[:1000])
+    (out / "meta.json").unlink()
+    r = subprocess.run([sys.executable, "-m", "train.ppo", "--resume", str(out), "--no-final-eval"], cwd=ROOT,
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "train.ppo: skipping a damaged checkpoint: model_1024.zip: not a readable zip" in r.stderr
+    assert "meta.json was missing: rebuilt from config.yaml" in r.stderr
+    assert "from model_512.zip (512 steps" in r.stderr
+    meta = json.loads((out / "meta.json").read_text())
+    assert len(meta["resumed"]) == 1 and meta["timesteps"] >= 1024 and "rebuilt" in meta
