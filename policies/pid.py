@@ -25,11 +25,11 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from odd_gym import layout
 from odd_gym.kinematics import wheel_rates
 from odd_gym.params import RobotParams
+from odd_gym.yamlio import load_file
 
 #: m: the spacing reference stays this far inside [d_min, d_max] (the slides' end stops).
 D_REF_MARGIN = 0.015
@@ -88,8 +88,9 @@ TUNED_GAINS_PATH = Path(__file__).with_name("pid_gains.yaml")
 
 def load_gains(path: str | Path = TUNED_GAINS_PATH) -> PidGains:
     """Gains from a YAML file written by ``train.tune_pid`` (keys ``balance``, ``steering``, ``distance``)."""
-    with open(path) as f:
-        data = yaml.safe_load(f)
+    data = load_file(path, "PID gains file")  # odd_gym.yamlio: duplicate keys, non-text refused in one line
+    if not isinstance(data, dict):
+        raise ValueError(f"PID gains file {path}: expected a mapping of loops, got {type(data).__name__}")
     loops = {}
     for f_ in fields(PidGains):
         if f_.name not in data:
