@@ -7,6 +7,8 @@ Everything a user may want to change about the *task* lives here (the *robot* is
 from __future__ import annotations
 
 import dataclasses
+import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,6 +98,8 @@ class EnvConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(f"env: expected a mapping of fields, got {type(data).__name__}")
         data = dict(data)
         sub = {"commands": CommandRanges, "reward": RewardWeights}
         for key, klass in sub.items():
@@ -128,7 +132,26 @@ def _build(klass: type, data: Any, where: str) -> Any:
     unknown = sorted(set(map(str, data)) - names)
     if unknown:
         raise ConfigError(f"{where}: unknown keys {unknown}; known: {sorted(names)}")
+    hints = typing.get_type_hints(klass)
+    for key, value in data.items():
+        _check_type(f"{where}.{key}", value, hints.get(key, Any))
     try:
         return klass(**data)
     except TypeError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+def _check_type(where: str, value: Any, tp: Any) -> None:
+    """Refuse a YAML value of the wrong type for a float, int or bool field (``true`` is not a rate, ``"0.5"`` not a
+    number, NaN not a limit); other field types are the dataclass's to check."""
+    if value is None and type(None) in typing.get_args(tp):
+        return
+    base = next((a for a in typing.get_args(tp) if a is not type(None)), tp) if typing.get_args(tp) else tp
+    if base is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where} must be a finite number, got {value!r}")
+    elif base is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} must be a whole number, got {value!r}")
+    elif base is bool and not isinstance(value, bool):
+        raise ConfigError(f"{where} must be true or false, got {value!r}")

@@ -464,3 +464,71 @@ def test_resume_falls_back_to_the_last_intact_checkpoint_and_rebuilds_meta(tmp_p
     assert "from model_512.zip (512 steps" in r.stderr
     meta = json.loads((out / "meta.json").read_text())
     assert len(meta["resumed"]) == 1 and meta["timesteps"] >= 1024 and "rebuilt" in meta
+
+
+# ------------------------------------------------------------------------------------------------
+# Fuzz: random bytes for the YAML loaders, random actions for the env (no traceback but the refusal)
+# ------------------------------------------------------------------------------------------------
+def test_random_bytes_are_a_value_or_one_yaml_line(tmp_path):
+    rng = np.random.default_rng(19)
+    f = tmp_path / "f.yaml"
+    samples = [rng.bytes(int(rng.integers(0, 200))) for _ in range(150)]
+    # mostly-text ones too: printable characters with YAML's punctuation
+    alphabet = np.frombuffer(b"ab:-[]{},&*!|>'\"%@` \n\t#0123456789.e", dtype=np.uint8)
+    samples += [bytes(rng.choice(alphabet, int(rng.integers(1, 120))).tolist()) for _ in range(300)]
+    for data in samples:
+        f.write_bytes(data)
+        try:
+            load_file(f)
+        except YamlError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith(f"YAML file {f}: ")
+        for loader, error in ((RobotParams.from_yaml, InvalidParamsError), (EnvConfig.from_yaml, ConfigError)):
+            try:
+                loader(f)
+            except error as exc:
+                assert "\n" not in str(exc)
+
+
+def test_random_actions_step_or_are_refused():
+    env = _env()
+    rng = np.random.default_rng(22)
+    makers = [
+        lambda: rng.normal(0, 3, 4), lambda: rng.normal(0, 1, int(rng.integers(0, 7))),
+        lambda: rng.normal(0, 1, (2, 2)), lambda: np.array([np.nan, 0, 0, 0]), lambda: np.array([np.inf] * 4),
+        lambda: rng.normal(0, 1, 4).astype(np.float32), lambda: rng.integers(-3, 3, 4), lambda: [0.1, "x", 0, 0],
+        lambda: rng.normal(0, 1, 4) + 1j, lambda: None, lambda: {"a": 1}, lambda: [[0.1] * 4],
+    ]
+    for _ in range(200):
+        a = makers[int(rng.integers(len(makers)))]()
+        try:
+            _, r, term, trunc, _ = env.step(a)
+        except InvalidActionError as exc:
+            assert "\n" not in str(exc)
+            continue
+        assert np.isfinite(r)
+        if term:
+            env.reset(seed=int(rng.integers(100)))
+
+
+def test_record_video_writes_one_frame_per_policy_step(tmp_path):
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(gym.make("ODD-v0", render_mode="rgb_array", width=64, height=48), str(tmp_path),
+                      episode_trigger=lambda e: True)
+    env.reset(seed=0)
+    calls = 0
+    inner = env.env.unwrapped
+    original = inner.render
+
+    def counting():
+        nonlocal calls
+        calls += 1
+        return original()
+
+    inner.render = counting
+    for _ in range(5):
+        env.step(np.zeros(4))
+    env.close()
+    assert calls == 5 and list(tmp_path.glob("*.mp4"))
+    assert env.metadata["render_fps"] == 200
