@@ -21,6 +21,20 @@ import mujoco
 import numpy as np
 from mujoco import batch as mj_batch
 
+from odd_gym._jit import kernel
+
+
+@kernel
+def _unstable(warning: np.ndarray, lo: int, hi: int, out: np.ndarray) -> None:
+    """``out[r]``: a warning counter ``lo..hi`` of simulation r is non-zero (``warning``: (N, nwarn, 2) int32,
+    ``mjWarningStat`` = lastinfo, number)."""
+    for r in range(warning.shape[0]):
+        bad = False
+        for k in range(lo, hi + 1):
+            if warning[r, k, 1] != 0:
+                bad = True
+        out[r] = bad
+
 
 class PhysicsBackend(Protocol):
     """What :class:`odd_gym.plant.Plant` needs of a physics engine; see the module docstring."""
@@ -94,7 +108,7 @@ class MujocoBatchBackend:
         w = mujoco.mjtWarning
         lo, hi = int(w.mjWARN_BADQPOS), int(w.mjWARN_BADQACC)
         assert int(w.mjWARN_BADQVEL) == lo + 1 and hi == lo + 2
-        self._bad_counts = b.warning[:, lo:hi + 1, 1]  # live counters (mjWarningStat: lastinfo, number)
+        self._warning, self._bad = b.warning, (lo, hi)  # live counters (mjWarningStat: lastinfo, number)
         self._all = np.arange(self.nsim, dtype=np.int32)
 
     # A batch lives in C++: pickling (and so copy.deepcopy) keeps the models and each robot's integration state
@@ -135,7 +149,8 @@ class MujocoBatchBackend:
         return self._models[robot]
 
     def unstable(self, out: np.ndarray) -> np.ndarray:
-        return np.any(self._bad_counts, axis=1, out=out)
+        _unstable(self._warning, self._bad[0], self._bad[1], out)
+        return out
 
     def data(self, robot: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
         m = self._models[robot]
