@@ -11,7 +11,8 @@
   rate; the policy at ``1 / EnvConfig.policy_dt`` (200 Hz by default).
 * Reward: command tracking while upright, minus tilt, effort and action-rate penalties; the terms are in
   ``info["reward_terms"]``. Termination on a fall (|pitch| > ``max_pitch`` or a non-wheel part touching the
-  floor) or a slide reaching its end stop. The time limit is Gymnasium's TimeLimit (registration).
+  floor), a slide reaching its end stop, or a simulation MuJoCo found unstable and reset (``info["diverged"]``, reward
+  0). The time limit is Gymnasium's TimeLimit (registration).
 
 The task is :class:`odd_gym.task.OddTask` on the batched plant :class:`odd_gym.plant.Plant`; this env is its
 one-robot case, and :class:`odd_gym.vector_env.OddVectorEnv` (``gym.make_vec("ODD-v0", num_envs=N)``) the N-robot
