@@ -7,13 +7,14 @@ Everything a user may want to change about the *task* lives here (the *robot* is
 from __future__ import annotations
 
 import dataclasses
+import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from odd_gym.errors import OddGymError
+from odd_gym.yamlio import YamlError, load_file
 
 
 class ConfigError(OddGymError, ValueError):
@@ -165,6 +166,8 @@ class EnvConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(f"env: expected a mapping of fields, got {type(data).__name__}")
         data = dict(data)
         sub = {"commands": CommandRanges, "reward": RewardWeights, "measured": MeasuredReward}
         for key, klass in sub.items():
@@ -174,8 +177,15 @@ class EnvConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> EnvConfig:
-        with open(path) as f:
-            return cls.from_dict(yaml.safe_load(f) or {})
+        """Read the fields from a YAML file (:mod:`odd_gym.yamlio`: duplicate keys and non-text refused, one line);
+        an empty file is refused too (name at least one field, or use ``EnvConfig()``)."""
+        try:
+            data = load_file(path, "env config file")
+        except YamlError as exc:
+            raise ConfigError(str(exc)) from None
+        if data is None:
+            raise ConfigError(f"env config file {path} is empty: name the fields that differ from the defaults")
+        return cls.from_dict(data)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -187,7 +197,29 @@ def _build(klass: type, data: Any, where: str) -> Any:
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
     names = {f.name for f in dataclasses.fields(klass)}
-    unknown = sorted(set(data) - names)
+    unknown = sorted(set(map(str, data)) - names)
     if unknown:
         raise ConfigError(f"{where}: unknown keys {unknown}; known: {sorted(names)}")
-    return klass(**data)
+    hints = typing.get_type_hints(klass)
+    for key, value in data.items():
+        _check_type(f"{where}.{key}", value, hints.get(key, Any))
+    try:
+        return klass(**data)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _check_type(where: str, value: Any, tp: Any) -> None:
+    """Refuse a YAML value of the wrong type for a float, int or bool field (``true`` is not a rate, ``"0.5"`` not a
+    number, NaN not a limit); other field types are the dataclass's to check."""
+    if value is None and type(None) in typing.get_args(tp):
+        return
+    base = next((a for a in typing.get_args(tp) if a is not type(None)), tp) if typing.get_args(tp) else tp
+    if base is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where} must be a finite number, got {value!r}")
+    elif base is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} must be a whole number, got {value!r}")
+    elif base is bool and not isinstance(value, bool):
+        raise ConfigError(f"{where} must be true or false, got {value!r}")
