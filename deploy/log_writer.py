@@ -3,7 +3,7 @@
 The runtime's loop fills preallocated float64 blocks (:class:`deploy.runtime.CsvLog`); a thread of the runtime's
 process hands each full block to this process through a pipe (``os.write`` releases the GIL: the loop never waits
 for it), and this process formats the rows. Formatting in a thread of the runtime's process held the GIL for tens of
-milliseconds per block and raised the cycle period's p99 from ~0.01 ms to ~0.5 ms (``python -m deploy.bench``).
+milliseconds per block and raised the cycle period's p99 from ~0.01 ms to ~0.5 ms (``python -m simrobot.bench``).
 
 Reads raw little-endian float64 rows of ``NCOLS`` values from stdin until EOF and appends them to ``PATH`` (whose
 header the runtime wrote): the first column (time, s) with 6 decimals, the others with 6 significant digits.

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from odd_gym.actuators import (
+from odd_gym.drive import (
     C620_CURRENT_COUNTS,
     C620_MAX_CURRENT_A,
     ENCODER_COUNTS_PER_TURN,
@@ -77,7 +77,7 @@ AMPS_PER_COUNT = C620_MAX_CURRENT_A / C620_CURRENT_COUNTS
 #: Largest rotor angle count (0..8191 <-> 0..360 deg).
 ANGLE_MAX_COUNTS = ENCODER_COUNTS_PER_TURN - 1
 # Physical conversions of these counts (rpm -> wheel rad/s, counts -> rad, multi-turn unwrapping) live in
-# odd_gym.actuators and odd_gym.sensors; this module stops at bus units (counts, rpm, A, deg C).
+# odd_gym.drive and odd_gym.measurement; this module stops at bus units (counts, rpm, A, deg C).
 
 ATTITUDE_SCALE = 1e-4  # rad per count, +-3.2767 rad (covers yaw in (-pi, pi])
 RATE_SCALE = 1e-3  # rad/s per count, +-32.767 rad/s (+-1877 deg/s)

@@ -15,7 +15,7 @@ One cycle every ``RuntimeConfig.period`` (1 ms, the C620 feedback and command ra
    on the same observation, so its filters are warm when it takes over. A policy fault (exception, NaN/inf, wrong
    type or shape, complex, over its CPU budget) switches to it (DEGRADED, latched), the operator command then ramps
    to zero over ``Limits.command_ramp_s`` and the speed loop becomes the delay-tolerant one (``fallback_speed_hz``).
-5. **Motor speed loop** every cycle (:class:`odd_gym.actuators.SpeedLoop`, the env's class) on the rpm feedback ->
+5. **Motor speed loop** every cycle (:class:`odd_gym.drive.SpeedLoop`, the env's speed-loop law) on the rpm feedback ->
    currents (action mode "speed"); mode "current" scales the action by ``max_current``. A wheel whose ESC frame is
    older than ``Limits.esc_hold_after_s`` keeps its last current and its integrator holds.
 6. **Send** one 0x200 frame from the loop itself (no periodic sender task that could repeat a stale current): the
@@ -66,7 +66,7 @@ from deploy.supervisor import (
     Supervisor,
 )
 from odd_gym import layout
-from odd_gym.actuators import SpeedLoop, SpeedLoopGains
+from odd_gym.drive import SpeedLoop, SpeedLoopGains
 from odd_gym.errors import InvalidActionError, PolicyMismatchError
 from odd_gym.params import RobotParams
 from policies.base import Policy
@@ -147,7 +147,7 @@ class RuntimeConfig:
     fallback_speed_hz: float = 6.0
     """Hz: crossover of the fallback's speed loop (``SpeedLoopGains.design``). The nominal 25 Hz loop (the env's)
     oscillates at the current limit with 2 ms of added feedback delay while driving; at 6 Hz the robot balances
-    with 10 ms and survives the same pushes as at 10 Hz (``deploy.fault_suite``, docs/deploy.md)."""
+    with 10 ms and survives the same pushes as at 10 Hz (``simrobot.fault_suite``, docs/deploy.md)."""
     require_cmd_input: bool = True
     """arming needs the remote's enable toggle and a fresh command frame (False: arm via ``auto_arm``)."""
     auto_arm: bool = False
@@ -244,8 +244,7 @@ class HoldingSpeedLoop(SpeedLoop):
     def preload(self, integral) -> None:
         """Set the integral terms (A, one per motor), clamped to +-max_current."""
         m = self.max_current
-        vals = np.clip(np.asarray(integral, dtype=np.float64).reshape(-1), -m, m)
-        self._integral[...] = vals.reshape(np.shape(self._integral))
+        self._integral = np.clip(np.asarray(integral, dtype=np.float64).reshape(-1), -m, m).tolist()
 
 
 # =============================================================================================

@@ -3,15 +3,15 @@
 :class:`RobotState` ingests decoded frames (``deploy.protocol``) with their arrival time and keeps, per
 source, the newest values and when they arrived (the supervisor's watchdogs read ``last_rx``). It builds
 the observation with :func:`odd_gym.layout.build_observation`, with the measurement processing of
-:mod:`odd_gym.sensors` and the conversions of :mod:`odd_gym.actuators` -- nothing is re-implemented here:
+:mod:`odd_gym.measurement` and the conversions of :mod:`odd_gym.drive` -- nothing is re-implemented here:
 
 * ``wheel_speed`` -- rotor rpm (0x201..0x204) x ``rotor_rpm_to_wheel_speed`` (rad/s at the wheel), times the
   per-ESC sign of the calibration (+1 for every motor of the simulated robot);
-* wheel angles -- :class:`odd_gym.sensors.MultiTurnTracker` on the rotor angle counts, once per cycle (logged,
+* wheel angles -- :class:`odd_gym.measurement.MultiTurnTracker` on the rotor angle counts, once per cycle (logged,
   not observed);
 * ``tilt`` / ``gyro`` / ``accel`` -- the three IMU frames (0x100..0x102), minus the calibration offsets;
 * ``spacing`` -- the draw-wire frame (0x110) plus the calibration offset; ``spacing_rate`` --
-  :class:`odd_gym.sensors.RateEstimator` with the env's time constant (``SensorNoise().draw_wire_rate_tau``),
+  :class:`odd_gym.measurement.RateEstimator` with the env's time constant (``DRAW_WIRE_RATE_TAU``),
   updated once per new draw-wire sample with ``dt`` = counter steps x 10 ms;
 * ``command`` -- the operator command frame (0x090); zero while that frame is stale or ``enable`` is off;
 * ``prev_action`` -- kept by the runtime and passed in.
@@ -33,9 +33,9 @@ import numpy as np
 from deploy import protocol as P
 from deploy.calibration import Calibration
 from odd_gym import layout
-from odd_gym.actuators import rotor_rpm_to_wheel_speed
+from odd_gym.drive import rotor_rpm_to_wheel_speed
+from odd_gym.measurement import DRAW_WIRE_RATE_TAU, MultiTurnTracker, RateEstimator
 from odd_gym.params import RobotParams
-from odd_gym.sensors import MultiTurnTracker, RateEstimator, SensorNoise
 
 #: Watchdog sources, in log/table order.
 SOURCES = ("esc1", "esc2", "esc3", "esc4", "imu_rates", "imu_attitude", "imu_accel", "draw_wire", "cmd_input",
@@ -64,7 +64,7 @@ class RobotState:
         rad_per_count = 2.0 * math.pi / (P.ENCODER_COUNTS_PER_TURN * params.gear_ratio)
         self._enc_off = [c * rad_per_count for c in self.cal.encoder_offsets]
         self.tracker = MultiTurnTracker(4, params.gear_ratio)
-        self.rate = RateEstimator(SensorNoise().draw_wire_rate_tau)
+        self.rate = RateEstimator(DRAW_WIRE_RATE_TAU)
         self.reset()
 
     def reset(self) -> None:

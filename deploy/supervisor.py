@@ -40,8 +40,8 @@ from typing import NamedTuple
 from deploy import protocol as P
 from deploy.budgets import gap_budget
 from deploy.state import STALE_AFTER, RobotState
-from odd_gym.actuators import C620_MAX_CURRENT_A, MotorModel
-from odd_gym.params import RobotParams
+from odd_gym.drive import MotorModel
+from odd_gym.params import C620_MAX_CURRENT_A, RobotParams
 
 DISARMED, ARMING, ARMED, FAULT, DEGRADED = 0, 1, 2, 3, 4
 STATE_NAMES = ("DISARMED", "ARMING", "ARMED", "FAULT", "DEGRADED")
@@ -137,7 +137,7 @@ class Limits:
     until the ESC reports again (the speed loop must not integrate a frozen speed)."""
     max_mean_late_s: float = 0.001
     """s: mean cycle lateness (EMA over ``late_window_s``) above this is lasting degraded timing -> fallback: the
-    nominal speed loop tolerates 1 ms of added feedback delay and oscillates with 2 ms (``deploy.fault_suite``)."""
+    nominal speed loop tolerates 1 ms of added feedback delay and oscillates with 2 ms (``simrobot.fault_suite``)."""
     late_window_s: float = 0.5
     policy_cpu_budget_s: float = 1e-3
     """s: CPU time of one ``policy.act`` call (thread time: preemption is not the policy's fault) above which it
@@ -178,7 +178,7 @@ class Limits:
     """s: ... continuously this long is stalled -> FAULT."""
     mismatch_margin_A: float = 4.0
     """A: the ESC's reported torque current may differ from the expected one (the C620/M3508 model
-    :class:`odd_gym.actuators.MotorModel` run on the sent commands: current-loop lag, voltage limit) by
+    :class:`odd_gym.drive.MotorModel` run on the sent commands: current-loop lag, voltage limit) by
     max(this, ``mismatch_share`` x expected) ..."""
     mismatch_share: float = 0.35
     mismatch_s: float = 0.025

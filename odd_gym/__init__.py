@@ -1,19 +1,25 @@
 """ODD Gym: the ODD (Omni Differential Drive) balancing robot in MuJoCo, as a Gymnasium environment.
 
 ``import odd_gym`` registers the env ids (when Gymnasium is installed), each with a vector version
-(``gym.make_vec``):
+(``gym.make_vec``), without importing Gymnasium itself: at once if Gymnasium is already imported, else the moment
+it is (the robot runtime imports ``odd_gym``'s plain modules and loads no Gymnasium):
 
 * ``ODD-v0`` -- the fast "virtual" Mecanum contacts (training, the benchmark);
 * ``ODD-rollers-v0`` -- the same env on the explicit-roller contact model (``contact="rollers"``: validation,
   about 7x slower).
 
-The pure-numpy parts (parameters, kinematics, actuator and sensor models, observation layout) import without
-MuJoCo, so the robot runtime can use them; ``build_model`` and ``OddEnv`` load MuJoCo on first use.
+The plain parts -- ``errors``, ``params``, ``layout``, ``conventions``, ``kinematics``, ``drive`` (the C620/M3508 laws
+and constants), ``measurement`` (the encoder unwrap, the draw-wire rate) -- import neither MuJoCo, numba nor
+Gymnasium, so the robot runtime uses them (``tests/test_layers.py`` keeps them so); ``build_model`` and ``OddEnv``
+load MuJoCo on first use.
 """
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.machinery
 import os
+import sys
 from typing import Any
 
 from odd_gym.errors import InvalidActionError, InvalidParamsError, OddGymError, PolicyMismatchError
@@ -63,14 +69,40 @@ def use_headless_gl() -> None:
 
 
 def _register() -> None:
-    try:
-        from gymnasium.envs.registration import register, registry
-    except ImportError:  # the robot runtime installs without gymnasium
-        return
+    from gymnasium.envs.registration import register, registry
+
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in registry:
             register(id=env_id, entry_point="odd_gym.env:OddEnv", vector_entry_point="odd_gym.vector_env:OddVectorEnv",
                      max_episode_steps=2000, kwargs=dict(kwargs))
 
 
-_register()
+_GYM_REGISTRY = "gymnasium.envs.registration"
+
+
+class _RegisterWhenGymnasiumLoads(importlib.abc.MetaPathFinder):
+    """Registers the env ids right after Gymnasium's registry module is executed, then leaves ``sys.meta_path``:
+    ``import odd_gym`` costs no Gymnasium import, and ``gym.make("ODD-v0")`` works whichever came first."""
+
+    def find_spec(self, name, path, target=None):
+        if name != _GYM_REGISTRY:
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        loader = getattr(spec, "loader", None)
+        if spec is None or loader is None or not hasattr(loader, "exec_module"):
+            return spec
+        run = loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            _register()
+
+        loader.exec_module = exec_module
+        return spec
+
+
+if _GYM_REGISTRY in sys.modules:
+    _register()
+elif not any(isinstance(f, _RegisterWhenGymnasiumLoads) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenGymnasiumLoads())

@@ -1,5 +1,8 @@
 """Frames, signs and numbering: defined here once, imported everywhere (env, policies, robot runtime).
 
+Plain Python + numpy (no numba: the robot runtime imports this module through the policies); the plant compiles
+:func:`euler_zyx` and :func:`heading_velocity` for its kernels (:mod:`odd_gym.plant`).
+
 Frames (the paper's, section V-A):
 
 * ``E`` -- world frame, z up.
@@ -24,8 +27,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from odd_gym._jit import kernel
 
 N_WHEELS = 4
 WHEEL_NAMES = ("wheel1", "wheel2", "wheel3", "wheel4")
@@ -60,7 +61,6 @@ def yaw_pitch_roll(quat_wxyz: np.ndarray) -> tuple[float, float, float]:
     return euler_zyx(w, x, y, z)
 
 
-@kernel
 def euler_zyx(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
     """(yaw, pitch, roll) in rad of the unit quaternion (w, x, y, z): :func:`yaw_pitch_roll` on scalars."""
     r20 = 2.0 * (x * z - w * y)
@@ -74,7 +74,6 @@ def euler_zyx(w: float, x: float, y: float, z: float) -> tuple[float, float, flo
     return yaw, pitch, roll
 
 
-@kernel
 def heading_velocity(v_world: np.ndarray, omega_body: np.ndarray, rot: np.ndarray,
                      yaw: float) -> tuple[float, float, float]:
     """(xdot_B, ydot_B, phidot_B) of a body: the horizontal world velocity ``v_world`` (m/s, [x, y, ...]) turned

@@ -26,6 +26,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from odd_gym import conventions
 from odd_gym._jit import kernel
 from odd_gym.actuators import (
     MOTOR_NPARAM,
@@ -37,10 +38,13 @@ from odd_gym.actuators import (
     speed_pi_update,
 )
 from odd_gym.backend import MujocoBatchBackend, PhysicsBackend
-from odd_gym.conventions import euler_zyx, heading_velocity
 from odd_gym.model import ModelIndex, build_model
 from odd_gym.params import RobotParams
 from odd_gym.sensors import DrawWireBank, ImuBank, SensorNoise, WheelEncoders, rpm_feedback
+
+#: the frame conventions' functions, compiled for the kernels below
+euler_zyx = kernel(conventions.euler_zyx)
+heading_velocity = kernel(conventions.heading_velocity)
 
 #: RobotParams fields that the MuJoCo model does not depend on (motor, ESC): changing them changes plant arrays
 #: only (and the actuators' ctrlrange, which follows the wheel torque at the current limit). Tested against

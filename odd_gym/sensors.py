@@ -4,8 +4,9 @@ the robot runtime applies to real readings. Pure numpy; deterministic given a ``
 Two kinds of code live here, kept apart on purpose:
 
 * **Measurement processing** -- used on the robot on real CAN data *and* in simulation:
-  :func:`encoder_counts_to_rotor_angle`, :class:`MultiTurnTracker`, :class:`RateEstimator`, and the
-  rpm conversion (:meth:`WheelEncoders.rpm_to_wheel_speed`, from :mod:`odd_gym.actuators`). These
+  :func:`encoder_counts_to_rotor_angle`, :class:`MultiTurnTracker`, :class:`RateEstimator` (defined in the
+  plain-Python :mod:`odd_gym.measurement`, which the robot runtime imports, and re-exported here), and the
+  rpm conversion (:meth:`WheelEncoders.rpm_to_wheel_speed`, from :mod:`odd_gym.drive`). These
   are never random.
 * **Sensor simulation** -- :class:`SensorNoise`, :class:`Imu`, :class:`WheelEncoders`,
   :class:`DrawWire`: turn the simulator's true state into what the hardware would report.
@@ -20,16 +21,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from odd_gym import measurement
 from odd_gym._jit import kernel
-from odd_gym.actuators import (
-    ENCODER_COUNTS_PER_TURN,
-    M3508_GEAR_RATIO,
-    rotor_rpm_to_wheel_speed,
+from odd_gym.drive import ENCODER_COUNTS_PER_TURN, M3508_GEAR_RATIO, rotor_rpm_to_wheel_speed
+from odd_gym.measurement import (  # noqa: F401 - re-exported: the measurement processing lives there
+    DRAW_WIRE_RATE_TAU,
+    MultiTurnTracker,
+    RateEstimator,
+    encoder_counts_to_rotor_angle,
+    rate_filter_gain,
 )
 from odd_gym.params import RobotParams
 
 _TWO_PI = 2.0 * math.pi
-_HALF_TURN = ENCODER_COUNTS_PER_TURN // 2
 #: C620 rpm feedback field is int16.
 _RPM_MIN, _RPM_MAX = -32768, 32767
 
@@ -67,7 +71,7 @@ class SensorNoise:
     """-: share of the accuracy budget spent on a per-episode gain error (uniform in
     +-share*accuracy); the rest is white noise with std (1-share)*accuracy/3, clipped at
     +-(1-share)*accuracy."""
-    draw_wire_rate_tau: float = 0.02
+    draw_wire_rate_tau: float = DRAW_WIRE_RATE_TAU
     """s: time constant of the first-order low-pass on the draw-wire finite-difference rate
     (not noise: kept by :meth:`none`)."""
 
@@ -83,7 +87,7 @@ class SensorNoise:
             raise ValueError("draw_wire_accuracy is a fraction of the reading; got >= 0.5")
 
     @classmethod
-    def none(cls, draw_wire_rate_tau: float = 0.02) -> SensorNoise:
+    def none(cls, draw_wire_rate_tau: float = DRAW_WIRE_RATE_TAU) -> SensorNoise:
         """Noiseless, bias-free, undelayed sensors (quantisation of the encoders remains)."""
         return cls(tilt_std=0.0, tilt_bias_std=0.0, gyro_std=0.0, gyro_bias_std=0.0, accel_std=0.0,
                    accel_bias_std=0.0, imu_delay=0.0, draw_wire_accuracy=0.0,
@@ -283,11 +287,6 @@ class Imu:
 # =============================================================================================
 # Wheel encoders
 # =============================================================================================
-def encoder_counts_to_rotor_angle(counts):
-    """Rotor angle in rad (0 .. 2 pi) for C620 rotor-angle counts (0..8191)."""
-    return np.asarray(counts, dtype=np.float64) * (_TWO_PI / ENCODER_COUNTS_PER_TURN)
-
-
 @kernel
 def rpm_feedback(wheel_speed: float, rpm_per_rad_s: float, rad_s_per_rpm: float) -> float:
     """Wheel speed (rad/s) as the C620 reports it: true speed -> integer rotor rpm (round half to even, int16
@@ -348,120 +347,11 @@ class WheelEncoders:
         return self._rpm_per_wheel_rad_s, self._wheel_rad_s_per_rpm
 
 
-class MultiTurnTracker:
-    """Unwraps the rotor angle counts (0..8191, wrapping each rotor turn) into a continuous wheel angle.
-
-    Between two readings the rotor is assumed to have moved by less than half a turn; the signed
-    difference is ``((c - c_prev + 4096) mod 8192) - 4096`` counts, in either direction.
-    Max trackable speed: < 4096 counts per reading, i.e. at the C620's 1 kHz feedback
-    500 rotor turns/s = 30 000 rotor rpm = **163 rad/s at the wheel** (19.2:1), 2.7x the motor's
-    no-load speed. At an update rate f, it is 163 * f / 1 kHz rad/s; a lost frame halves it.
-
-    ``reset(reference_angle=None)``: the next reading initialises the tracker. Without a reference
-    the wheel angle starts at that reading's rotor angle / gear ratio (in [0, 2 pi / 19.2)); with a
-    reference wheel angle (rad) the start is the angle consistent with the reading nearest to it
-    (the reference must be within half a rotor turn, 0.16 rad at the wheel, of the truth).
-    """
-
-    def __init__(self, n: int = 4, gear_ratio: float = M3508_GEAR_RATIO) -> None:
-        self.n = int(n)
-        self.gear_ratio = float(gear_ratio)
-        self._rad_per_count = _TWO_PI / (ENCODER_COUNTS_PER_TURN * self.gear_ratio)
-        self._total = np.zeros(self.n, dtype=np.int64)
-        self._prev = np.zeros(self.n, dtype=np.int64)
-        self._ref: np.ndarray | None = None
-        self._initialised = False
-
-    def reset(self, reference_angle=None) -> None:
-        self._initialised = False
-        self._ref = None if reference_angle is None else np.broadcast_to(
-            np.asarray(reference_angle, dtype=np.float64), (self.n,)).copy()
-
-    def update(self, counts) -> np.ndarray:
-        """Feed one reading (ints 0..8191, shape (n,)); return the continuous wheel angle (rad)."""
-        c = np.asarray(counts, dtype=np.int64)
-        if c.shape != (self.n,):
-            raise ValueError(f"counts must have shape ({self.n},), got {c.shape}")
-        if np.any((c < 0) | (c >= ENCODER_COUNTS_PER_TURN)):
-            raise ValueError(f"encoder counts must lie in 0..{ENCODER_COUNTS_PER_TURN - 1}, got {c.tolist()}")
-        if not self._initialised:
-            total = c.copy()
-            if self._ref is not None:
-                ref_counts = self._ref / self._rad_per_count
-                turns = np.rint((ref_counts - c) / ENCODER_COUNTS_PER_TURN).astype(np.int64)
-                total = c + turns * ENCODER_COUNTS_PER_TURN
-            self._total = total
-            self._initialised = True
-        else:
-            delta = (c - self._prev + _HALF_TURN) % ENCODER_COUNTS_PER_TURN - _HALF_TURN
-            self._total = self._total + delta
-        self._prev = c
-        return self.angle
-
-    @property
-    def angle(self) -> np.ndarray:
-        """Continuous wheel angle (rad) after the last update."""
-        return self._total * self._rad_per_count
-
-    @property
-    def total_counts(self) -> np.ndarray:
-        """Accumulated rotor counts (int64)."""
-        return self._total.copy()
-
-
 # =============================================================================================
 # Draw-wire spacing sensor
 # =============================================================================================
-@kernel
-def rate_filter_update(prev: float, rate: float, value: float, gain: float, dt: float) -> float:
-    """One step of :class:`RateEstimator`'s filtered difference: the new rate (units of value per s)."""
-    return rate + gain * ((value - prev) / dt - rate)
-
-
-def rate_filter_gain(tau: float, dt: float) -> float:
-    """The low-pass gain ``1 - exp(-dt / tau)`` of :class:`RateEstimator` (1 for ``tau = 0``)."""
-    return 1.0 if tau == 0.0 else -math.expm1(-dt / tau)
-
-
-class RateEstimator:
-    """Filtered finite-difference rate of a sampled signal (the robot runtime uses it on real
-    draw-wire readings).
-
-    ``raw = (x_k - x_{k-1}) / dt`` followed by a first-order low-pass with time constant ``tau``
-    discretised exactly for a held input: ``y += (1 - exp(-dt / tau)) * (raw - y)`` (``tau = 0``:
-    no filter). The first sample after :meth:`reset` returns ``initial_rate`` (default 0).
-    Scalar or array signals of a fixed shape.
-    """
-
-    def __init__(self, tau: float) -> None:
-        if not (math.isfinite(tau) and tau >= 0):
-            raise ValueError(f"tau must be finite and >= 0, got {tau}")
-        self.tau = float(tau)
-        self._prev = None
-        self._rate = 0.0
-        self._dt = -1.0
-        self._gain = 1.0
-
-    def reset(self, initial_rate=0.0) -> None:
-        self._prev = None
-        self._rate = initial_rate
-
-    @property
-    def rate(self):
-        return self._rate
-
-    def update(self, value, dt: float):
-        if not dt > 0.0:
-            raise ValueError(f"dt must be > 0, got {dt}")
-        if self._prev is None:
-            self._prev = value
-            return self._rate
-        if dt != self._dt:
-            self._dt = dt
-            self._gain = rate_filter_gain(self.tau, dt)
-        self._rate = rate_filter_update(self._prev, self._rate, value, self._gain, dt)
-        self._prev = value
-        return self._rate
+#: :func:`odd_gym.measurement.rate_filter_update`, compiled (the draw-wire bank's kernel calls it).
+rate_filter_update = kernel(measurement.rate_filter_update)
 
 
 @kernel

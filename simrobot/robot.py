@@ -36,10 +36,10 @@ import mujoco
 import numpy as np
 
 from deploy import protocol as P
-from deploy.sim_process import parse_command
 from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_IMU, T_PITCH, T_VEL, T_YAW, Plant
 from odd_gym.sensors import SensorNoise
+from simrobot.process import parse_command
 
 CommandScript = Callable[[float], tuple[float, float, float, float]]
 """The operator's command as a function of the time since the robot was released (s)."""
@@ -364,7 +364,7 @@ def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m simrobot``: the robot as its own process, the runtime in another -- over the file
-    descriptor of a :class:`deploy.pipe_bus.PipeBus` pair (``--fd``, what ``python -m deploy --sim`` uses) or a
+    descriptor of a :class:`simrobot.pipe_bus.PipeBus` pair (``--fd``, what ``python -m simrobot.run`` uses) or a
     python-can interface (``--interface udp_multicast --channel GROUP``)."""
     import argparse
     import json
@@ -387,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     script = make_script(a.scenario, a.command)
     params = RobotParams.from_yaml(a.params) if a.params else RobotParams.default()
     if a.fd is not None:
-        from deploy.pipe_bus import PipeBus
+        from simrobot.pipe_bus import PipeBus
 
         bus = PipeBus(a.fd)
     else:
@@ -421,42 +421,3 @@ def main(argv: list[str] | None = None) -> int:
                 json.dump({**robot.summary(a.current_limit), **timing}, f)
         bus.shutdown()
     return 0
-
-
-_RUN_ID = [0]
-
-
-def run_virtual(seconds: float, policy: str = "pid", script: CommandScript | None = None, inject: str | None = None,
-                seed: int = 0, params: RobotParams | None = None, config=None, log_path: str | None = None,
-                robot_kw: dict | None = None, on_cycle=None, clock=None, wrap_policy=None):
-    """The runtime against the simulated robot in deterministic virtual time over a python-can virtual bus
-    (the tests' and the benchmark's set-up). Returns ``(result, runtime, robot, faulty_bus_or_None)``.
-
-    ``on_cycle(runtime, robot, t)`` is called after every cycle (tests use it to re-arm, push, ...); ``clock``: a
-    :class:`deploy.runtime.VirtualClock` (or subclass: the fault suite's stalling clocks); ``wrap_policy(policy)``
-    returns the policy the runtime runs (the fault suite's faulty policies)."""
-    import policies
-    from deploy.faults import FaultyBus
-    from deploy.runtime import RobotLike, Runtime, RuntimeConfig, VirtualClock
-
-    p = params if params is not None else RobotParams.default()
-    _RUN_ID[0] += 1
-    channel = f"odd-virtual-{id(p)}-{_RUN_ID[0]}"
-    rbus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    nbus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    clock = clock if clock is not None else VirtualClock()
-    robot = SimRobot(rbus, p, seed=seed, script=script, **(robot_kw or {}))
-    clock.attach(robot)
-    cfg = config if config is not None else RuntimeConfig()
-    fbus = FaultyBus(nbus, inject, clock, seed=seed) if inject else None
-    pol = policies.make(policy, RobotLike(p, cfg.policy_dt))
-    if wrap_policy is not None:
-        pol = wrap_policy(pol)
-    printer = None if on_cycle is None else (lambda rt, t: on_cycle(rt, robot, t))
-    rt = Runtime(fbus or nbus, pol, p, cfg, clock=clock, log_path=log_path, printer=printer)
-    try:
-        res = rt.run(seconds=seconds)
-    finally:
-        rbus.shutdown()
-        nbus.shutdown()
-    return res, rt, robot, fbus

@@ -3,7 +3,8 @@
 :class:`StandRobot` is :class:`simrobot.SimRobot` held ``lift`` above its resting pose for the whole run
 (the operator's hold is never released), so the wheels spin free in the air, as on the real robot's stand (the
 first step of the bring-up in docs/deploy.md, and the ``wheels_off`` excitation run of :mod:`policies.excitation`).
-:func:`run_stand` runs the robot runtime against it in virtual time, like :func:`simrobot.run_virtual`.
+:func:`simrobot.harness.run_stand` runs the robot runtime against it in virtual time (the one harness,
+:func:`simrobot.harness.run_virtual`, with this robot).
 
 Imports MuJoCo (through the simulated robot); the robot runtime never imports this module.
 """
@@ -13,7 +14,7 @@ from __future__ import annotations
 import can
 
 from odd_gym.params import RobotParams
-from simrobot.robot import CommandScript, SimRobot
+from simrobot.robot import SimRobot
 
 #: m: how far the stand lifts the robot (the wheels clear the floor by this, the suspension unloaded).
 STAND_LIFT = 0.05
@@ -36,33 +37,3 @@ class StandRobot(SimRobot):
     def _apply_commands(self, t: float) -> None:
         super()._apply_commands(t)
         self.held = True  # the stand holds it: currents never release it
-
-
-_RUN_ID = [0]
-
-
-def run_stand(seconds: float, policy: str = "excite:wheels_off", params: RobotParams | None = None, seed: int = 0,
-              log_path: str | None = None, config=None, script: CommandScript | None = None,
-              lift: float = STAND_LIFT):
-    """The runtime against :class:`StandRobot` in deterministic virtual time over a python-can virtual bus.
-    Returns ``(result, runtime, robot)``."""
-    import policies
-    from deploy.runtime import RobotLike, Runtime, RuntimeConfig, VirtualClock
-
-    p = params if params is not None else RobotParams.default()
-    _RUN_ID[0] += 1
-    channel = f"odd-stand-{id(p)}-{_RUN_ID[0]}"
-    rbus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    nbus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    clock = VirtualClock()
-    robot = StandRobot(rbus, p, seed=seed, script=script, lift=lift)
-    clock.attach(robot)
-    cfg = config if config is not None else RuntimeConfig()
-    pol = policies.make(policy, RobotLike(p, cfg.policy_dt))
-    rt = Runtime(nbus, pol, p, cfg, clock=clock, log_path=log_path)
-    try:
-        res = rt.run(seconds=seconds)
-    finally:
-        rbus.shutdown()
-        nbus.shutdown()
-    return res, rt, robot

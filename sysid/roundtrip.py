@@ -3,7 +3,7 @@ perturbed parameters (through the real runtime, the CAN codec and the simulated 
 are identified, and the result is compared with the perturbation.
 
 * wheels-off runs on :class:`simrobot.stand.StandRobot`, balancing runs on :class:`simrobot.SimRobot`
-  (:func:`simrobot.run_virtual`), both with the default sensor noise; the IMU biases are drawn once (the same
+  (:func:`simrobot.harness.run_virtual`), both with the default sensor noise; the IMU biases are drawn once (the same
   seed for every run: a robot's IMU offsets do not change between runs) and read back as the truth;
 * the perturbed robot (:func:`perturbed`) moves every fitted field away from the default by a plausible amount;
 * the error of each fitted value is reported as a share of its perturbation (``|fit - true| / |true - start|``;
@@ -65,8 +65,7 @@ def make_logs(truth: RobotParams, out: Path, runs: Sequence[str], seed: int = 7,
               seconds: dict[str, float] | None = None) -> tuple[list[RunLog], ImuBias]:
     """Runtime logs of ``runs`` on the simulated robot ``truth`` (wheels-off on the stand), into ``out``; and the
     IMU offsets the simulated robot drew (the same for every run)."""
-    from simrobot import run_virtual
-    from simrobot.stand import run_stand
+    from simrobot.harness import run_stand, run_virtual
 
     out.mkdir(parents=True, exist_ok=True)
     logs, bias = [], None

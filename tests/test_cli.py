@@ -1,4 +1,5 @@
-"""``python -m deploy``: every refused start is one clear line on stderr and exit 2, never a traceback."""
+"""``python -m deploy`` (the robot) and ``python -m simrobot.run`` (the same command line against the simulated
+robot): every refused start is one clear line on stderr and exit 2, never a traceback."""
 
 from __future__ import annotations
 
@@ -15,9 +16,13 @@ from odd_gym.params import RobotParams
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "deploy", *args], cwd=ROOT, capture_output=True, text=True,
+def _cli(*args, timeout=120, module="deploy"):
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
+
+
+def _sim(*args, timeout=120):
+    return _cli(*args, timeout=timeout, module="simrobot.run")
 
 
 def _one_line_refusal(r, *words):
@@ -28,27 +33,29 @@ def _one_line_refusal(r, *words):
         assert w in err, (w, err)
 
 
-@pytest.mark.parametrize("args,words", [
-    (["--sim", "--seconds", "nan"], ["--seconds", "finite"]),
-    (["--sim", "--seconds", "-1"], ["--seconds"]),
-    (["--sim", "--current-limit", "nan"], ["--current-limit"]),
-    (["--interface", "nosuch"], ["nosuch", "cannot open"]),
-    (["--interface", "socketcan", "--channel", "odd-no-such-can"], ["socketcan", "odd-no-such-can"]),
-    (["--sim", "--params", "/nonexistent/robot.yaml"], ["--params", "no such file"]),
-    (["--sim", "--command", "1,2"], ["--command", "4"]),
-    (["--sim", "--command", "a,b,c,d"], ["--command"]),
-    (["--sim", "--scenario", "nosuch"], ["--scenario", "a_square"]),
-    (["--sim", "--current-limit", "25"], ["current_limit"]),
-    (["--sim", "--inject", "nosuch=1"], ["--inject"]),
-    (["--sim", "--policy", "no_such_policy"], ["refused"]),
-    (["--sim", "--fallback", "nosuch"], ["fallback balancer 'nosuch'"]),
-    (["--sim", "--interface", "socketcan"], ["not both"]),
-    ([], ["--sim"]),
-    (["--interface", "virtual", "--channel", "x", "--calibrate", "c.json", "--esc-signs", "1.5,1,1,1"],
+@pytest.mark.parametrize("run,args,words", [
+    (_sim, ["--seconds", "nan"], ["--seconds", "finite"]),
+    (_sim, ["--seconds", "-1"], ["--seconds"]),
+    (_sim, ["--current-limit", "nan"], ["--current-limit"]),
+    (_cli, ["--interface", "nosuch"], ["nosuch", "cannot open"]),
+    (_cli, ["--interface", "socketcan", "--channel", "odd-no-such-can"], ["socketcan", "odd-no-such-can"]),
+    (_sim, ["--params", "/nonexistent/robot.yaml"], ["--params", "no such file"]),
+    (_sim, ["--command", "1,2"], ["--command", "4"]),
+    (_sim, ["--command", "a,b,c,d"], ["--command"]),
+    (_sim, ["--scenario", "nosuch"], ["--scenario", "a_square"]),
+    (_sim, ["--current-limit", "25"], ["current_limit"]),
+    (_sim, ["--inject", "nosuch=1"], ["--inject"]),
+    (_sim, ["--policy", "no_such_policy"], ["refused"]),
+    (_sim, ["--fallback", "nosuch"], ["fallback balancer 'nosuch'"]),
+    (_sim, ["--interface", "socketcan"], ["--interface"]),
+    (_cli, ["--sim"], ["python -m simrobot.run"]),
+    (_cli, ["--sim", "--interface", "socketcan"], ["python -m simrobot.run"]),
+    (_cli, [], ["--interface", "python -m simrobot.run"]),
+    (_cli, ["--interface", "virtual", "--channel", "x", "--calibrate", "c.json", "--esc-signs", "1.5,1,1,1"],
      ["--esc-signs", "+1 or -1"]),
 ])
-def test_refused_starts_are_one_line(args, words):
-    _one_line_refusal(_cli(*args), *words)
+def test_refused_starts_are_one_line(run, args, words):
+    _one_line_refusal(run(*args), *words)
 
 
 @pytest.mark.parametrize("text,words", [("wheel_radius: [1, 2\n", ["--params"]), ("no_such_key: 1\n", ["no_such_key"]),
@@ -56,7 +63,7 @@ def test_refused_starts_are_one_line(args, words):
 def test_invalid_params_file_is_one_line(tmp_path, text, words):
     p = tmp_path / "robot.yaml"
     p.write_text(text)
-    _one_line_refusal(_cli("--sim", "--params", str(p)), *words)
+    _one_line_refusal(_sim("--params", str(p)), *words)
 
 
 def test_calibration_file_problems_are_one_line(tmp_path):
@@ -72,9 +79,9 @@ def test_calibration_file_problems_are_one_line(tmp_path):
         change(bad)
         path = tmp_path / "bad.json"
         path.write_text(json.dumps(bad))
-        _one_line_refusal(_cli("--sim", "--calibration", str(path)), *words)
+        _one_line_refusal(_sim("--calibration", str(path)), *words)
     Calibration(params_digest="0" * 64).save(tmp_path / "other.json")
-    _one_line_refusal(_cli("--sim", "--calibration", str(tmp_path / "other.json")), "recalibrate")
+    _one_line_refusal(_sim("--calibration", str(tmp_path / "other.json")), "recalibrate")
 
 
 def test_esc_signs_are_exactly_plus_or_minus_one():
@@ -89,14 +96,15 @@ def test_esc_signs_are_exactly_plus_or_minus_one():
 
 
 def test_sim_without_mujoco_names_the_missing_extra(monkeypatch, capsys):
-    """The robot install (``.[robot]``) has no MuJoCo: --sim says which extra to install, no traceback."""
+    """The robot install (``.[robot]``) has no MuJoCo: the simulated robot's command says which extra to install,
+    no traceback."""
     import importlib.util
 
-    import deploy.__main__ as cli
+    import simrobot.run as cli
 
     real = importlib.util.find_spec
     monkeypatch.setattr(cli.importlib.util, "find_spec", lambda name, *a: None if name == "mujoco" else real(name, *a))
-    for args in (["--sim"], ["--sim", "--clock", "virtual"], ["--sim", "--sim-thread"]):
+    for args in ([], ["--clock", "virtual"], ["--sim-thread"]):
         assert cli.main(args + ["--seconds", "0.1"]) == 2
         err = capsys.readouterr().err
         assert 'pip install ".[sim]"' in err and len(err.strip().splitlines()) == 1

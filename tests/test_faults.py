@@ -12,10 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deploy import fault_suite as fs
 from deploy.faults import FaultSpec, FaultyBus
 from deploy.runtime import RuntimeConfig, VirtualClock
-from simrobot import constant_command, run_virtual
+from simrobot import fault_suite as fs
+from simrobot.harness import run_virtual
+from simrobot.robot import constant_command
 
 pytest.importorskip("mujoco")
 
@@ -234,7 +235,7 @@ def test_corrupted_payloads_are_absorbed_or_stop_safely():
 
 @pytest.mark.slow
 def test_fault_suite_meets_its_targets():
-    """Every case of ``python -m deploy.fault_suite``: the reaction expected, no frame over the limit, tolerated
+    """Every case of ``python -m simrobot.fault_suite``: the reaction expected, no frame over the limit, tolerated
     and fallback cases upright, zero-current cases at zero within one cycle."""
     rows = [fs.run_case(c) for c in fs.CASES]
     bad = [(r.case.name, r.reaction, r.reason) for r in rows if not r.ok]

@@ -191,7 +191,7 @@ def test_silent_esc_stops_the_robot_at_its_bound():
     1 ms cycles: the last frame's age and the detecting cycle), not earlier and not later."""
     pytest.importorskip("mujoco")
     from deploy.runtime import RuntimeConfig
-    from simrobot import run_virtual
+    from simrobot.harness import run_virtual
 
     res, rt, _robot, _fb = run_virtual(2.0, inject="silence=esc2@1.5", seed=1, config=RuntimeConfig(console=False))
     gap = next(e for e in rt.supervisor.log if e.kind == "GAP" and "esc2" in e.name)

@@ -7,7 +7,7 @@ import threading
 import can
 import pytest
 
-from deploy.pipe_bus import PipeBus
+from simrobot.pipe_bus import PipeBus
 
 
 @pytest.fixture

@@ -96,7 +96,7 @@ def test_the_runtime_refuses_such_a_file_before_arming(tmp_path):
     from pathlib import Path
 
     path = _tiny(tmp_path, n_out=3)
-    r = subprocess.run([sys.executable, "-m", "deploy", "--sim", "--clock", "virtual", "--policy", str(path),
+    r = subprocess.run([sys.executable, "-m", "simrobot.run", "--clock", "virtual", "--policy", str(path),
                         "--seconds", "0.5"], cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "graph has 3 outputs" in r.stderr and "Traceback" not in r.stderr

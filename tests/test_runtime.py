@@ -36,11 +36,15 @@ ROOT = Path(__file__).resolve().parents[1]
 PARAMS = RobotParams.default()
 
 
-def test_runtime_imports_neither_mujoco_nor_torch():
+def test_the_robot_side_loads_no_simulation_stack():
+    """Every module of deploy/ and the CLI, with the shipped controllers made (the fallback's PID, the LQR), loads
+    neither MuJoCo, numba, Gymnasium nor torch."""
     code = ("import deploy.runtime, deploy.supervisor, deploy.state, deploy.faults, deploy.calibration, policies; "
-            "import deploy.budgets, deploy.pipe_bus, deploy.sim_process, deploy.rt, deploy.log_writer; "
-            "import deploy.fault_suite, deploy.bench, deploy.__main__; "
-            "import sys; bad = [m for m in ('mujoco', 'torch') if m in sys.modules]; assert not bad, bad")
+            "import deploy.budgets, deploy.rt, deploy.log_writer, deploy.cli, deploy.__main__; "
+            "from deploy.runtime import RobotLike; from odd_gym.params import RobotParams; "
+            "[policies.make(n, RobotLike(RobotParams.default(), 0.005)) for n in ('pid', 'lqr')]; "
+            "import sys; bad = [m for m in ('mujoco', 'numba', 'gymnasium', 'torch') if m in sys.modules]; "
+            "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
@@ -194,7 +198,7 @@ def test_coerce_action_accepts_real_arrays_and_lists():
 @pytest.mark.parametrize("kind", ["str", "dict", "object", "complex", "None", "nan", "shape"])
 def test_a_policy_turning_odd_while_armed_hands_over_to_the_fallback(kind):
     """No traceback out of Runtime.run, no truncated complex: DEGRADED, the fallback balances."""
-    from simrobot import run_virtual
+    from simrobot.harness import run_virtual
 
     res, rt, robot, _ = run_virtual(1.5, config=RuntimeConfig(console=False),
                                     wrap_policy=lambda p: OddOutput(BAD_OUTPUTS[kind], after=150, inner=p))
@@ -220,8 +224,8 @@ def test_the_fallback_is_pluggable_and_checked():
 
 def test_the_lqr_can_be_the_fallback():
     """``--fallback lqr``: the LQR (policies.make("lqr")) takes over from a failing policy and balances."""
-    from deploy import fault_suite as fs
-    from simrobot import run_virtual
+    from simrobot import fault_suite as fs
+    from simrobot.harness import run_virtual
 
     clock = VirtualClock()
     res, rt, robot, _ = run_virtual(1.6, seed=1, config=RuntimeConfig(console=False, fallback="lqr"), clock=clock,
@@ -238,7 +242,7 @@ def test_run_refuses_a_non_finite_duration():
 
 
 def test_every_transition_is_a_log_row_and_a_console_line(tmp_path, capsys):
-    from simrobot import run_virtual
+    from simrobot.harness import run_virtual
 
     log = tmp_path / "ev.csv"
     res, rt, robot, _ = run_virtual(1.2, log_path=str(log), inject="silence=heartbeat@0.7",
@@ -257,7 +261,7 @@ def test_every_transition_is_a_log_row_and_a_console_line(tmp_path, capsys):
 
 
 def test_virtual_sim_run_balances_and_logs_csv(tmp_path):
-    from simrobot import run_virtual
+    from simrobot.harness import run_virtual
 
     log = tmp_path / "run.csv"
     res, rt, robot, _ = run_virtual(2.0, log_path=str(log))
@@ -274,7 +278,7 @@ def test_virtual_sim_run_balances_and_logs_csv(tmp_path):
 
 
 def test_dry_run_never_sends():
-    from simrobot import run_virtual
+    from simrobot.harness import run_virtual
 
     res, rt, robot, _ = run_virtual(0.5, config=RuntimeConfig(dry_run=True))
     assert robot.rx_commands == [] and rt.counters["sent"] == 0 and rt.counters["frames"] > 2000
@@ -282,20 +286,20 @@ def test_dry_run_never_sends():
 
 def test_cli_sim_virtual_exits_zero(tmp_path):
     log = tmp_path / "cli.csv"
-    r = subprocess.run([sys.executable, "-m", "deploy", "--sim", "--clock", "virtual", "--policy", "pid",
+    r = subprocess.run([sys.executable, "-m", "simrobot.run", "--clock", "virtual", "--policy", "pid",
                         "--seconds", "1.5", "--log", str(log)], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert log.exists() and "ARMED" in r.stdout
 
 
 def test_cli_refuses_unknown_policy_and_wrong_calibration(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "deploy", "--sim", "--policy", "no_such_policy"], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "simrobot.run", "--policy", "no_such_policy"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "refused" in r.stderr
     from deploy.calibration import Calibration
 
     Calibration(params_digest="0" * 64).save(tmp_path / "c.json")
-    r = subprocess.run([sys.executable, "-m", "deploy", "--sim", "--calibration", str(tmp_path / "c.json")],
+    r = subprocess.run([sys.executable, "-m", "simrobot.run", "--calibration", str(tmp_path / "c.json")],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "recalibrate" in r.stderr
 
@@ -316,9 +320,9 @@ def test_calibration_round_trip(tmp_path):
 
 def test_cli_sim_real_clock_runs_the_robot_in_its_own_process(tmp_path):
     """The README's first command, shortened: real clock, the simulated robot in a child process over the pipe bus
-    (this process never imports MuJoCo). Timing figures are the benchmark's (python -m deploy.bench), not asserted."""
+    (this process never imports MuJoCo). Timing figures are the benchmark's (python -m simrobot.bench), not asserted."""
     summ = tmp_path / "s.json"
-    r = subprocess.run([sys.executable, "-m", "deploy", "--sim", "--policy", "pid", "--seconds", "2", "--log",
+    r = subprocess.run([sys.executable, "-m", "simrobot.run", "--policy", "pid", "--seconds", "2", "--log",
                         str(tmp_path / "run.csv"), "--summary", str(summ)], cwd=ROOT, capture_output=True, text=True,
                        timeout=120)
     assert r.returncode in (0, 3), r.stdout + r.stderr  # 3: ended DEGRADED (e.g. a loaded machine), still upright
@@ -332,7 +336,7 @@ def test_cli_sim_real_clock_runs_the_robot_in_its_own_process(tmp_path):
 def test_cli_sim_real_time_exits_zero(tmp_path):
     """Real time (needs an unloaded machine or SCHED_FIFO): the issue's command."""
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "deploy", "--sim", "--realtime", "--policy", "pid", "--seconds", "10",
+    r = subprocess.run([sys.executable, "-m", "simrobot.run", "--realtime", "--policy", "pid", "--seconds", "10",
                         "--log", str(tmp_path / "rt.csv")], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert time.perf_counter() - t0 >= 10.0

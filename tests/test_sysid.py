@@ -76,7 +76,7 @@ def test_values_and_biases_round_trip_through_set_values():
 
 
 def test_stand_robot_keeps_the_wheels_in_the_air():
-    from simrobot.stand import run_stand
+    from simrobot.harness import run_stand
 
     res, rt, robot = run_stand(1.5, params=D)
     assert res.fault == 0 and res.armed_at == res.armed_at

@@ -1,7 +1,7 @@
-"""The deployment goal figures (a benchmark that prints, not a timed test): ``python -m deploy.bench``.
+"""The deployment goal figures (a benchmark that prints, not a timed test): ``python -m simrobot.bench``.
 
 1. **Real-time runs** -- ``--runs`` (20) runs of the README's first command,
-   ``python -m deploy --sim --policy pid --seconds 10 --log run.csv`` (real clock, the simulated robot in its own
+   ``python -m simrobot.run --policy pid --seconds 10 --log run.csv`` (real clock, the simulated robot in its own
    process), each as a fresh process: how many end with the robot upright and no fault latched (and how many of
    those ended DEGRADED, i.e. the fallback took over), and the cycle period's deviation from 1 ms -- p99 per run and
    pooled over every cycle of every run (from the logs' ``t`` column), max, overruns. Targets: >= 19 of 20 upright
@@ -27,18 +27,20 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.runtime import RobotLike
+import policies
+from deploy.runtime import RobotLike, RuntimeConfig
 from odd_gym.params import RobotParams
+from odd_gym.tasks.episode import make_env, run_episode
+from odd_gym.tasks.metrics import evaluate
+from odd_gym.tasks.scenarios import SQUARE, STAND
+from simrobot.harness import run_virtual
+from simrobot.robot import scenario_command
 
 METRICS = ("pitch_rms", "rmse_xdot", "rmse_ydot", "path_err_mean", "closure_err", "peak_current")
-README_COMMAND = ["--sim", "--policy", "pid", "--seconds", "10"]
+README_COMMAND = ["--policy", "pid", "--seconds", "10"]
 
 
 def inference(policy_name: str = "pid", n: int = 20000) -> dict:
-    import policies
-    from deploy.runtime import RuntimeConfig
-    from simrobot import run_virtual
-
     p = RobotParams.default()
     res, rt, robot, _ = run_virtual(1.0, policy=policy_name, config=RuntimeConfig(console=False))
     obs = rt.obs.copy()
@@ -56,7 +58,7 @@ def inference(policy_name: str = "pid", n: int = 20000) -> dict:
 def one_run(workdir: Path, k: int, seconds: float = 10.0, extra: list[str] | None = None) -> dict:
     """One run of the README's command as its own process; its JSON summary plus the cycle periods from its log."""
     log, summ = workdir / f"run{k}.csv", workdir / f"run{k}.json"
-    args = [sys.executable, "-m", "deploy", *README_COMMAND[:-1], repr(float(seconds)), "--log", str(log),
+    args = [sys.executable, "-m", "simrobot.run", *README_COMMAND[:-1], repr(float(seconds)), "--log", str(log),
             "--summary", str(summ), "--quiet", *(extra or [])]
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -118,13 +120,6 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
 
 
 def scenario_comparison(policy_name: str = "pid", seed: int = 0) -> dict:
-    import policies
-    from deploy.runtime import RobotLike, RuntimeConfig
-    from odd_gym.tasks.episode import make_env, run_episode
-    from odd_gym.tasks.metrics import evaluate
-    from odd_gym.tasks.scenarios import SQUARE, STAND
-    from simrobot import run_virtual, scenario_command
-
     p = RobotParams.default()
     out = {}
     for sc in (STAND, SQUARE):
@@ -165,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                 rel = (c - e) / e * 100 if e else float("nan")
                 print(f"  {k:14s} env {e:9.4f}   CAN loop {c:9.4f}   {rel:+6.1f} %")
     if not a.skip_realtime and a.runs > 0:
-        print(f"real time: {a.runs} runs of python -m deploy {' '.join(README_COMMAND[:-1])} {a.seconds:g} "
+        print(f"real time: {a.runs} runs of python -m simrobot.run {' '.join(README_COMMAND[:-1])} {a.seconds:g} "
               f"--log run.csv {a.extra}".rstrip())
         r = realtime_runs(a.runs, a.seconds, a.extra.split() if a.extra else None)
         print(f"upright with no fault latched: {r['upright_no_fault']} / {r['runs']} (target >= 19 / 20); of them "

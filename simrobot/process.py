@@ -1,5 +1,5 @@
-"""The simulated robot in its own process (``python -m deploy --sim`` with the real clock), over a
-:class:`deploy.pipe_bus.PipeBus`. This module does not import MuJoCo: only the child process does.
+"""The simulated robot in its own process (``python -m simrobot.run`` with the real clock), over a
+:class:`simrobot.pipe_bus.PipeBus`. This module does not import MuJoCo: only the child process does.
 
 ``SimProcess(...)`` starts ``python -m simrobot --fd N ...`` (the simulated robot package beside this one),
 :meth:`SimProcess.start` waits until the child has built its model and starts both clocks together,
@@ -17,7 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from deploy.pipe_bus import PipeBus
+from simrobot.pipe_bus import PipeBus
 
 _PKG_ROOT = str(Path(__file__).resolve().parents[1])
 
@@ -30,7 +30,7 @@ def parse_command(text: str) -> tuple[float, float, float, float]:
         raise ValueError(f"--command needs 4 numbers xdot,ydot,phidot,ddot, got {text!r}") from None
     if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"--command needs 4 finite numbers xdot,ydot,phidot,ddot, got {text!r}")
-    return tuple(vals)
+    return (vals[0], vals[1], vals[2], vals[3])
 
 
 class SimProcess:

@@ -1,4 +1,4 @@
-"""``python -m deploy.fault_suite``: every fault class against the simulated robot, on the virtual clock.
+"""``python -m simrobot.fault_suite``: every fault class against the simulated robot, on the virtual clock.
 
 Each case runs the runtime (tuned PID, fallback = the PID with its 6 Hz speed loop) against
 :class:`simrobot.SimRobot` over a python-can virtual bus in deterministic virtual time, with the robot
@@ -34,7 +34,10 @@ import numpy as np
 
 from deploy import protocol as P
 from deploy.runtime import RuntimeConfig, VirtualClock
-from deploy.supervisor import DEGRADED, FAULT, STATE_NAMES
+from deploy.supervisor import DEGRADED, FAULT, STATE_NAMES, Limits
+from odd_gym.params import RobotParams
+from simrobot.harness import run_virtual
+from simrobot.robot import constant_command
 
 ONSET = 1.5
 AFTER = 3.0
@@ -282,10 +285,6 @@ class Row:
 
 def run_case(case: Case, seed: int = 1) -> Row:
     """Run one case (``ONSET + AFTER`` s of virtual time) and measure it."""
-    from deploy.supervisor import Limits
-    from odd_gym.params import RobotParams
-    from simrobot import constant_command, run_virtual
-
     params = RobotParams.default()
     limits = Limits.for_params(params, **({} if case.limit is None else {"current_limit": case.limit}))
     cfg = RuntimeConfig(auto_arm=True, limits=limits, console=False)

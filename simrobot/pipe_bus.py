@@ -1,6 +1,6 @@
 """A python-can bus between two processes on one machine: one end of a Unix ``SOCK_SEQPACKET`` socket pair.
 
-The simulated robot runs in its own process by default (``python -m deploy --sim``): the runtime and the MuJoCo
+The simulated robot runs in its own process by default (``python -m simrobot.run``): the runtime and the MuJoCo
 robot then share no GIL, and each can busy-wait the tail of its millisecond without starving the other.
 :class:`PipeBus` is a :class:`can.BusABC`, so the runtime uses it exactly as it uses SocketCAN or python-can's
 ``virtual`` bus (which only works inside one process). One CAN frame is one datagram of 16 bytes (id + flags,
