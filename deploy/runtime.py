@@ -8,27 +8,34 @@ One cycle every ``RuntimeConfig.period`` (1 ms, the C620 feedback and command ra
    drifts, and the supervisor rates the lateness against the gap budget).
 2. **Drain** the bus without blocking (``recv(timeout=0)`` until empty, at most ``max_frames`` per cycle) into
    :class:`deploy.state.RobotState`. Foreign ids, error frames and malformed frames are counted.
-3. **Supervise** (:class:`deploy.supervisor.Supervisor`): watchdogs, limits, arming, the reaction by consequence.
+3. **Judge** (:meth:`deploy.supervisor.Supervisor.judge`, once): watchdogs, limits, timing, arming, the reaction by
+   consequence -- a :class:`~deploy.supervisor.Decision`: state, reason, which controller computes the currents
+   (policy, fallback, none), their limit, the policy's CPU limit. The runtime acts on it: a fresh start on arming,
+   the bumpless hand-over when it names the fallback, the policy restarted after a rearm.
 4. **Policy** every ``policy_every`` cycles (policy.dt / period = 5): the observation
    (:func:`odd_gym.layout.build_observation`, same as ``ODD-v0``) -> ``policy.act`` -> :func:`coerce_action`. The
    **fallback balancer** (``RuntimeConfig.fallback``, the tuned PID by default; numpy) runs beside it every period
    on the same observation, so its filters are warm when it takes over. A policy fault (exception, NaN/inf, wrong
-   type or shape, complex, over its CPU budget) switches to it (DEGRADED, latched), the operator command then ramps
-   to zero over ``Limits.command_ramp_s`` and the speed loop becomes the delay-tolerant one (``fallback_speed_hz``).
-5. **Motor speed loop** every cycle (:class:`odd_gym.drive.SpeedLoop`, the env's speed-loop law) on the rpm feedback ->
+   type or shape, complex, over the decision's CPU limit) switches to it in the same cycle (DEGRADED, latched, once
+   the supervisor has the report), the operator command then ramps to zero over ``Limits.command_ramp_s`` and the
+   speed loop becomes the delay-tolerant one (``fallback_speed_hz``).
+5. **Motor speed loop** every cycle (:class:`odd_gym.drive.SpeedLoop`, the env's law) on the rpm feedback ->
    currents (action mode "speed"); mode "current" scales the action by ``max_current``. A wheel whose ESC frame is
    older than ``Limits.esc_hold_after_s`` keeps its last current and its integrator holds.
-6. **Send** one 0x200 frame from the loop itself (no periodic sender task that could repeat a stale current): the
-   supervisor's clamped currents (rounded toward zero), zeros unless ARMED or DEGRADED. In the cycle a fault latches
-   -- whatever detected it: a watchdog, a late cycle, a failed send, the actuation checks after the send -- the
-   loop sends ``safe_stop_frames`` zero frames, and zeros every cycle after, until :meth:`Supervisor.rearm`.
+6. **Send** what :meth:`~deploy.supervisor.Supervisor.judge_output` decided from the controllers' report
+   (:class:`~deploy.supervisor.CycleReport`) and currents -- one 0x200 frame from the loop itself (no periodic sender
+   task that could repeat a stale current): the clamped currents (rounded toward zero), zeros unless ARMED or
+   DEGRADED. In the cycle a fault latches -- whatever detected it: a watchdog, a late cycle, a controller, the
+   actuation checks, a failed send -- the loop sends ``safe_stop_frames`` zero frames, and zeros every cycle after,
+   until :meth:`Supervisor.rearm`; the sends' outcome goes back once
+   (:meth:`~deploy.supervisor.Supervisor.record_sends`).
 7. **Log** one row into a preallocated block; full blocks are written as CSV by a writer thread, the rest at the
    end (no per-cycle formatting or fsync on the hot path). Every supervisor event (state change, fault, fallback,
    tolerated gap) is a row of ``<log>.events.csv`` and a console line.
 
 The clock and the bus are injected, so the same code runs in real time on the robot and against the simulated
 robot in virtual time (:class:`VirtualClock`, deterministic: tests) or real time (:class:`RealClock`).
-This module imports neither MuJoCo nor torch (a test checks it).
+This module imports neither MuJoCo, numba, Gymnasium nor torch (tests/test_layers.py checks it).
 """
 
 from __future__ import annotations
@@ -54,13 +61,13 @@ from deploy.calibration import Calibration
 from deploy.state import RobotState
 from deploy.supervisor import (
     ACTIVE,
-    ARMED,
     DEGRADE_NAMES,
     DEGRADED,
     FAULT,
     FAULT_NAMES,
     FAULTS,
     STATE_NAMES,
+    CycleReport,
     Event,
     Limits,
     Supervisor,
@@ -430,7 +437,7 @@ class Runtime:
         self._n_starts = 0
         self.policy_cpu: list[float] = []
         self._was_active = False
-        self._burst_done = False
+        self._report = CycleReport()
         self._n_events = 0
         self._gap_lines: list[float] = []
         self._zero_msg = self._msg(P.ZERO_CURRENTS)
@@ -476,42 +483,43 @@ class Runtime:
             raise RuntimeError("python-can is needed to send frames")
         return can.Message(arbitration_id=P.C620_COMMAND_ID, data=data, is_extended_id=False)
 
-    def _send(self, data: bytes, t: float) -> None:
+    def _send(self, data: bytes, out: list) -> None:
+        """Put one 0x200 frame on the bus; its outcome (True: sent) goes to ``out`` (nothing in dry-run)."""
         if self.cfg.dry_run:
             return
         msg = self._zero_msg if data == P.ZERO_CURRENTS else self._msg(data)
         try:
             self.bus.send(msg)
             self.counters["sent"] += 1
-            self.supervisor.note_send(True, t)
-        except Exception:  # noqa: BLE001 - can.CanError, OSError: counted; repeated failures trip
+            out.append(True)
+        except Exception:  # noqa: BLE001 - can.CanError, OSError: counted; repeated failures trip (the supervisor)
             self.counters["send_errors"] += 1
-            self.supervisor.note_send(False, t)
+            out.append(False)
 
-    def _safe_stop(self, t: float) -> None:
+    def _safe_stop(self, out: list) -> None:
         """The burst of zero frames of a fault, once per latch (a failed send is retried by the next frame)."""
-        self._burst_done = True
         self.counters["safe_stop_bursts"] += 1
         for _ in range(self.limits.safe_stop_frames):
-            self._send(P.ZERO_CURRENTS, t)
+            self._send(P.ZERO_CURRENTS, out)
 
-    def _drain(self, t: float) -> int:
-        st, sup, c = self.state, self.supervisor, self.counters
-        n = 0
+    def _drain(self, t: float) -> tuple[int, int, int]:
+        """Every frame waiting on the bus into the state: ``(frames, bus errors, malformed frames)``."""
+        st, c = self.state, self.counters
+        n = errors = malformed = 0
         recv = self.bus.recv
         for _ in range(self.cfg.max_frames):
             try:
                 msg = recv(0.0)
             except Exception:  # noqa: BLE001 - a bus error: counted (a burst trips bus_errors); read on next cycle
                 c["recv_errors"] += 1
-                sup.note_bus_error(t)
+                errors += 1
                 break
             if msg is None:
                 break
             n += 1
             if msg.is_error_frame:
                 c["error_frames"] += 1
-                sup.note_bus_error(t)
+                errors += 1
                 continue
             if msg.is_extended_id or msg.is_remote_frame:
                 c["foreign"] += 1
@@ -521,15 +529,15 @@ class Runtime:
                     c["foreign"] += 1
             except ValueError:  # ProtocolError: wrong length / out-of-range field
                 c["malformed"] += 1
-                sup.note_malformed(t)
+                malformed += 1
         c["frames"] += n
         st.end_of_drain()
-        return n
+        return n, errors, malformed
 
     # ------------------------------------------------------------------------------------------
     def _enter_fallback(self, t: float) -> None:
-        """DEGRADED: the fallback takes over (bumpless: its filters ran all along, its speed loop starts from the
-        nominal loop's integrators), the operator command ramps from its last value to zero."""
+        """The fallback takes over (bumpless: its filters ran all along, its speed loop starts from the nominal
+        loop's integrators), the operator command ramps from its last value to zero."""
         self.using_fallback = True
         self._ramp_from = list(self.command_used)
         self._ramp_t0 = t
@@ -537,7 +545,6 @@ class Runtime:
         if self._fb_mode == "speed":
             self.target = list(self.fb_target)
         self.prev_action = list(self.fb_action)
-        self.supervisor.reset_actuation()
 
     def _command(self, t: float) -> list[float]:
         if not self.using_fallback:
@@ -547,44 +554,46 @@ class Runtime:
         r = self._ramp_from
         return [r[0] * k, r[1] * k, r[2] * k, r[3] * k]
 
-    def _run_fallback(self, obs: np.ndarray, t: float, in_control: bool) -> None:
+    def _run_fallback(self, obs: np.ndarray, in_control: bool) -> str | None:
+        """The fallback's action (in control: it becomes the target); what went wrong, or None."""
         try:
             a = coerce_action(self.fallback.act(obs))
         except Exception as exc:  # noqa: BLE001
             self.counters["fallback_errors"] += 1
-            if in_control:
-                self.supervisor.trip(t, "fallback_failed", f"{type(exc).__name__}: {exc}")
-            return
+            return f"{type(exc).__name__}: {exc}"
         self.counters["fallback_calls"] += 1
         self.fb_action = a.tolist()
         self.fb_target = (a * self._fb_scale).tolist()
         if in_control:
             self.prev_action = self.fb_action
             self.target = self.fb_target
+        return None
 
-    def _run_policy(self, obs: np.ndarray, t: float) -> None:
-        sup = self.supervisor
+    def _run_policy(self, obs: np.ndarray, cpu_limit_s: float, report: CycleReport) -> bool:
+        """The policy's action becomes the target; False (and why, in ``report``) when it gave none -- it raised,
+        its output is no action, or the call used more than ``cpu_limit_s`` of CPU: the fallback takes over."""
         c0 = time.thread_time()
         try:
             raw = self.policy.act(obs)
         except Exception as exc:  # noqa: BLE001 - a policy that raises hands over, it does not kill the loop
-            sup.degrade(t, "policy_error", f"{type(exc).__name__}: {exc}")
-            return
+            report.policy_error = f"{type(exc).__name__}: {exc}"
+            return False
         cpu = time.thread_time() - c0
         self.policy_cpu.append(cpu)
         self.counters["policy_calls"] += 1
         try:
             a = coerce_action(raw)
         except InvalidActionError as exc:
-            sup.degrade(t, "policy_output", str(exc))
-            return
-        sup.note_policy_time(cpu, t)
-        if sup.state != ARMED:
-            return
+            report.policy_output = str(exc)
+            return False
+        report.policy_cpu = cpu
+        if cpu > cpu_limit_s:
+            return False
         self.prev_action = a.tolist()
         self.target = (a * self._scale).tolist()
+        return True
 
-    def _currents(self, mode: str, loop: SpeedLoop, t: float) -> list[float]:
+    def _currents(self, mode: str, loop: SpeedLoop, t: float, report: CycleReport) -> list[float]:
         """The controller's currents (A): its speed loop on the rpm feedback, or its action as currents. A wheel
         whose ESC frame is older than ``esc_hold_after_s`` keeps its last current; its integrator holds."""
         st = self.state
@@ -601,19 +610,22 @@ class Runtime:
         try:
             cur = loop.call_list(tgt, meas, self.cfg.period)
         except ValueError as exc:  # NaN in the speed loop
-            self.supervisor.trip(t, "non_finite", f"speed loop: {exc}")
+            report.loop_error = str(exc)
             return [0.0, 0.0, 0.0, 0.0]
         if True in held:
             last = self.i_cmd
             cur = [last[k] if held[k] else cur[k] for k in range(4)]
         return cur
 
-    def step(self, t: float) -> None:
-        """One cycle at time ``t`` (after the wait)."""
+    def step(self, t: float, late: float | None = None) -> None:
+        """One cycle at time ``t`` (after the wait; ``late``: s it started after its deadline, None: not rated).
+
+        The supervisor judges the cycle's inputs once (:meth:`Supervisor.judge`); the runtime runs the controller
+        it names, hands the result to :meth:`Supervisor.judge_output` and sends what that decided, once."""
         cfg, st, sup = self.cfg, self.state, self.supervisor
-        n_frames = self._drain(t)
-        state = sup.update(st, t)
-        active = state in ACTIVE
+        n_frames, bus_errors, malformed = self._drain(t)
+        d = sup.judge(st, t, late, bus_errors, malformed)
+        active = d.controller is not None
         if active and not self._was_active:  # fresh start of the controllers on arming
             self.policy.reset()
             self.fallback.reset()
@@ -623,14 +635,15 @@ class Runtime:
             self.target = [0.0, 0.0, 0.0, 0.0]
             self.using_fallback = False
         self._was_active = active
-        if state != FAULT:
-            self._burst_done = False
-        if state == DEGRADED and not self.using_fallback:
+        if d.controller == "fallback" and not self.using_fallback:
             self._enter_fallback(t)
-        elif state == ARMED and self.using_fallback:  # rearm() from DEGRADED: the policy starts afresh
+        elif d.controller == "policy" and self.using_fallback:  # rearm() from DEGRADED: the policy starts afresh
             self.using_fallback = False
             self.policy.reset()
             self.speed_loop.reset()
+        report = self._report
+        report.clear()
+        in_control = active  # a controller computes this cycle's currents
         if self.cycle % self.policy_every == 0:
             cmd = self._command(t)
             self.command_used = cmd
@@ -638,38 +651,39 @@ class Runtime:
             self.obs = obs
             if active:
                 if not np.isfinite(obs).all():
-                    sup.trip(t, "non_finite", "non-finite observation")
+                    report.bad_observation = True
+                    in_control = False
                 elif self.using_fallback:
-                    self._run_fallback(obs, t, True)
+                    report.fallback_error = self._run_fallback(obs, True)
+                    in_control = report.fallback_error is None
                 else:
-                    self._run_fallback(obs.copy(), t, False)  # shadow: warm filters for a bumpless hand-over
-                    self._run_policy(obs, t)
-                    if sup.state == DEGRADED:
+                    self._run_fallback(obs.copy(), False)  # shadow: warm filters for a bumpless hand-over
+                    if not self._run_policy(obs, d.policy_cpu_limit_s, report):
                         self._enter_fallback(t)
                         self.target = list(self.fb_target)
         currents = [0.0, 0.0, 0.0, 0.0]
-        if sup.active:
+        if in_control:
             if self.using_fallback:
-                currents = self._currents(self._fb_mode, self.fallback_loop, t)
+                currents = self._currents(self._fb_mode, self.fallback_loop, t, report)
             else:
-                currents = self._currents(cfg.action_mode, self.speed_loop, t)
-        out = sup.clamp(currents, t)
-        if sup.state != FAULT:
-            sup.check_actuation(out, st, t)
-        if sup.state == FAULT:
-            out = [0.0, 0.0, 0.0, 0.0]
-            if self._burst_done:
-                self._send(P.ZERO_CURRENTS, t)
-            else:
-                self._safe_stop(t)
+                currents = self._currents(cfg.action_mode, self.speed_loop, t, report)
+        d = sup.judge_output(currents, report, st, t)
+        out = d.currents
+        sent: list[bool] = []
+        if d.safe_stop:
+            self._safe_stop(sent)
+        elif d.state == FAULT:
+            self._send(P.ZERO_CURRENTS, sent)
         else:
             # i_cmd is in the robot's convention (+ rolls forward); a mirror-mounted motor (ESC sign -1) needs
             # the opposite current on the bus, exactly as its feedback is flipped in RobotState.
             sg = self._esc_signs
-            self._send(P.encode_currents([out[0] * sg[0], out[1] * sg[1], out[2] * sg[2], out[3] * sg[3]]), t)
-            if sup.state == FAULT:  # this send failed once too often (bus off): try the burst at once
-                self._safe_stop(t)
+            self._send(P.encode_currents([out[0] * sg[0], out[1] * sg[1], out[2] * sg[2], out[3] * sg[3]]), sent)
+            if d.stop_if_send_fails and sent and not sent[-1]:  # one failure too many (bus off): burst at once
+                self._safe_stop(sent)
                 out = [0.0, 0.0, 0.0, 0.0]
+        if sent:
+            sup.record_sends(sent, t)
         self.i_cmd = out
         if len(sup.log) != self._n_events:
             self._report_events()
@@ -768,10 +782,9 @@ class Runtime:
                     self.overruns += 1
                     k += skip
                 self._deadline = deadline
-                sup.note_late(late, t)
                 starts[self._n_starts % ring] = t
                 self._n_starts += 1
-                self.step(t)
+                self.step(t, late)
                 if cfg.auto_arm and sup.state not in (*ACTIVE, FAULT) and not sup._arm_request:
                     sup.request_arm()
                 if self.printer is not None:
@@ -794,8 +807,11 @@ class Runtime:
     def shutdown(self) -> None:
         """Zero currents, several times, before letting go of the bus; close the log."""
         t = self.clock.now()
+        sent: list[bool] = []
         for _ in range(self.limits.safe_stop_frames):
-            self._send(P.ZERO_CURRENTS, t)
+            self._send(P.ZERO_CURRENTS, sent)
+        if sent:
+            self.supervisor.record_sends(sent, t)
         if self.log is not None:
             self.log.close()
             self.log = None

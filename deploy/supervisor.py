@@ -26,6 +26,16 @@ mildest reaction that is still safe (``docs/deploy.md`` tabulates them with thei
   ``FAULT``, latched: the runtime sends ``safe_stop_frames`` zero frames in the cycle of detection and a zero frame
   every cycle after, until :meth:`rearm`.
 
+One decision per cycle: the runtime calls :meth:`Supervisor.judge` once with the cycle's inputs (the frames in
+:class:`RobotState`, the cycle's lateness, the bus errors of the drain) and gets a :class:`Decision` -- state,
+reason, which controller computes the currents, their limit, the policy's CPU limit. It runs that controller (a
+policy that fails hands over to the fallback in the same cycle, as the decision's CPU limit and the fallback class
+say) and hands what happened (:class:`CycleReport`) and the currents to :meth:`Supervisor.judge_output`, which
+records the controllers' faults, clamps, runs the actuation checks and completes the decision with the currents to
+send (or the safe-stop burst). The runtime sends once and reports the sends' outcome (:meth:`record_sends`: a
+failed send counts toward bus off). The supervisor never calls the runtime; the runtime never changes the
+supervisor's state but through these three calls.
+
 :meth:`clamp` is the last stage before the codec: zero unless ARMED or DEGRADED, any non-finite value trips, the
 rest is clamped to +-``current_limit`` and rounded *toward zero* to whole C620 counts, so no payload ever decodes to
 more than the limit (3 A stays 2.99927 A, never 3.00049 A; property-tested in ``tests/test_supervisor.py``).
@@ -198,14 +208,66 @@ class Limits:
         return cls(**kw)
 
 
+class Decision:
+    """What the supervisor decided for one cycle (:meth:`Supervisor.judge`, completed by
+    :meth:`Supervisor.judge_output`); the runtime acts on it once. One instance per supervisor, updated in place."""
+
+    __slots__ = ("state", "reason", "controller", "current_limit", "policy_cpu_limit_s", "currents", "safe_stop",
+                 "stop_if_send_fails")
+
+    def __init__(self) -> None:
+        self.state = DISARMED
+        self.reason = ""
+        """the latched fault's or fallback's name ("" when neither)"""
+        self.controller: str | None = None
+        """who computes the currents: "policy", "fallback", or None (no controller: zero current)"""
+        self.current_limit = 0.0
+        """A: the currents are clamped to +-this (0 unless ARMED or DEGRADED)"""
+        self.policy_cpu_limit_s = math.inf
+        """s: a policy call using more CPU than this hands over to the fallback in the same cycle (what
+        :meth:`Supervisor.note_policy_time` would degrade on now)"""
+        self.currents = [0.0, 0.0, 0.0, 0.0]
+        """A, robot convention (:meth:`Supervisor.judge_output`): what goes on the bus -- clamped and rounded toward
+        zero, zeros in FAULT"""
+        self.safe_stop = False
+        """send the safe-stop burst (``safe_stop_frames`` zero frames) now: a fault latched and had none yet"""
+        self.stop_if_send_fails = False
+        """this cycle's frame failing to send is one failure too many (bus off): send the burst at once"""
+
+
+class CycleReport:
+    """What the runtime's controllers did in one cycle, for :meth:`Supervisor.judge_output`. Reused (``clear``)."""
+
+    __slots__ = ("bad_observation", "fallback_error", "policy_error", "policy_output", "policy_cpu", "loop_error")
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self.bad_observation = False
+        """the observation was not finite (no controller ran)"""
+        self.fallback_error: str | None = None
+        """the fallback, in control, raised or gave no action (no controller left)"""
+        self.policy_error: str | None = None
+        """the policy raised"""
+        self.policy_output: str | None = None
+        """the policy's output is no action (NaN/inf, wrong type or shape, complex)"""
+        self.policy_cpu: float | None = None
+        """s: CPU time of the policy's call that gave a valid action"""
+        self.loop_error: str | None = None
+        """the speed loop refused its inputs (NaN)"""
+
+
 def round_toward_zero(amps: float) -> float:
     """``amps`` rounded toward zero to a whole C620 count (20/16384 A): the codec then encodes it exactly."""
     return math.trunc(amps / P.AMPS_PER_COUNT) * P.AMPS_PER_COUNT
 
 
 class Supervisor:
-    """Arming state machine and checks. Call :meth:`update` once per cycle after the frames are ingested and
-    :meth:`check_actuation` on the currents before they go out."""
+    """Arming state machine and checks. Per cycle the runtime calls :meth:`judge` (the inputs: a
+    :class:`Decision`), :meth:`judge_output` (the controllers' report and currents: the decision completed) and
+    :meth:`record_sends`, once each; :meth:`update`, :meth:`check_actuation`, :meth:`clamp`, :meth:`note_late` and
+    :meth:`note_policy_time` are their parts (public for the tests)."""
 
     def __init__(self, params: RobotParams, limits: Limits | None = None, require_cmd_input: bool = True,
                  period: float = 0.001) -> None:
@@ -233,6 +295,10 @@ class Supervisor:
         self.just_tripped = False
         self.just_degraded = False
         self.log: list[Event] = []
+        self._decision = Decision()
+        self._was_active = False
+        self._fallback_in_control = False
+        self._burst_done = False
         self._crit = [s for s in CRITICAL_SOURCES]
         self._aux = [s for s in AUX_SOURCES if require_cmd_input or s != "cmd_input"]
         self._sources = self._crit + self._aux
@@ -550,6 +616,109 @@ class Supervisor:
                 self._late_ema = 0.0
                 self._event(t, "STATE", "ARMED")
         return self.state
+
+    # ------------------------------------------------------------------------------------------
+    def judge(self, st: RobotState, t: float, late_s: float | None = None, bus_errors: int = 0,
+              malformed: int = 0) -> Decision:
+        """The cycle's inputs, judged once: the lateness of its start (``late_s``; None: not rated), the bus errors
+        and malformed frames of its drain, the frames (``st``). Returns the decision for the controllers (state,
+        reason, controller, current limit, policy CPU limit); :meth:`judge_output` completes it."""
+        if late_s is not None:
+            self.note_late(late_s, t)
+        for _ in range(bus_errors):
+            self._err_times.append(t)
+        for _ in range(malformed):
+            self._malformed_times.append(t)
+        state = self.update(st, t)
+        active = state == ARMED or state == DEGRADED
+        if active and not self._was_active:  # armed: the policy starts afresh
+            self._fallback_in_control = False
+        self._was_active = active
+        if state != FAULT:
+            self._burst_done = False
+        if state == DEGRADED and not self._fallback_in_control:
+            self._hand_over()
+        elif state == ARMED and self._fallback_in_control:  # rearm() from DEGRADED: the policy again
+            self._fallback_in_control = False
+        d = self._decision
+        d.state = state
+        d.reason = (FAULT_NAMES[self.fault] if state == FAULT else
+                    DEGRADE_NAMES[self.degraded] if state == DEGRADED else "")
+        d.controller = None if not active else ("fallback" if self._fallback_in_control else "policy")
+        d.current_limit = self.limits.current_limit if active else 0.0
+        d.policy_cpu_limit_s = self._policy_cpu_limit(t)
+        d.currents = [0.0, 0.0, 0.0, 0.0]
+        d.safe_stop = d.stop_if_send_fails = False
+        return d
+
+    def _hand_over(self) -> None:
+        """DEGRADED: the fallback takes control (the runtime's bumpless hand-over); the actuation checks start
+        afresh on its currents."""
+        self._fallback_in_control = True
+        self.reset_actuation()
+
+    def _policy_cpu_limit(self, t: float) -> float:
+        """s: the CPU time of a policy call at ``t`` above which :meth:`note_policy_time` degrades."""
+        lim = self.limits
+        ts = self._policy_over
+        n = len(ts)
+        for x in ts:  # the calls still in the 1 s window at t
+            if x >= t - 1.0:
+                break
+            n -= 1
+        if n + 1 >= lim.policy_overtime_max:
+            return lim.policy_cpu_budget_s
+        return max(lim.policy_cpu_hard_s, lim.policy_cpu_budget_s)
+
+    def judge_output(self, currents, report: CycleReport, st: RobotState, t: float) -> Decision:
+        """What the cycle's controllers did (``report``) and the currents they ask for (A, robot convention),
+        judged once: a non-finite observation, a failed fallback or a speed loop refusing its inputs trips, a
+        policy fault degrades (the runtime already handed over); the currents are clamped (:meth:`clamp`) and the
+        actuation checks run (:meth:`check_actuation`). Completes and returns the cycle's decision: the currents to
+        send, or zeros and the safe-stop burst once a fault latched."""
+        r = report
+        if r.bad_observation:
+            self.trip(t, "non_finite", "non-finite observation")
+        elif r.fallback_error is not None:
+            self.trip(t, "fallback_failed", r.fallback_error)
+        elif r.policy_error is not None:
+            self.degrade(t, "policy_error", r.policy_error)
+        elif r.policy_output is not None:
+            self.degrade(t, "policy_output", r.policy_output)
+        elif r.policy_cpu is not None:
+            self.note_policy_time(r.policy_cpu, t)
+        if self.state == DEGRADED and not self._fallback_in_control:  # the policy's fault handed over
+            self._hand_over()
+        if r.loop_error is not None:
+            self.trip(t, "non_finite", f"speed loop: {r.loop_error}")
+        out = self.clamp(currents, t)
+        if self.state != FAULT:
+            self.check_actuation(out, st, t)
+        d = self._decision
+        d.state = self.state
+        if self.state == FAULT:
+            d.reason = FAULT_NAMES[self.fault]
+            d.controller = None
+            d.current_limit = 0.0
+            d.currents = [0.0, 0.0, 0.0, 0.0]
+            d.safe_stop = not self._burst_done
+            self._burst_done = True
+            d.stop_if_send_fails = False
+        else:
+            d.reason = DEGRADE_NAMES[self.degraded] if self.state == DEGRADED else ""
+            d.currents = out
+            d.safe_stop = False
+            d.stop_if_send_fails = self.send_failures + 1 >= self.limits.max_send_failures
+        return d
+
+    def record_sends(self, results, t: float) -> None:
+        """The outcome of the cycle's sends, in order (True: sent): consecutive failures trip ``send_failed`` at
+        ``max_send_failures``; the runtime sent the burst at once then (:attr:`Decision.stop_if_send_fails`)."""
+        was_fault = self.state == FAULT
+        for ok in results:
+            self.note_send(ok, t)
+        if not was_fault and self.state == FAULT:
+            self._burst_done = True
 
     # ------------------------------------------------------------------------------------------
     def check_actuation(self, sent, st: RobotState, t: float) -> None:
