@@ -29,9 +29,10 @@ ALLOWED = {
 }
 
 #: odd_gym's plain modules: numpy, PyYAML and the standard library only -- no numba, MuJoCo, Gymnasium or torch.
-#: The robot side (deploy/) imports nothing else of odd_gym, and nothing else of odd_gym reaches it through them.
-PLAIN = {"odd_gym", "odd_gym.errors", "odd_gym.params", "odd_gym.layout", "odd_gym.conventions",
-         "odd_gym.kinematics", "odd_gym.drive", "odd_gym.measurement"}
+#: The robot side (deploy/) imports nothing else of odd_gym (the package itself loads nothing heavy on import: the
+#: subprocess test below), and nothing else of odd_gym reaches it through them.
+PLAIN = {"odd_gym.errors", "odd_gym.params", "odd_gym.layout", "odd_gym.conventions", "odd_gym.kinematics",
+         "odd_gym.drive", "odd_gym.measurement"}
 HEAVY = ("mujoco", "numba", "gymnasium", "torch")
 
 
@@ -86,7 +87,7 @@ def test_deploy_imports_only_odd_gyms_plain_modules():
     bad = []
     for path in sorted((ROOT / "deploy").rglob("*.py")):
         for name, _ in _import_nodes(path):
-            if name.split(".")[0] == "odd_gym" and _module_file(name) is not None and name not in PLAIN:
+            if name.startswith("odd_gym.") and _module_file(name) is not None and name not in PLAIN:
                 bad.append(f"{path.relative_to(ROOT)} imports {name}")
     assert not bad, "the robot side imports more than odd_gym's plain modules:\n" + "\n".join(bad)
 
@@ -102,15 +103,14 @@ def test_the_plain_modules_stay_plain(module):
         top = name.split(".")[0]
         if top in HEAVY:
             bad.append(name)
-        elif top == "odd_gym" and _module_file(name) is not None and name not in PLAIN:
+        elif name.startswith("odd_gym.") and _module_file(name) is not None and name not in PLAIN:
             bad.append(name)
-    if module == "odd_gym":  # the package: what it loads on first use only (the env, the model builder, and
-        # Gymnasium's registry once Gymnasium itself is imported: the subprocess test below checks it is not before)
-        bad = [b for b in bad if b not in ("gymnasium.envs.registration", "odd_gym.model", "odd_gym.env")]
     assert not bad, f"{module} imports {bad}"
 
 
 def test_the_robot_side_loads_no_simulation_stack():
+    """``import deploy`` (runtime, protocol, supervisor) loads neither MuJoCo, numba, Gymnasium nor torch -- nor does
+    the package ``odd_gym`` on its way (its env ids register once Gymnasium is imported, not before)."""
     code = ("import deploy.runtime, deploy.protocol, deploy.supervisor; import sys; "
             "print(any(m in sys.modules for m in ('mujoco','numba','gymnasium','torch')))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
@@ -123,3 +123,13 @@ def test_the_runtime_modules_never_import_mujoco_or_torch():
     for path in sorted((ROOT / "deploy").rglob("*.py")):
         bad += [f"{path.relative_to(ROOT)}: {n}" for n, _ in _import_nodes(path) if n.split(".")[0] in HEAVY]
     assert not bad, bad
+
+
+@pytest.mark.parametrize("code", [
+    "import odd_gym, sys; assert 'gymnasium' not in sys.modules; import gymnasium as gym",
+    "import gymnasium as gym; import odd_gym",
+])
+def test_import_odd_gym_registers_the_env_ids_whichever_comes_first(code):
+    code += "; assert 'ODD-v0' in gym.registry and 'ODD-rollers-v0' in gym.registry; print('ok')"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.stdout.strip() == "ok", out.stdout + out.stderr
