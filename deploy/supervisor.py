@@ -706,6 +706,8 @@ class Supervisor:
             d.stop_if_send_fails = False
         else:
             d.reason = DEGRADE_NAMES[self.degraded] if self.state == DEGRADED else ""
+            if d.controller is not None:  # a policy fault of this cycle handed over
+                d.controller = "fallback" if self._fallback_in_control else "policy"
             d.currents = out
             d.safe_stop = False
             d.stop_if_send_fails = self.send_failures + 1 >= self.limits.max_send_failures

@@ -390,3 +390,97 @@ def test_an_enable_toggle_refused_for_a_moment_keeps_asking_for_the_grace_time()
     for k in range(10, 800):  # tilted for longer than the grace: never armed
         feed(state, sup, k, pitch=0.3 if k < 700 else 0.0)
     assert sup.state == DISARMED and any(e.name == "arming given up" for e in sup.log)
+
+
+# ---------------------------------------------------------------------------------------------
+# One decision per cycle: judge (inputs) -> judge_output (the controllers' report) -> record_sends
+# ---------------------------------------------------------------------------------------------
+def _judge(state, sup, k, **kw):
+    t = k * 1e-3
+    for fid, data in frames(k, **kw):
+        state.ingest(fid, data, t)
+    state.end_of_drain()
+    return sup.judge(state, t)
+
+
+def test_the_decision_names_the_controller_and_the_limit():
+    from deploy.supervisor import CycleReport
+
+    state, sup = RobotState(PARAMS), Supervisor(PARAMS)
+    d = _judge(state, sup, 1, enable=False)
+    assert d.state == DISARMED and d.controller is None and d.current_limit == 0.0 and d.reason == ""
+    k = 10
+    while _judge(state, sup, k).state != ARMED:
+        k += 1
+    d = sup.judge(state, k * 1e-3)  # the same inputs once more: still armed
+    assert d.controller == "policy" and d.current_limit == sup.limits.current_limit
+    d = sup.judge_output([100.0, -100.0, 3.0, -3.0], CycleReport(), state, k * 1e-3)
+    lim = sup.limits.current_limit
+    assert d.currents == [round_toward_zero(lim), -round_toward_zero(lim), round_toward_zero(3.0),
+                          -round_toward_zero(3.0)] and not d.safe_stop
+    # a policy that raises: DEGRADED in the same cycle, the fallback in control, currents still flow
+    k += 1
+    d = _judge(state, sup, k)
+    rep = CycleReport()
+    rep.policy_error = "RuntimeError: boom"
+    d = sup.judge_output([1.0] * 4, rep, state, k * 1e-3)
+    assert d.state == DEGRADED and d.reason == "policy_error" and d.controller == "fallback"
+    assert d.currents == [round_toward_zero(1.0)] * 4
+    d = _judge(state, sup, k + 1)
+    assert d.controller == "fallback" and d.state == DEGRADED
+    # a non-finite current: FAULT, zeros and the safe-stop burst once
+    d = sup.judge_output([math.nan] * 4, CycleReport(), state, (k + 1) * 1e-3)
+    assert d.state == FAULT and d.reason == "non_finite" and d.currents == [0.0] * 4 and d.safe_stop
+    d = _judge(state, sup, k + 2)
+    assert d.controller is None and d.current_limit == 0.0
+    d = sup.judge_output([1.0] * 4, CycleReport(), state, (k + 2) * 1e-3)
+    assert d.currents == [0.0] * 4 and not d.safe_stop  # one burst per latch
+
+
+def test_the_policy_cpu_limit_is_what_note_policy_time_degrades_on():
+    lim = Limits.for_params(PARAMS)
+    state, sup, k = armed_pair()
+    assert sup._policy_cpu_limit(1.0) == lim.policy_cpu_hard_s
+    sup.note_policy_time(1.1e-3, 1.0)
+    sup.note_policy_time(1.1e-3, 1.5)
+    assert sup.state == ARMED
+    assert sup._policy_cpu_limit(1.9) == lim.policy_cpu_budget_s  # a third call over budget within 1 s degrades
+    assert sup._policy_cpu_limit(2.01) == lim.policy_cpu_hard_s  # the first left the window
+
+
+def test_a_failed_send_one_too_many_is_announced_and_trips():
+    from deploy.supervisor import CycleReport
+
+    state, sup, k = armed_pair()
+    t = k * 1e-3
+    for _ in range(sup.limits.max_send_failures - 1):
+        sup.judge(state, t)
+        d = sup.judge_output([0.0] * 4, CycleReport(), state, t)
+        assert not d.stop_if_send_fails
+        sup.record_sends([False], t)
+    sup.judge(state, t)
+    d = sup.judge_output([0.0] * 4, CycleReport(), state, t)
+    assert d.stop_if_send_fails
+    sup.record_sends([False] + [True] * sup.limits.safe_stop_frames, t)  # the runtime's burst at once
+    assert sup.state == FAULT and sup.fault == FAULTS["send_failed"]
+    sup.judge(state, t)
+    d = sup.judge_output([0.0] * 4, CycleReport(), state, t)
+    assert not d.safe_stop  # the burst went out already
+
+
+def test_the_runtime_changes_the_supervisor_only_through_the_three_calls():
+    """deploy/runtime.py never trips, degrades, clamps or notes anything on the supervisor itself."""
+    import ast
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "deploy" / "runtime.py"
+    allowed = {"judge", "judge_output", "record_sends", "warm_up", "request_arm", "limits", "log", "state", "fault",
+               "fault_time", "fault_detail", "degraded", "degraded_time", "degraded_detail", "armed_at", "events",
+               "gaps", "late_max", "_arm_request"}
+    used = set()
+    for node in ast.walk(ast.parse(src.read_text())):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, (ast.Name, ast.Attribute)):
+            base = node.value.id if isinstance(node.value, ast.Name) else node.value.attr
+            if base in ("sup", "supervisor"):
+                used.add(node.attr)
+    assert used <= allowed, sorted(used - allowed)

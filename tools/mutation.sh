@@ -6,7 +6,8 @@
 #   tools/mutation.sh --summary    only print the per-module table of the last run
 #
 # mutmut (the dev extra) copies the project into mutants/, writes one-line mutants of odd_gym/actuators.py,
-# odd_gym/kinematics.py, odd_gym/sensors.py, policies/pid.py and eval/metrics.py, and runs, for each, the tests
+# odd_gym/drive.py, odd_gym/kinematics.py, odd_gym/sensors.py, odd_gym/measurement.py, policies/pid.py and
+# eval/metrics.py (pyproject's only_mutate), and runs, for each, the tests
 # of [tool.mutmut] pytest_add_cli_args_test_selection that reach the mutated function. A mutant is killed when a
 # test fails. The table (module, mutants, killed, survived, timeouts, kill rate) goes into docs/testing.md.
 # `.venv/bin/mutmut show NAME` prints one mutant's diff; `.venv/bin/mutmut results` lists the survivors.
