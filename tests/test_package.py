@@ -20,16 +20,20 @@ def test_env_ids_are_registered_with_their_contact_model():
     gym = pytest.importorskip("gymnasium")
     pytest.importorskip("mujoco")
     import odd_gym
+    from odd_gym.config import EnvConfig
     from odd_gym.model import solver_settings
 
-    assert odd_gym.ENV_IDS == {"ODD-v1": {}, "ODD-rollers-v1": {"contact": "rollers"}, "ODD-v0": {"solver": "v0"},
-                               "ODD-rollers-v0": {"contact": "rollers", "solver": "v0"}}
+    v0 = EnvConfig.v0()
+    assert odd_gym.ENV_IDS == {"ODD-v1": {}, "ODD-rollers-v1": {"contact": "rollers"},
+                               "ODD-v0": {"solver": "v0", "config": v0},
+                               "ODD-rollers-v0": {"contact": "rollers", "solver": "v0", "config": v0}}
     for env_id, contact in (("ODD-v1", "virtual"), ("ODD-rollers-v1", "rollers"), ("ODD-v0", "virtual"),
                             ("ODD-rollers-v0", "rollers")):
         env = gym.make(env_id)
         try:
             assert env.unwrapped.contact == contact
             assert env.unwrapped.solver == solver_settings(odd_gym.ENV_IDS[env_id].get("solver"), contact)
+            assert env.unwrapped.task.config.reward_kind == ("kernels" if env_id.endswith("v0") else "measured")
             assert env.spec.max_episode_steps == 2000
             # the rollers model steps at 0.5 ms, the virtual one at 2.5 ms (README's env table)
             assert env.unwrapped.physics_dt == pytest.approx(0.0005 if contact == "rollers" else 0.0025)
