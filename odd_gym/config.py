@@ -80,7 +80,10 @@ class MeasuredReward:
     * ``m = max(0, 1 - gap / end_stop_margin)``, ``gap`` the distance of d to the nearer slide end stop (m).
     """
 
-    alive: float = 1.0
+    alive: float = 5.0
+    """per step: above the mean cost of the other terms on the training distribution (the clone's is ~2.6 there:
+    full command ranges, pushes, randomised robots), so that staying up always pays; a constant per step, it does
+    not change how runs of equal length rank."""
     track_xdot: float = 0.25
     track_ydot: float = 0.25
     track_phidot: float = 0.25
@@ -102,7 +105,7 @@ class MeasuredReward:
     end_stop_margin: float = 0.02
     """m: the slide end-stop term grows from 0 at this gap to 1 at the stop."""
     fall: float = 400.0
-    """one-off cost of a fall or end stop: the alive bonus of 2 s."""
+    """one-off cost of a fall or end stop (besides the alive bonus of the rest of the episode, which it forfeits)."""
 
     def __post_init__(self) -> None:
         for name in ("scale_xdot", "scale_ydot", "scale_phidot", "scale_ddot", "huber_delta", "power_ref",

@@ -128,7 +128,7 @@ def test_pid_balances_and_reward_is_positive(env):
         total += r
         assert not terminated
     assert abs(info["pitch"]) < 0.05
-    assert total / 600 > 0.95  # ODD-v1: standing upright on a zero command earns nearly all of the alive bonus 1
+    assert total / 600 > 4.9  # ODD-v1: standing upright on a zero command earns nearly all of the alive bonus 5
 
 
 def test_random_commands_change_within_episode(env):

@@ -28,7 +28,7 @@ def _expected(info: dict, p) -> float:
     power = max(float(np.sum((p.phase_resistance * i + p.back_emf_constant * w) * i)), 0.0)
     gap = min(info["d"] - p.d_min, p.d_max - info["d"])
     m = min(max(0.0, 1.0 - gap / MARGIN), 1.0)
-    r = 1.0 - 0.25 * float(np.sum(_huber(e))) - 0.1 * power / P_REF - m * m
+    r = 5.0 - 0.25 * float(np.sum(_huber(e))) - 0.1 * power / P_REF - m * m
     return r - (FALL if (info["fell"] or info["slide_end_stop"]) else 0.0)
 
 
@@ -46,7 +46,7 @@ def test_v1_reward_is_the_documented_formula_on_a_pid_run():
         assert r == pytest.approx(sum(info["reward_terms"].values()), rel=1e-12, abs=1e-12)
         assert not term
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
-    assert min(got) < 0.9 < max(got) <= 1.0  # the step's transient costs; standing costs almost nothing
+    assert min(got) < 4.9 < max(got) <= 5.0  # the step's transient costs; standing costs almost nothing
     env.close()
 
 
