@@ -1,4 +1,4 @@
-"""``ODD-v0``: the ODD robot balancing and tracking body-velocity and spacing-rate commands.
+"""``ODD-v1`` (and ``ODD-v0``): the ODD robot balancing and tracking body-velocity and spacing-rate commands.
 
 * Command ``[xdot_B, ydot_B, phidot_B, ddot]`` (m/s, m/s, rad/s, m/s, in the heading frame of B), drawn per
   episode and redrawn within it (:class:`~odd_gym.config.CommandRanges`), or scripted with
@@ -14,14 +14,21 @@
   floor) or a slide reaching its end stop. The time limit is Gymnasium's TimeLimit (registration).
 
 The task is :class:`odd_gym.task.OddTask` on the batched plant :class:`odd_gym.plant.Plant`; this env is its
-one-robot case, and :class:`odd_gym.vector_env.OddVectorEnv` (``gym.make_vec("ODD-v0", num_envs=N)``) the N-robot
-one, with the same numbers.
+one-robot case, and :class:`odd_gym.vector_env.OddVectorEnv` (``gym.make_vec("ODD-v1", num_envs=N)``) the N-robot
+one, with the same numbers. ``solver`` picks the contact-solver settings (:mod:`odd_gym.model.solver`: ``"v1"``, the
+default, or ``"v0"``); the registered ids pass it.
 
 Version history
 
 * v0 (0.1.0): the first release. 0.2.0 moved the plant into :mod:`odd_gym.plant` (same trajectories to the last
   bit on the nominal robot), added touch sensors for the fall check, refused non-finite reset options and a
   reset pitch beyond ``max_pitch``; ``env.data`` became a snapshot of the robot's state (see :attr:`OddEnv.data`).
+  ``ODD-v0`` stays registered with these physics (``solver="v0"``).
+* v1 (0.3.0, 2026-12-21): the faithful contact settings are the default (``solver="v1"``: MuJoCo's noslip pass, 2
+  iterations, on the virtual model; the rollers model is unchanged). The virtual wheels no longer creep along their
+  driven direction: the rolling error at ddot 10 mm/s went from -8.5 % to -0.02 % of ddot, in combined motion from
+  -0.89 to -0.05 mm/s (docs/model.md, "Creep", "Contact settings"); the step costs ~1.18x. Observation, action,
+  reward and termination are v0's; the trajectories are not. Benchmark figures before and after: CHANGELOG.
 """
 
 from __future__ import annotations

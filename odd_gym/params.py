@@ -149,8 +149,9 @@ class RobotParams:
     # --- contact solver -----------------------------------------------------------------------------------
     noslip_iterations: int = 0
     """-: MuJoCo noslip iterations (a post-pass of the constraint solver that removes the soft contacts' and the
-    slides' creep: rolling error along the driven direction and slip of stuck slides). 0 = today's solver
-    (docs/model.md, "Creep")."""
+    slides' creep: rolling error along the driven direction and slip of stuck slides) *at least*: the contact-solver
+    version's own (:mod:`odd_gym.model.solver`; v1, the default, has 2 on the virtual model, v0 none) is kept when
+    larger. 0 = the version's (docs/model.md, "Creep")."""
 
     extra: dict[str, Any] = field(default_factory=dict, compare=False, hash=False, repr=False)
     """Unused keys are refused; this stays empty (reserved for forward-compatible YAML)."""
