@@ -92,8 +92,9 @@ def test_fallback_faults_switch_to_the_fallback_and_keep_the_robot_up(inject):
 
 
 def test_the_delay_oscillation_stops_in_the_fallback():
-    """``--inject delay=0.004``: the nominal speed loop oscillates at the current limit (80 % of cycles >= 10 A);
-    the fallback's 6 Hz speed loop does not."""
+    """``--inject delay=0.004``: the nominal speed loop oscillates at the current limit (some wheel >= 10 A in 44 % of
+    the cycles between the onset and the switch on ODD-v1's contact settings, 54 % on ODD-v0's: the oscillation
+    builds up 39 ms slower with the noslip pass); the fallback's 6 Hz speed loop does not."""
     cur = []
 
     def hook(rt, robot, t):
@@ -103,7 +104,7 @@ def test_the_delay_oscillation_stops_in_the_fallback():
     c = np.abs(np.asarray(cur))
     k = int(res.degraded_time * 1000)
     before = c[int(ONSET * 1000) + 50: k]
-    assert res.degraded_name == "oscillation" and (before.max(axis=1) >= 10).mean() > 0.5
+    assert res.degraded_name == "oscillation" and (before.max(axis=1) >= 10).mean() > 0.4
     tail = c[-1000:]
     assert np.sqrt((tail ** 2).mean()) < 2.0 and tail.max() < 5.0
     assert res.fault == 0 and _pitch(robot)[-20:].max() < 0.05
