@@ -26,7 +26,8 @@ from typing import Any
 import odd_gym
 from eval.push import DIRECTIONS, PushSpec, common_impulses, push_series, run_push
 from eval.runner import RunSpec, parallel_map, run_spec
-from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS, describe as solver_label
+from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS
+from odd_gym.model.solver import describe as solver_label
 from odd_gym.randomization import Randomization
 from odd_gym.tasks import scenarios as _scenarios
 
@@ -183,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the simulated robot: a profile (default, realistic) or a params YAML, e.g. one written by "
                          "python -m sysid fit (default: the default robot; policies are built for the default)")
     ap.add_argument("--solver", default=None, choices=sorted(SOLVERS),
-                    help=f"contact-solver settings: a physics version (default {DEFAULT_SOLVER}, ODD-v1's; v0: ODD-v0's)")
+                    help=f"contact-solver settings: a physics version (default {DEFAULT_SOLVER}, ODD-v1's; "
+                         "v0: ODD-v0's)")
     ap.add_argument("--randomization", default="default", choices=["default", "extended"],
                     help="randomised robots: the benchmark's ranges, or extended with the built robot's imperfections")
     args = ap.parse_args(argv)

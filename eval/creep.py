@@ -262,13 +262,13 @@ def main(argv: list[str] | None = None) -> int:
         import platform
 
         print(f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()} "
-              f"({len(os.sched_getaffinity(0))} CPUs), mujoco {mujoco.__version__}; PID, noiseless sensors, virtual model;"
-              f" schedules: seeds {list(SCHEDULE_SEEDS)} of eval.varied, "
+              f"({len(os.sched_getaffinity(0))} CPUs), mujoco {mujoco.__version__}; PID, noiseless sensors, "
+              f"virtual model; schedules: seeds {list(SCHEDULE_SEEDS)} of eval.varied, "
               + ", ".join(f"{schedule_12s(k).duration:.2f} s" for k in SCHEDULE_SEEDS)
               + f"; step cost: vector env of 16 robots on 1 thread, {a.rounds} alternating rounds of 400 steps\n")
         print("\n".join(settings_table(rounds=a.rounds)))
         res = schedule_residual(contact="rollers", solver="v0")["all"]
-        print(f"\nrollers model (v0 = v1 settings), schedule residual ddot per schedule: "
+        print("\nrollers model (v0 = v1 settings), schedule residual ddot per schedule: "
               + ", ".join(f"{v:+.2f}" for v in res[:, 3]) + " %; xdot, ydot, phidot worst: "
               + ", ".join(f"{v:.2f}" for v in np.abs(res[:, :3]).max(axis=0)) + " %")
         return 0

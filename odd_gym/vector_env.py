@@ -34,8 +34,8 @@ from gymnasium.vector.utils import batch_space
 
 from odd_gym import layout
 from odd_gym.config import EnvConfig
-from odd_gym.params import RobotParams
 from odd_gym.model.solver import SolverSettings, solver_settings
+from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_PITCH, T_VEL
 from odd_gym.randomization import Randomization, sample
 from odd_gym.sensors import SensorNoise

@@ -41,8 +41,8 @@ from odd_gym.model._geometry import (
     quat_z_to,
     suspension_springref,
 )
-from odd_gym.params import RobotParams
 from odd_gym.model.solver import SolverSettings, solver_settings
+from odd_gym.params import RobotParams
 
 CONTACT_MODELS = ("virtual", "rollers")
 DEFAULT_TIMESTEP = {"virtual": 0.0025, "rollers": 0.0005}
