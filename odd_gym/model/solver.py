@@ -7,7 +7,7 @@ release's): what MuJoCo's constraint solver is told, not a property of the robot
   ``mu_f / mu`` (1.7 %) of that sliding speed (a pyramidal cone makes the free direction's friction and the driven
   direction's traction share one budget ``|f1| / mu_f + |f2| / mu <= N``: docs/model.md, "Creep").
 * ``v1`` -- ODD-v1's (the default from 0.3.0): v0 plus MuJoCo's noslip post-pass (2 iterations) on the virtual
-  model, which removes the steady creep (-0.02 % of ddot at 10 mm/s) at about 1.18x the vector env's step cost.
+  model, which removes the steady creep (-0.02 % of ddot at 10 mm/s) at 1.18-1.25x the vector env's step cost.
   No cheaper setting measured removes it (elliptic cones with a 20x impratio: -0.8 % at 1.16x, but a larger error
   in combined motion; tolerances, line-search caps and noslip_tolerance buy nothing): docs/model.md, "Contact
   settings", made by ``python -m eval.creep --settings``. The rollers model keeps v0's settings (its low-speed
