@@ -263,8 +263,7 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()} "
               f"({len(os.sched_getaffinity(0))} CPUs), mujoco {mujoco.__version__}; PID, noiseless sensors, "
-              "virtual model;"
-              f" schedules: seeds {list(SCHEDULE_SEEDS)} of eval.varied, "
+              f"virtual model; schedules: seeds {list(SCHEDULE_SEEDS)} of eval.varied, "
               + ", ".join(f"{schedule_12s(k).duration:.2f} s" for k in SCHEDULE_SEEDS)
               + f"; step cost: vector env of 16 robots on 1 thread, {a.rounds} alternating rounds of 400 steps\n")
         print("\n".join(settings_table(rounds=a.rounds)))

@@ -1,4 +1,4 @@
-"""``ODD-v0``: the ODD robot balancing and tracking body-velocity and spacing-rate commands.
+"""``ODD-v1`` (and ``ODD-v0``): the ODD robot balancing and tracking body-velocity and spacing-rate commands.
 
 * Command ``[xdot_B, ydot_B, phidot_B, ddot]`` (m/s, m/s, rad/s, m/s, in the heading frame of B), drawn per
   episode and redrawn within it (:class:`~odd_gym.config.CommandRanges`), or scripted with
@@ -15,8 +15,9 @@
   0). The time limit is Gymnasium's TimeLimit (registration).
 
 The task is :class:`odd_gym.task.OddTask` on the batched plant :class:`odd_gym.plant.Plant`; this env is its
-one-robot case, and :class:`odd_gym.vector_env.OddVectorEnv` (``gym.make_vec("ODD-v0", num_envs=N)``) the N-robot
-one, with the same numbers.
+one-robot case, and :class:`odd_gym.vector_env.OddVectorEnv` (``gym.make_vec("ODD-v1", num_envs=N)``) the N-robot
+one, with the same numbers. ``solver`` picks the contact-solver settings (:mod:`odd_gym.model.solver`: ``"v1"``, the
+default, or ``"v0"``); the registered ids pass it.
 
 Version history
 
@@ -26,11 +27,14 @@ Version history
   Since then (issue 19): writes to the snapshot's ``xfrc_applied`` act on the simulation and other writes to it are
   refused; complex actions and a push beyond twice the top speed are refused; a simulation MuJoCo finds unstable
   (and resets) terminates the episode (reward 0, ``info["diverged"]``); the env pickles and deep-copies;
-  ``render_mode="human"`` without a display raises :class:`NoDisplayError`.
-* v1 (unreleased): the default. The faithful contact-solver settings (:mod:`odd_gym.model.solver`: MuJoCo's noslip
-  pass on the virtual wheels, which no longer creep) and the reward that measures what the benchmark measures
-  (:class:`odd_gym.config.MeasuredReward`, docs/reward.md; its terms ``odd_gym.task.MEASURED_TERMS``). ODD-v0 keeps
-  v0's solver and reward (``solver="v0"``, ``EnvConfig.v0()``).
+  ``render_mode="human"`` without a display raises :class:`NoDisplayError`. ``ODD-v0`` stays registered with these
+  physics (``solver="v0"``) and its exp-kernel reward (``EnvConfig.v0()``).
+* v1 (unreleased, 2026-12-21): the default. The faithful contact settings (``solver="v1"``: MuJoCo's noslip pass, 2
+  iterations, on the virtual model; the rollers model is unchanged): the virtual wheels no longer creep along their
+  driven direction (the rolling error at ddot 10 mm/s went from -8.5 % to -0.02 % of ddot, in combined motion from
+  -0.89 to -0.05 mm/s; docs/model.md, "Creep", "Contact settings"; the step costs ~1.18x). The reward that measures
+  what the benchmark measures (:class:`odd_gym.config.MeasuredReward`, docs/reward.md; its terms
+  ``odd_gym.task.MEASURED_TERMS``). Observation, action and termination are v0's; trajectories and returns are not.
 """
 
 from __future__ import annotations
