@@ -9,7 +9,9 @@
   motor speed loop (:class:`odd_gym.actuators.SpeedLoop`), or with ``action_mode="current"`` 4 normalised
   C620 current commands (x ``max_current`` A). The speed loop and the M3508/C620 model run at the physics
   rate; the policy at ``1 / EnvConfig.policy_dt`` (200 Hz by default).
-* Reward: command tracking while upright, minus tilt, effort and action-rate penalties; the terms are in
+* Reward (v1): what the benchmark measures -- an alive bonus minus Huber costs of the true body-velocity errors at
+  the scale that separates controllers, battery power and the slides' end-stop margin, and a one-off fall cost
+  (:class:`odd_gym.config.MeasuredReward`, docs/reward.md; ODD-v0: exp kernels); the terms are in
   ``info["reward_terms"]``. Termination on a fall (|pitch| > ``max_pitch`` or a non-wheel part touching the
   floor), a slide reaching its end stop, or a simulation MuJoCo found unstable and reset (``info["diverged"]``, reward
   0). The time limit is Gymnasium's TimeLimit (registration).
