@@ -76,9 +76,37 @@ def summarise(bench: Path, groups: dict[str, list[str]], baseline: str = "pid",
     return "\n".join(lines) + "\n"
 
 
+def plot_curves(curves: dict[str, Path], out: Path) -> Path:
+    """Training curves (``curve.csv`` of runs: the mean episode return and the benchmark metric, the linear-velocity
+    RMSE on the config's eval scenarios, against wall time) side by side, one line per run; PNG at ``out``."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    for name, path in curves.items():
+        with open(path) as f:
+            rows = list(csv.DictReader(f))
+        t = [float(r["wall_s"]) / 60 for r in rows]
+        a.plot(t, [float(r["ep_return"]) for r in rows], marker="o", label=name)
+        b.plot(t, [float(r["lin_rmse"]) for r in rows], marker="o", label=name)
+    a.set(xlabel="wall time (min, 2 cores)", ylabel="mean training-episode return", title="return (ODD-v1 reward)")
+    b.set(xlabel="wall time (min, 2 cores)", ylabel="linear-velocity RMSE (m/s)", title="benchmark metric")
+    a.legend(fontsize=7)
+    fig.suptitle("RL phase from the clone: training curves per seed")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m eval.ablation", description=__doc__.splitlines()[0])
     ap.add_argument("bench", type=Path, help="a benchmark output folder (summary.csv, push.csv)")
+    ap.add_argument("--curves", nargs="*", default=[], metavar="NAME=CURVE.csv",
+                    help="also plot these runs' training curves into BENCH/curves.png")
     ap.add_argument("--group", action="append", required=True, metavar="NAME=P1,P2,...",
                     help="a training variant and its policies (one per seed); repeat for each variant")
     ap.add_argument("--baseline", default="pid")
@@ -96,6 +124,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"eval.ablation: {exc}", file=sys.stderr)
         return 2
     (args.bench / "ablation.md").write_text(text)
+    if args.curves:
+        pairs = [c.partition("=") for c in args.curves]
+        if any(not sep for _, sep, _ in pairs):
+            ap.error("--curves: expected NAME=CURVE.csv items")
+        print(f"wrote {plot_curves({n: Path(p) for n, _, p in pairs}, args.bench / 'curves.png')}")
     print(text)
     return 0
 

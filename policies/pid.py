@@ -33,8 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from odd_gym import layout
-from odd_gym._jit import kernel
+from odd_gym import _jit, layout
 from odd_gym.params import RobotParams
 from odd_gym.yamlio import load_file
 
@@ -109,6 +108,27 @@ def load_gains(path: str | Path = TUNED_GAINS_PATH) -> PidGains:
 # ---------------------------------------------------------------------------------------------
 # The law, written once: kernels over N robots (odd_gym._jit: numba where installed, the same arithmetic without)
 # ---------------------------------------------------------------------------------------------
+_LAW: list[str] = []
+_COMPILED = False
+
+
+def _law(fn):  # type: ignore[no-untyped-def]
+    """Mark ``fn`` as a function of the law: written plain, compiled in place on first use (:func:`compile_law`)."""
+    _LAW.append(fn.__name__)
+    return fn
+
+
+def compile_law() -> None:
+    """Compile the law's functions in place (numba, where installed; else they stay plain), once. Called by the
+    first :meth:`CascadePid.act` / :meth:`CascadePid.act_batch` and by the teacher; so importing this module, or
+    building a policy, loads no numba (the robot runtime warms its policies up before arming: the compilation, or
+    the load from numba's cache, falls there and not into a cycle)."""
+    global _COMPILED
+    if not _COMPILED:
+        _jit.compile_in_place(globals(), _LAW)
+        _COMPILED = True
+
+
 #: Columns of a loop's gain row (:func:`gain_matrix`), in :class:`LoopGains`' field order.
 KP, KD, KP_V, KI_V, POS_LIMIT, OUT_LIMIT, I_LIMIT = range(7)
 #: Rows of the gain matrix: the balance, steering and distance loops.
@@ -145,12 +165,12 @@ def gain_matrix(gains: PidGains) -> np.ndarray:
     return np.stack([loop_row(g) for g in (gains.balance, gains.steering, gains.distance)])
 
 
-@kernel
+@_law
 def _clip(x: float, limit: float) -> float:
     return limit if x > limit else (-limit if x < -limit else x)
 
 
-@kernel
+@_law
 def cascade_update(g: np.ndarray, integral: float, pos_err: float, pos_rate_err: float, feedforward: float,
                    speed: float, dt: float) -> tuple[float, float]:
     """One cascade, one step: position PD -> speed PI with conditional integration, the speed reference as
@@ -168,7 +188,7 @@ def cascade_update(g: np.ndarray, integral: float, pos_err: float, pos_rate_err:
     return _clip(speed_ref + g[KP_V] * e + integral, g[OUT_LIMIT]), integral
 
 
-@kernel
+@_law
 def forward_speed(obs: np.ndarray, r: int, radius: float) -> float:
     """m/s: the forward speed of B from robot ``r``'s encoders and gyro (see :func:`pid_loops`)."""
     w = obs[r, _O_WHEEL] + obs[r, _O_WHEEL + 1]
@@ -177,7 +197,7 @@ def forward_speed(obs: np.ndarray, r: int, radius: float) -> float:
     return radius * (w / 4.0 + obs[r, _O_GYRO + 1])
 
 
-@kernel
+@_law
 def pid_loops(g: np.ndarray, obs: np.ndarray, r: int, v_meas: float, x_int: float, yaw_int: float, d_err: float,
               c0: float, c1: float, c2: float, v: float, i_steer: float, i_dist: float, v_limit: float,
               dt: float) -> tuple[float, float, float, float, float, float]:
@@ -205,7 +225,7 @@ def pid_loops(g: np.ndarray, obs: np.ndarray, r: int, v_meas: float, x_int: floa
     return v, obs[r, _O_CMD + 1] + c1, phidot, ddot + c2, i_steer, i_dist
 
 
-@kernel
+@_law
 def pid_loops_batch(g: np.ndarray, obs: np.ndarray, pos: np.ndarray, corr: np.ndarray, v: np.ndarray,
                     integral: np.ndarray, v_limit: float, radius: float, dt: float, body: np.ndarray) -> None:
     """:func:`pid_loops` for every robot, on position inputs kept elsewhere: ``pos`` (n, 3) = [x_int, yaw_int,
@@ -225,7 +245,7 @@ def pid_loops_batch(g: np.ndarray, obs: np.ndarray, pos: np.ndarray, corr: np.nd
         body[r, 3] = dd
 
 
-@kernel
+@_law
 def cascade_pid_batch(g: np.ndarray, prm: np.ndarray, tan: np.ndarray, obs: np.ndarray, corr: np.ndarray,
                       has_corr: bool, state: np.ndarray, out: np.ndarray) -> None:
     """:class:`CascadePid`'s step for every robot: the correction's washout, the loops' position inputs integrated
@@ -363,5 +383,7 @@ class CascadePid:
                                  f"got {correction!r}")
             has = True
         out = np.empty((self.n, layout.ACTION_SIZE))
+        if not _COMPILED:
+            compile_law()
         cascade_pid_batch(self._g, self._prm, self._tan, obs, c, has, self.state, out)
         return out

@@ -32,8 +32,9 @@ import numpy as np
 
 from odd_gym import layout
 from odd_gym.params import RobotParams
+from policies import pid as _pid
 from policies.action_map import BatchMap
-from policies.pid import PidGains, gain_matrix, load_gains, pid_loops_batch
+from policies.pid import PidGains, gain_matrix, load_gains
 
 _S = layout.OBS_SLICES
 #: The map inputs the teacher reads (the ``ik`` map must compute them).
@@ -89,6 +90,7 @@ class PidTeacher:
 
     def __init__(self, amap: BatchMap, params: RobotParams, gains: PidGains | None = None,
                  reflex: Reflex | None = None) -> None:
+        _pid.compile_law()
         spec = amap.spec
         if spec.base != "ik":
             raise ValueError("PidTeacher labels the ik map (env.action.base: ik)")
@@ -128,8 +130,8 @@ class PidTeacher:
         v_prev = self.amap.v
         v_new = v_prev.copy()
         body = np.empty((len(x), 4))
-        pid_loops_batch(self._g, x, np.ascontiguousarray(x[:, self._pos]), corr, v_new, self._integral, self._v_lim,
-                        float(self.params.wheel_radius), dt, body)
+        _pid.pid_loops_batch(self._g, x, np.ascontiguousarray(x[:, self._pos]), corr, v_new, self._integral,
+                             self._v_lim, float(self.params.wheel_radius), dt, body)
         c = np.stack([(v_new - v_prev) / dt, np.zeros_like(v_new), body[:, 2] - cmd[:, 2], body[:, 3] - cmd[:, 3]],
                      axis=1)
         u = np.zeros_like(c)
