@@ -250,12 +250,12 @@ class OddTask:
         w = cfg.reward
         self._w = np.array([w.track_lin, w.track_yaw, w.track_d, w.alive, w.tilt, w.effort, w.action_rate,
                             w.sigma_lin**2, w.sigma_yaw**2, w.sigma_d**2])
-        m = cfg.measured
+        mr = cfg.measured
         self._measured = cfg.reward_kind == "measured"
-        self._wm = np.array([m.alive, m.track_xdot, m.track_ydot, m.track_phidot, m.track_ddot, 1.0 / m.scale_xdot,
-                             1.0 / m.scale_ydot, 1.0 / m.scale_phidot, 1.0 / m.scale_ddot, m.huber_delta,
-                             m.energy / m.power_ref, m.end_stop, 1.0 / m.end_stop_margin])
-        self._fall = float(m.fall)
+        self._wm = np.array([mr.alive, mr.track_xdot, mr.track_ydot, mr.track_phidot, mr.track_ddot,
+                             1.0 / mr.scale_xdot, 1.0 / mr.scale_ydot, 1.0 / mr.scale_phidot, 1.0 / mr.scale_ddot,
+                             mr.huber_delta, mr.energy / mr.power_ref, mr.end_stop, 1.0 / mr.end_stop_margin])
+        self._fall = float(mr.fall)
         ps = self.plant.params
         self._motor = np.array([[p.phase_resistance, p.back_emf_constant, p.d_min, p.d_max] for p in ps])
         self._inv_imax = np.array([1.0 / p.max_current for p in ps])
