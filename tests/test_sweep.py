@@ -85,7 +85,7 @@ def test_local_sweep_of_two_seeds(tmp_path):
     r = subprocess.run([sys.executable, "-m", "eval.sweep", "--config", str(ROOT / "train/configs/ppo.yaml"),
                         "--seeds", "1", "2", "--out", str(out), "--set", *tiny,
                         "--bench", "--scenarios stand --robust-scenarios none --no-push"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=240)
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)  # ~140 s alone, 3x that loaded
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     assert r.stdout.startswith("2/2 trials in") and len(r.stderr.strip().splitlines()) <= 2, r.stderr[-2000:]
     rows = list(csv.DictReader(open(out / "trials.csv")))
