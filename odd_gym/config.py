@@ -153,6 +153,9 @@ class EnvConfig:
             raise ConfigError(f"physics_dt must be > 0, got {self.physics_dt}")
         if self.reward_kind not in REWARD_KINDS:
             raise ConfigError(f"reward_kind must be one of {REWARD_KINDS}, got {self.reward_kind!r}")
+        if self.reward_kind == "measured" and self.reward != RewardWeights():
+            raise ConfigError("reward: ODD-v0's exp-kernel weights do nothing with reward_kind 'measured' (ODD-v1's "
+                              "weights are 'measured:'); set reward_kind: kernels to use them")
         c = self.commands
         if not 0 < c.hold_min_s <= c.hold_max_s:
             raise ConfigError("commands: need 0 < hold_min_s <= hold_max_s")

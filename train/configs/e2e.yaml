@@ -67,8 +67,7 @@ env:
     inputs: [v_cmd, x_int, yaw_int, d_err]
   decimation: 1
   max_episode_steps: 2000
-  config:
-    reward: {track_lin: 1.5, effort: 1.0}
+  config: {}               # ODD-v1's task (DAgger reads no reward; until 2026-12-21 this set ODD-v0's kernel weights)
   extra_reward:
     lin_sq: 2.0
     yaw_sq: 0.1

@@ -51,6 +51,7 @@ env:
                            # squeeze of the slides after a lateral push lasts ~40 ms: the reaction needs 200 Hz
   max_episode_steps: 2000  # env steps: 10 s
   config:                  # odd_gym.config.EnvConfig overrides
+    reward_kind: kernels   # the residual policy was trained on ODD-v0's exp-kernel reward
     reward: {track_lin: 1.5, effort: 0.3}   # effort 0.05 -> 0.3: current at the limit must cost
   extra_reward:            # quadratic tracking penalties on top of the env's reward (train/randomization.py)
     lin_sq: 2.0            # the speed transients after a command step: 99 % of the PID's error (eval.limits)

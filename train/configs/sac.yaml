@@ -47,6 +47,7 @@ env:
                            # squeeze of the slides after a lateral push lasts ~40 ms: the reaction needs 200 Hz
   max_episode_steps: 2000  # env steps: 10 s
   config:                  # odd_gym.config.EnvConfig overrides
+    reward_kind: kernels   # the residual policy was trained on ODD-v0's exp-kernel reward
     reward: {track_lin: 1.5, effort: 1.0}   # sac: effort 1.0 (0.3 let SAC learn a ddot chatter of 7-15 A at rest)
   extra_reward:            # quadratic tracking penalties on top of the env's reward (train/randomization.py)
     lin_sq: 2.0            # the speed transients after a command step: 99 % of the PID's error (eval.limits)
