@@ -175,6 +175,9 @@ class EnvConfig:
         if not isinstance(data, dict):
             raise ConfigError(f"env: expected a mapping of fields, got {type(data).__name__}")
         data = dict(data)
+        if "reward" in data and "reward_kind" not in data:
+            # written before ODD-v1 (a run folder's config, a shipped policy's provenance): the kernels were the reward
+            data["reward_kind"] = "kernels"
         sub = {"commands": CommandRanges, "reward": RewardWeights, "measured": MeasuredReward}
         for key, klass in sub.items():
             if key in data:

@@ -504,6 +504,11 @@ def migrate_legacy(raw: dict[str, Any], notes: list[str] | None = None) -> dict[
         dst[nkey] = value
         if notes is not None:
             notes.append(f"{old} -> {new}")
+    env_cfg = raw.get("env", {}).get("config") if isinstance(raw.get("env"), dict) else None
+    if isinstance(env_cfg, dict) and "reward" in env_cfg and "reward_kind" not in env_cfg:
+        env_cfg["reward_kind"] = "kernels"  # written before ODD-v1: the exp kernels were the reward
+        if notes is not None:
+            notes.append("env.config.reward (before ODD-v1) -> reward_kind kernels")
     return raw
 
 
