@@ -136,3 +136,10 @@ def test_ablation_summarises_groups_over_seeds_from_a_benchmark_folder():
     lines = {ln.split(" | ")[0].strip("| "): ln for ln in text.splitlines() if ln.startswith("| ")}
     assert "+- 0.000" in lines["xdot"]  # two copies of one policy: no spread
     assert ">= 1.5" in lines["push"] and "<= 0.95" in lines["ydot"] and ">= lqr's" in lines["success"]
+
+
+def test_kernel_weights_need_the_kernel_reward_and_old_configs_read_as_it():
+    with pytest.raises(ConfigError, match="reward_kind"):
+        EnvConfig(reward=EnvConfig().reward.__class__(track_lin=2.0))  # a v0 weight under ODD-v1's reward: refused
+    old = EnvConfig.from_dict({"reward": {"track_lin": 1.5, "effort": 1.0}})  # a config written before ODD-v1
+    assert old.reward_kind == "kernels" and old.reward.track_lin == 1.5
