@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from eval.speed import breakdown, main, record_pid, vector_steps_per_second
 from odd_gym.vector_env import OddVectorEnv
@@ -23,6 +24,7 @@ def test_replayed_pid_actions_keep_the_vector_env_balancing():
     assert not v.task.fell.any()
 
 
+@pytest.mark.integration
 def test_main_prints_the_table(capsys):
     main(["--steps", "40", "--rollers-steps", "10", "--envs", "2", "--vec-steps", "20", "--rounds", "1",
           "--ppo-updates", "0", "--backends"])

@@ -77,6 +77,7 @@ def test_paired_rows():
     assert report.paired_rows(["a"], [SHORT], rs) == []
 
 
+@pytest.mark.integration
 def test_benchmark_end_to_end(tmp_path):
     out = tmp_path / "bench"
     rc = benchmark.main(["--policies", "pid", "--quick", "--scenarios", "a_square,e_d_change_x", "--seeds", "2",

@@ -167,6 +167,7 @@ def test_overrun_trip_sends_the_burst():
     assert res.fault_name == "send_failed" and rt.counters["safe_stop_bursts"] == 1
 
 
+@pytest.mark.integration
 def test_policy_faults_hand_over_to_the_fallback():
     for kind in fs.FaultyPolicy.KINDS:
         clock = VirtualClock()

@@ -436,6 +436,7 @@ def test_sysid_refuses_a_log_in_the_wrong_role_and_the_same_log_twice(stand_log,
     assert not out.exists()
 
 
+@pytest.mark.integration
 def test_resume_falls_back_to_the_last_intact_checkpoint_and_rebuilds_meta(tmp_path):
     """A real tiny run; then its newest checkpoint is cut and its meta.json lost: the resume continues from the
     previous checkpoint, says so in one line each, and keeps what it replaced."""

@@ -76,6 +76,7 @@ def test_a_typo_is_refused_before_ray_starts(tmp_path):
     assert r.returncode == 2 and "did you mean 'total_timesteps'" in r.stderr and not (tmp_path / "ray").exists()
 
 
+@pytest.mark.integration
 def test_local_sweep_of_two_seeds(tmp_path):
     """Ray Tune, locally (2 CPUs, no dashboard): 2 seeds x 256 PPO steps, each exported and benchmarked on
     ``stand`` (nominal robot, no push); ~30 s on the 2-core VM."""

@@ -87,6 +87,7 @@ def test_stand_robot_keeps_the_wheels_in_the_air():
     assert robot.truth["B"] == [] or np.ptp(np.asarray(robot.truth["B"])[:, :2]) < 1e-9
 
 
+@pytest.mark.integration
 def test_quick_round_trip(tmp_path):
     """Logs of a perturbed simulated robot (runtime, CAN, simulated ESCs): the motor and the slide friction back."""
     rt = roundtrip(tmp_path, quick=True, plots=False)

@@ -41,6 +41,7 @@ def _steps(p: Path) -> int:
     return int(p.stem.split("_")[-1])
 
 
+@pytest.mark.integration
 def test_tiny_run_writes_its_folder(tmp_path):
     out = tmp_path / "run"
     p = _train(out, "total_timesteps=2048", "checkpoint_every=1024")
@@ -62,6 +63,7 @@ def test_tiny_run_writes_its_folder(tmp_path):
     assert "sac" not in yaml.safe_load((out / "config.yaml").read_text())  # only the running algorithm's section
 
 
+@pytest.mark.integration
 def test_kill_and_resume_loses_at_most_one_interval(tmp_path):
     out = tmp_path / "run"
     interval, total = 1024, 8192
@@ -164,6 +166,7 @@ def _wait_for_steps(p: subprocess.Popen, out: Path, steps: int, timeout: float =
         time.sleep(0.2)
 
 
+@pytest.mark.integration
 def test_ctrl_c_saves_sac_with_its_replay_buffer_and_resume_loads_it(tmp_path):
     """SIGINT to the whole process group (what Ctrl-C in a terminal does): the run stops at the next step, saves
     model + normalisation + replay buffer, prints one line with the resume command and exits 130 -- no traceback.

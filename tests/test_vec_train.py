@@ -222,6 +222,7 @@ def test_sb3_ppo_runs_on_it_and_exported_policy_acts_as_in_training(tmp_path):
     venv.close()
 
 
+@pytest.mark.integration
 def test_imitation_only_run_writes_and_exports_an_ik_policy(tmp_path):
     """``train.ppo`` with imitation and ``total_timesteps: 0``: DAgger rounds logged, the clone exported with the ik
     map and its inputs in the metadata, loadable without torch-side state."""
