@@ -433,7 +433,10 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
     meta["timesteps"] = int(model.num_timesteps)
     meta["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat()
     _write_json(run / "meta.json", meta)
-    print(f"trained {model.num_timesteps} steps in {train_wall:.0f} s -> {final}", file=sys.stderr)
+    phases = [f"imitation ({cfg.imitation.iterations} DAgger rounds)"] if cfg.imitation.enabled else []
+    if model.num_timesteps or not phases:
+        phases.append(f"{cfg.algo.upper()} {model.num_timesteps:,} decisions")
+    print(f"trained: {' + '.join(phases)} in {train_wall:.0f} s -> {final}", file=sys.stderr)
 
     # --- export + eval summary --------------------------------------------------------------------------
     try:
