@@ -88,11 +88,9 @@ def _named(name: str) -> Builder:
 
 def _teacher(params: RobotParams, dt: float) -> Any:
     from train import config as train_config
-    from train.imitate import teacher_gains
-    from train.teacher import TeacherPolicy
+    from train.imitate import teacher_policy
 
-    cfg = train_config.load(ROOT / "train/configs/e2e.yaml", [])
-    return TeacherPolicy(cfg.env.action, params, dt, teacher_gains(cfg.imitation), cfg.imitation.reflex)
+    return teacher_policy(train_config.load(ROOT / "train/configs/e2e.yaml", []), params, dt)
 
 
 #: name -> builder(params, dt). The first is the reference of the tracking score. Besides the tuned PID: its

@@ -24,8 +24,7 @@ from odd_gym.tasks import metrics
 from odd_gym.tasks import scenarios as sc
 from policies.pid import CascadePid
 from train import config as train_config
-from train.imitate import teacher_gains
-from train.teacher import TeacherPolicy
+from train.imitate import teacher_policy
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPONENTS = ("xdot", "ydot", "phidot", "ddot")
@@ -59,8 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     env = make_env()
     pols = {"pid": CascadePid(env.params, env.dt),
-            "teacher": TeacherPolicy(cfg.env.action, env.params, env.dt, teacher_gains(cfg.imitation),
-                                     cfg.imitation.reflex)}
+            "teacher": teacher_policy(cfg, env.params, env.dt)}
     print("| scenario | " + " | ".join(f"{c} RMSE" for c in COMPONENTS) + " | energy | (teacher / PID) |")
     print("|---|---|---|---|---|---|---|")
     sums = {p: {c: 0.0 for c in COMPONENTS} for p in pols}

@@ -34,7 +34,7 @@ from odd_gym import layout
 from odd_gym.params import RobotParams
 from policies.pid import PidGains, load_gains
 from train.config import Imitation
-from train.teacher import PidTeacher
+from train.teacher import PidTeacher, TeacherPolicy
 from train.vec_train import TrainVecEnv
 
 PITCH = layout.OBS_SLICES["tilt"].start
@@ -69,6 +69,12 @@ def teacher_gains(cfg: Imitation) -> PidGains:
         return g
     return dataclasses.replace(g, steering=dataclasses.replace(g.steering, ki_v=0.0),
                                distance=dataclasses.replace(g.distance, ki_v=0.0))
+
+
+def teacher_policy(cfg: Any, params: RobotParams, dt: float) -> TeacherPolicy:
+    """The training config ``cfg``'s teacher (its gains and reflex) driving its own ``ik`` map, as a one-robot policy:
+    what the student imitates (``eval.teacher``, ``eval.reward_check``)."""
+    return TeacherPolicy(cfg.env.action, params, dt, teacher_gains(cfg.imitation), cfg.imitation.reflex)
 
 
 def find_train_env(venv: Any) -> TrainVecEnv:
