@@ -105,6 +105,9 @@ class PpoSettings:
     :class:`train.guided_ppo.GuidedPPO`); 0: plain PPO."""
     bc_decay_steps: int = 1_000_000
     """decisions over which ``bc_coef`` falls linearly to 0 (counted from the start of the RL phase)."""
+    privileged_critic: bool = False
+    """an asymmetric actor-critic (:mod:`train.asymmetric`): the critic also sees the plant's truth and the drawn
+    robot; the actor, and so the exported policy, only the sensors' input."""
 
     def __post_init__(self) -> None:
         _check_algo(self, positive=("n_steps", "n_epochs", "learning_rate", "clip_range", "max_grad_norm",
@@ -118,7 +121,7 @@ class PpoSettings:
     def algo_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``GuidedPPO(...)`` (the network keys go to ``policy_kwargs``)."""
         d = dataclasses.asdict(self)
-        for k in ("vf_hidden", "log_std_init"):
+        for k in ("vf_hidden", "log_std_init", "privileged_critic"):
             d.pop(k)
         return d
 
@@ -282,6 +285,9 @@ class TrainConfig:
         if (self.imitation.enabled or self.init_from) and (self.env.action.base != "ik" or self.env.decimation != 1):
             raise ValueError("imitation: the PID teacher labels the ik map at every step (env.action.base: ik, "
                              "env.decimation: 1)")
+        if self.ppo.privileged_critic and (self.algo != "ppo" or self.imitation.enabled or self.init_from):
+            raise ValueError("ppo.privileged_critic: PPO from scratch only for now (not with imitation or init_from: "
+                             "a clone's actor and statistics have the sensor-only width)")
 
     @property
     def dt(self) -> float:

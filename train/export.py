@@ -158,6 +158,13 @@ def export(model: Any, vecnorm: Any, out_dir: str | Path, *, spec: ActionMapSpec
         eps, clip = float(vecnorm.epsilon), float(vecnorm.clip_obs)
     else:
         mean, var, eps, clip = np.zeros(spec.input_size), np.ones(spec.input_size), 0.0, 1e9
+    k = getattr(model.policy, "actor_inputs", None)
+    if k is not None:  # an asymmetric actor-critic (train/asymmetric.py): the actor's columns, the rest are zeroed
+        if k != spec.input_size:
+            raise ValueError(f"the actor takes {k} inputs, the action map's observation + inputs {spec.input_size}")
+        (w0, b0), rest = layers[0], layers[1:]
+        layers = [(np.ascontiguousarray(w0[:, :k]), b0), *rest]
+        mean, var = mean[:k], var[:k]
     if mean.shape != (spec.input_size,) or int(layers[0][0].shape[1]) != spec.input_size:
         raise ValueError(f"the network takes {layers[0][0].shape[1]} inputs (normalisation {mean.shape}), the "
                          f"action map's observation + inputs {list(spec.inputs)} are {spec.input_size}")

@@ -53,6 +53,7 @@ from odd_gym.tasks.episode import make_env, parallel_map, run_episode
 from policies.action_map import NetworkPolicy
 from train import checkpoints
 from train import config as train_config
+from train.asymmetric import AsymmetricPolicy
 from train.config import FinalEval, TrainConfig, TrainConfigError
 from train.export import export_run
 from train.guided_ppo import GuidedPPO
@@ -108,9 +109,12 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
     common = dict(tensorboard_log=str(tb_dir), seed=cfg.seed, device="cpu", verbose=0)
     if cfg.algo == "ppo":
         p = cfg.ppo
-        pk = dict(net_arch=dict(pi=net, vf=list(p.vf_hidden if p.vf_hidden is not None else net)),
-                  activation_fn=act, log_std_init=p.log_std_init, ortho_init=True)
-        return GuidedPPO("MlpPolicy", venv, policy_kwargs=pk, **common, **p.algo_kwargs())
+        pk: dict[str, Any] = dict(net_arch=dict(pi=net, vf=list(p.vf_hidden if p.vf_hidden is not None else net)),
+                                  activation_fn=act, log_std_init=p.log_std_init, ortho_init=True)
+        policy: Any = "MlpPolicy"
+        if p.privileged_critic:  # the critic sees the truth, the actor the sensors (train/asymmetric.py)
+            policy, pk["actor_inputs"] = AsymmetricPolicy, cfg.env.action.input_size
+        return GuidedPPO(policy, venv, policy_kwargs=pk, **common, **p.algo_kwargs())
     model = SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
                 **cfg.sac.algo_kwargs())
     if cfg.sac.log_std_init is not None:
@@ -172,8 +176,12 @@ def quick_metric(model: BaseAlgorithm, vecnorm: VecNormalize, cfg: TrainConfig) 
     one's structure (:class:`policies.action_map.NetworkPolicy`) around the SB3 network."""
     env = make_env()
 
+    width = int(vecnorm.observation_space.shape[0])  # wider than the actor's input with a privileged critic
+
     def network(obs: np.ndarray) -> np.ndarray:
-        return model.predict(vecnorm.normalize_obs(obs[None]), deterministic=True)[0][0]
+        x = np.zeros((1, width), dtype=np.float32)
+        x[0, :obs.shape[0]] = obs  # the privileged columns stay 0: the actor zeroes them anyway
+        return model.predict(vecnorm.normalize_obs(x), deterministic=True)[0][0]
 
     pol = NetworkPolicy(network, cfg.env.action.build(env.params, env.dt), cfg.env.decimation, env.dt)
     errs, falls = [], 0

@@ -24,7 +24,9 @@ def make_vec_env(cfg: TrainConfig, seed: int) -> VecEnv:
     """``cfg.n_envs`` training robots as an SB3 ``VecEnv``: :class:`train.vec_train.TrainVecEnv` (robot ``i`` seeded
     ``seed * 1000 + i``, ``cfg.n_workers`` physics threads) behind :class:`train.vec_adapter.Sb3VecEnv`, which
     reports the episodes itself."""
-    return Sb3VecEnv(TrainVecEnv(cfg.env, cfg.n_envs, seed=seed, nthread=cfg.n_workers), seed=seed * 1000)
+    privileged = cfg.algo == "ppo" and cfg.ppo.privileged_critic
+    return Sb3VecEnv(TrainVecEnv(cfg.env, cfg.n_envs, seed=seed, nthread=cfg.n_workers, privileged=privileged),
+                     seed=seed * 1000)
 
 
 def set_progress(venv: VecEnv, progress: float) -> None:

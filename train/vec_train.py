@@ -40,11 +40,15 @@ from gymnasium.vector.utils import batch_space
 from odd_gym import layout
 from odd_gym.config import EnvConfig
 from odd_gym.params import RobotParams
+from odd_gym.plant import T_D, T_PITCH
 from odd_gym.randomization import Randomization, sample
 from odd_gym.vector_env import OddVectorEnv
+from train.asymmetric import PRIVILEGED
 from train.randomization import EnvSpec, widen_ranges
 
 PREV = layout.OBS_SLICES["prev_action"]
+#: The privileged values that come from the plant's truth (the rest describe the drawn robot).
+_N_TRUTH_PRIV = T_D + 1 - T_PITCH
 #: Salts of the training features' generators (apart from the env's own streams and from each other).
 _SALT_ROBOT, _SALT_PUSH = 0x70B0, 0x9054
 
@@ -64,7 +68,7 @@ class TrainVecEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, spec: EnvSpec, n: int, seed: int = 0, nthread: int | None = None,
-                 contact: str = "virtual") -> None:
+                 contact: str = "virtual", privileged: bool = False) -> None:
         self.spec = spec
         self.num_envs = n = int(n)
         self.nominal = RobotParams.default()
@@ -80,8 +84,10 @@ class TrainVecEnv(VectorEnv):
         self._seed = int(seed)
         self._robot_rng = np.random.default_rng([_SALT_ROBOT, self._seed])
         self._push_rng = np.random.default_rng([_SALT_PUSH, self._seed])
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(spec.action.input_size,),
-                                                   dtype=np.float32)
+        self.privileged = bool(privileged)
+        self.actor_inputs = spec.action.input_size
+        width = self.actor_inputs + (len(PRIVILEGED) if self.privileged else 0)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(width,), dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(spec.action.output_size,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
@@ -92,7 +98,8 @@ class TrainVecEnv(VectorEnv):
         self._steps = np.zeros(n, dtype=np.int64)
         self._u_prev = np.zeros((n, spec.action.output_size))
         self._obs = np.zeros((n, layout.OBS_SIZE))
-        self._x = np.zeros((n, spec.action.input_size), dtype=np.float32)
+        self._x = np.zeros((n, width), dtype=np.float32)
+        self._robot_truth = np.zeros((n, len(PRIVILEGED) - _N_TRUTH_PRIV))  # the drawn robot's privileged part
         p = spec.pushes
         self._push_p = p.rate * self.dt if p.enabled else 0.0
 
@@ -109,16 +116,20 @@ class TrainVecEnv(VectorEnv):
     def _draw_robot(self, r: int) -> None:
         rnd, rng = self.spec.randomization, self._robot_rng
         if rnd.enabled and rng.random() >= rnd.nominal_p:
-            params, noise, _ = sample(int(rng.integers(2**31)) + 1_000_000, self.ranges, self.nominal)
+            params, noise, drawn = sample(int(rng.integers(2**31)) + 1_000_000, self.ranges, self.nominal)
             mf = rng.uniform(*rnd.motor_friction_scale)
             sf = rng.uniform(*rnd.slide_friction_scale)
             params = params.replace(motor_coulomb_friction=params.motor_coulomb_friction * mf,
                                     motor_viscous_friction=params.motor_viscous_friction * mf,
                                     slide_friction=params.slide_friction * sf)
             self.latency[r] = bool(rng.random() < rnd.action_latency_p)
+            self._robot_truth[r] = [drawn["payload_mass_scale"], drawn["payload_com_height_scale"],
+                                    drawn["ground_friction"], drawn["torque_constant_scale"],
+                                    drawn["current_loop_tau_scale"], mf, sf, float(self.latency[r])]
         else:
             params, noise = self.nominal, self.venv.nominal_noise
             self.latency[r] = False
+            self._robot_truth[r] = [1.0, 1.0, params.ground_friction, 1.0, 1.0, 1.0, 1.0, 0.0]
         self.venv.set_robot(r, params, noise)
         self._robot_steps[r] = 0
         self._drawn[r] = True
@@ -136,9 +147,16 @@ class TrainVecEnv(VectorEnv):
         self._steps[rows] = 0
         self._u_prev[rows] = 0.0
         self.amap.reset(rows)
-        x = self.amap.inputs(self._obs[rows], rows)
-        self._x[rows] = x
-        return x
+        self._x[rows, :self.actor_inputs] = self.amap.inputs(self._obs[rows], rows)
+        if self.privileged:
+            self._x[rows, self.actor_inputs:] = self._privileged(rows)
+        return self._x[rows]
+
+    def _privileged(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """(m, len(PRIVILEGED)): the truth of the plant and the drawn robot of robots ``rows`` (all when None)."""
+        truth = self.venv.task.plant.truth
+        sel = slice(None) if rows is None else rows
+        return np.concatenate([truth[sel, T_PITCH:T_D + 1], self._robot_truth[sel]], axis=1)
 
     # -- Gymnasium API ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -187,7 +205,9 @@ class TrainVecEnv(VectorEnv):
             obs = np.asarray(obs, dtype=np.float64)
             obs[:, PREV] = a  # what the policy commanded (the robot runtime records the same)
             self._obs = obs
-            self._x = self.amap.inputs(obs).astype(np.float32)
+            self._x[:, :self.actor_inputs] = self.amap.inputs(obs)
+            if self.privileged:
+                self._x[:, self.actor_inputs:] = self._privileged()
             self._steps += 1
             self._robot_steps += 1
             live = ~ended

@@ -1,0 +1,88 @@
+"""The asymmetric actor-critic (train/asymmetric.py): the training env appends the plant's truth and the drawn robot
+to the network input; the actor ignores those columns, the critic uses them; the export keeps the sensor-only
+input, and the exported graph acts as the SB3 actor does."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+import torch  # noqa: E402
+from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
+
+from odd_gym.plant import T_D, T_PITCH  # noqa: E402
+from train import config as train_config  # noqa: E402
+from train.asymmetric import PRIVILEGED, AsymmetricPolicy  # noqa: E402
+from train.ppo import make_model  # noqa: E402
+from train.vec_env import make_vec_env  # noqa: E402
+
+CONFIGS = Path(train_config.__file__).parent / "configs"
+
+
+def _cfg(**kw) -> train_config.TrainConfig:
+    cfg = train_config.load(CONFIGS / "scratch.yaml")
+    return cfg.replace(n_envs=4, n_workers=1, **kw)
+
+
+def test_privileged_columns_are_the_plants_truth_and_the_drawn_robot():
+    cfg = _cfg()
+    cfg = cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True}))
+    venv = make_vec_env(cfg, seed=3)
+    k = cfg.env.action.input_size
+    assert venv.observation_space.shape == (k + len(PRIVILEGED),)
+    venv.reset()
+    tenv = venv.venv
+    for _ in range(5):
+        x, *_ = venv.step(np.zeros((4, cfg.env.action.output_size), dtype=np.float32))
+    truth = tenv.venv.task.plant.truth
+    np.testing.assert_allclose(x[:, k:k + T_D + 1 - T_PITCH], truth[:, T_PITCH:T_D + 1].astype(np.float32))
+    robot = x[:, k + T_D + 1 - T_PITCH:]
+    np.testing.assert_array_equal(robot[:, -1], tenv.latency.astype(np.float32))
+    assert np.all(robot[:, 0] > 0) and np.all(robot[:, 2] > 0)  # payload scale, ground friction
+
+
+@pytest.mark.integration
+def test_the_actor_ignores_the_privileged_columns_and_the_critic_uses_them(tmp_path):
+    import onnxruntime as ort
+
+    from policies.learned import OnnxPolicy  # noqa: F401  (onnxruntime present)
+    from train.export import export
+
+    cfg = _cfg()
+    cfg = cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True, "n_steps": 16,
+                                                "batch_size": 32}))
+    venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
+    model = make_model(cfg, venv, tmp_path / "tb")
+    assert isinstance(model.policy, AsymmetricPolicy)
+    model.learn(64)  # one update: the actor's weights on the privileged columns get no gradient
+    k = cfg.env.action.input_size
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(8, k + len(PRIVILEGED))).astype(np.float32)
+    other = obs.copy()
+    other[:, k:] = rng.normal(size=(8, len(PRIVILEGED)))
+    with torch.no_grad():
+        a1 = model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean
+        a2 = model.policy.get_distribution(torch.as_tensor(other)).distribution.mean
+        v1 = model.policy.predict_values(torch.as_tensor(obs))
+        v2 = model.policy.predict_values(torch.as_tensor(other))
+    torch.testing.assert_close(a1, a2)
+    assert not torch.allclose(v1, v2)
+    onnx_path, _ = export(model, venv, tmp_path / "export", spec=cfg.env.action, params_digest="x")
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    assert sess.get_inputs()[0].shape[-1] == k
+    raw = rng.normal(size=(8, k)).astype(np.float32)
+    padded = np.concatenate([raw, np.zeros((8, len(PRIVILEGED)), np.float32)], axis=1)
+    with torch.no_grad():
+        want = model.policy.get_distribution(torch.as_tensor(venv.normalize_obs(padded))).distribution.mean
+    got = np.stack([sess.run(None, {sess.get_inputs()[0].name: raw[i:i + 1]})[0][0] for i in range(8)])
+    np.testing.assert_allclose(got, want.numpy(), rtol=1e-4, atol=1e-5)
+    venv.close()
+
+
+def test_a_privileged_critic_with_imitation_is_refused():
+    cfg = train_config.load(CONFIGS / "e2e.yaml")
+    with pytest.raises(ValueError, match="privileged_critic"):
+        cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True}))
