@@ -14,44 +14,31 @@ import numpy as np
 
 import odd_gym
 
+#: The fields of the episode's log (:mod:`odd_gym.tasks.metrics`) the demo plots and returns.
+SIGNALS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current")
+
 
 def run(out: Path, scenario: str = "g_d_change_turn", policy_name: str = "pid", seed: int = 0,
         contact: str = "virtual") -> dict[str, np.ndarray]:
-    """Run one scenario with one policy; plot and return the logged signals."""
+    """Run one scenario with one policy; plot and return the logged :data:`SIGNALS` (one row per policy step, the
+    reset left out), ``fell`` (the episode ended early) and ``title``."""
     odd_gym.use_headless_gl()
     import policies
     from odd_gym.env import OddEnv
+    from odd_gym.tasks.episode import run_episode
     from odd_gym.tasks.scenarios import get
 
     sc = get(scenario)[0]
     env = OddEnv(contact=contact, render_mode="rgb_array", width=640, height=480)
-    policy = policies.make(policy_name, env)
-    obs, info = env.reset(seed=seed, options={"command": np.zeros(4), "d": sc.d0, "yaw": sc.yaw0, "pitch": 0.0})
-    policy.reset()
-    log: dict[str, list] = {k: [] for k in ("t", "cmd", "vel", "d", "pitch", "B", "L", "R", "current")}
-    fell = False
-    for duration, cmd in sc.segments:
-        env.set_command(np.array(cmd))
-        for _ in range(int(round(duration / env.dt))):
-            obs, _, terminated, _, info = env.step(policy.act(obs))
-            log["t"].append(info["time"])
-            log["cmd"].append(info["command"])
-            log["vel"].append(info["body_velocity"])
-            log["d"].append(info["d"])
-            log["pitch"].append(info["pitch"])
-            log["B"].append(info["position_B"])
-            log["L"].append(info["position_L"])
-            log["R"].append(info["position_R"])
-            log["current"].append(info["wheel_currents"])
-            if terminated:
-                fell = True
-                break
-        if fell:
-            break
-    frame = env.render()
-    env.close()
-    data = {k: np.asarray(v) for k, v in log.items()}
-    data["fell"] = np.array(fell)
+    ended: list[bool] = []
+    try:
+        log = run_episode(env, policies.make(policy_name, env), sc, seed,
+                          lambda _k, _obs, _info, terminated: ended.append(terminated))
+        frame = env.render()
+    finally:
+        env.close()
+    data = {k: log[k][1:] for k in SIGNALS}
+    data["fell"] = np.array(ended[-1])
     data["title"] = f"{policy_name}, {sc.title}"
     _plot(data, frame, out)
     return data
@@ -69,8 +56,8 @@ def _plot(data: dict[str, np.ndarray], frame: np.ndarray | None, out: Path) -> N
     names = [("xdot_B (m/s)", 0), ("ydot_B (m/s)", 1), ("phidot_B (rad/s)", 2), ("ddot (m/s)", 3)]
     for k, (name, i) in enumerate(names):
         a = ax.flat[k]
-        a.plot(t, data["cmd"][:, i], "k--", label="command")
-        a.plot(t, data["vel"][:, i], label="true")
+        a.plot(t, data["command"][:, i], "k--", label="command")
+        a.plot(t, data["velocity"][:, i], label="true")
         a.set_ylabel(name)
         a.legend(loc="upper right")
     a = ax.flat[4]
@@ -101,7 +88,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--contact", default="virtual", choices=["virtual", "rollers"])
     args = parser.parse_args(argv)
     data = run(args.out, args.scenario, args.policy, args.seed, args.contact)
-    err = data["vel"] - data["cmd"]
+    err = data["velocity"] - data["command"]
     rmse = np.sqrt(np.mean(err**2, axis=0))
     print(f"simulated {data['t'][-1]:.1f} s, fell: {bool(data['fell'])}")
     print("tracking RMSE  xdot {:.3f} m/s  ydot {:.3f} m/s  phidot {:.3f} rad/s  ddot {:.3f} m/s".format(*rmse))

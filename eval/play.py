@@ -23,7 +23,7 @@ import os
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,8 @@ import numpy as np
 
 import odd_gym
 from eval import gamepad as gamepad_mod
+from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.scenarios import Scenario
 
 #: GLFW key codes (glfw.KEY_*) -> (action, argument). Commands change by the step given here per key press.
 KEYS: dict[int, tuple[str, Any]] = {
@@ -261,7 +263,6 @@ def record(out: str | Path, scenario: str, policy: str = "pid", contact: str = "
     every = max(1, int(round(1.0 / (fps * env.dt))))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fell = False
     frames = 0
     try:
         writer = imageio.get_writer(str(out), fps=1.0 / (every * env.dt), codec="libx264", quality=7,
@@ -269,28 +270,33 @@ def record(out: str | Path, scenario: str, policy: str = "pid", contact: str = "
     except (ImportError, ValueError, RuntimeError) as exc:
         env.close()
         raise RuntimeError(f"cannot write {out}: {exc} (the sim extra installs imageio-ffmpeg)") from exc
+    if seconds is not None:
+        sc = first_steps(sc, max(1, int(round(seconds / env.dt))), env.dt)
+
+    def on_step(k: int, _obs: np.ndarray, _info: dict, terminated: bool) -> None:
+        nonlocal frames
+        if k % every == 0 or terminated:
+            writer.append_data(env.render())
+            frames += 1
+
     try:
-        obs, info = env.reset(seed=seed, options={"command": np.zeros(4), "d": sc.d0, "pitch": 0.0, "yaw": sc.yaw0})
-        pol.reset()
-        writer.append_data(env.render())
-        frames += 1
-        cmds = sc.step_commands(env.dt)
-        if seconds is not None:
-            cmds = cmds[: max(1, int(round(seconds / env.dt)))]
-        for k, cmd in enumerate(cmds, start=1):
-            env.set_command(cmd)
-            obs, _, terminated, _, info = env.step(pol.act(obs))
-            if k % every == 0 or terminated:
-                writer.append_data(env.render())
-                frames += 1
-            if terminated:
-                fell = bool(info["fell"])
-                break
+        log = run_episode(env, pol, sc, seed, on_step)
     finally:
         writer.close()
         env.close()
-    return {"path": out, "frames": frames, "fps": 1.0 / (every * env.dt), "seconds": info["time"], "fell": fell,
-            "end_stop": bool(info.get("slide_end_stop", False))}
+    return {"path": out, "frames": frames, "fps": 1.0 / (every * env.dt), "seconds": float(log["t"][-1]),
+            "fell": bool(log["fell"]), "end_stop": bool(log["end_stop"])}
+
+
+def first_steps(sc: Scenario, n: int, dt: float) -> Scenario:
+    """``sc`` cut after its first ``n`` policy steps of ``dt`` (its segments cut on the step grid)."""
+    segments, left = [], n
+    for count, (_, cmd) in zip(sc.step_counts(dt), sc.segments, strict=True):
+        if left <= 0:
+            break
+        segments.append((min(count, left) * dt, cmd))
+        left -= count
+    return replace(sc, segments=tuple(segments))
 
 
 def main(argv: list[str] | None = None) -> int:

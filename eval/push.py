@@ -23,6 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.scenarios import Scenario
+
 DIRECTIONS: dict[str, tuple[float, float]] = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 
 
@@ -59,42 +62,47 @@ class PushResult:
 SERIES_KEYS = ("t", "pitch", "velocity", "current")
 
 
-def trial(env, policy, impulse: np.ndarray, spec: PushSpec, log: dict[str, list] | None = None) -> bool:
-    """One push trial; True if the robot survived. ``log``: lists of :data:`SERIES_KEYS` to append each step to
-    (time counted from the push)."""
-    p = env.params
-    obs, _ = env.reset(seed=spec.seed, options={"command": np.zeros(4), "d": p.d_init, "yaw": 0.0, "pitch": 0.0})
-    policy.reset()
+def stand(spec: PushSpec, d0: float) -> Scenario:
+    """The trial's schedule: zero command for ``settle_s`` then ``observe_s``, from spacing ``d0``, yaw 0."""
+    return Scenario(name="push", title="push recovery", paper="", d0=d0,
+                    segments=tuple((s, (0.0, 0.0, 0.0, 0.0)) for s in (spec.settle_s, spec.observe_s) if s > 0))
+
+
+def trial_log(env, policy, impulse: np.ndarray, spec: PushSpec) -> tuple[bool, dict[str, np.ndarray]]:
+    """One push trial (:func:`run_episode` on :func:`stand` with the push after the settle): whether the robot
+    survived, and the episode's log."""
     n_settle = int(round(spec.settle_s / env.dt))
-    n_obs = int(round(spec.observe_s / env.dt))
-    for k in range(n_settle + n_obs):
+    survived = True
+
+    def on_step(k: int, _obs: np.ndarray, _info: dict, terminated: bool) -> None:
+        nonlocal survived
         if k == n_settle:
             env.push(impulse, spec.duration_s)
-        obs, _, terminated, _, info = env.step(policy.act(obs))
-        if log is not None:
-            log["t"].append(info["time"] - spec.settle_s)
-            log["pitch"].append(info["pitch"])
-            log["velocity"].append(np.array(info["body_velocity"]))
-            log["current"].append(np.array(info["wheel_currents"]))
-        if terminated:
-            return False
-    return True
+        survived = survived and not terminated
+
+    log = run_episode(env, policy, stand(spec, env.params.d_init), spec.seed, on_step)
+    return survived, log
+
+
+def trial(env, policy, impulse: np.ndarray, spec: PushSpec) -> bool:
+    """One push trial; True if the robot survived."""
+    return trial_log(env, policy, impulse, spec)[0]
 
 
 def push_series(spec: PushSpec, impulse: float) -> dict[str, np.ndarray]:
     """One trial of ``spec.policy`` pushed with ``impulse`` (N s) along ``spec.direction``, as arrays of
-    :data:`SERIES_KEYS` (t in s from the push, pitch rad, velocity (n, 4) in B, current (n, 4) A) plus
-    ``survived``, ``impulse``, ``policy`` and ``direction``."""
+    :data:`SERIES_KEYS` (t in s from the push, pitch rad, velocity (n, 4) in B, current (n, 4) A; one row per policy
+    step) plus ``survived``, ``impulse``, ``policy`` and ``direction``."""
     from eval.runner import make_env, make_policy
 
     env = make_env(None, None, spec.contact, spec.solver)
     try:
         policy = make_policy(spec.policy, env.dt)
-        log: dict[str, list] = {k: [] for k in SERIES_KEYS}
-        ok = trial(env, policy, float(impulse) * np.asarray(DIRECTIONS[spec.direction]), spec, log)
+        ok, log = trial_log(env, policy, float(impulse) * np.asarray(DIRECTIONS[spec.direction]), spec)
     finally:
         env.close()
-    out: dict = {k: np.asarray(v, dtype=float) for k, v in log.items()}
+    out: dict = {"t": log["t"][1:] - spec.settle_s, "pitch": log["pitch"][1:], "velocity": log["velocity"][1:],
+                 "current": log["current"][1:]}
     out.update(survived=bool(ok), impulse=float(impulse), policy=spec.policy, direction=spec.direction)
     return out
 

@@ -5,7 +5,9 @@ policy code.
 
 Determinism: an episode depends only on (policy, scenario, seed, robot, contact). The env is reset with the seed and
 a fixed initial state (the scenario's d and yaw, zero pitch). Ground truth for the metrics comes from the env's
-``info``; the log's fields are :data:`LOG_KEYS` (:mod:`odd_gym.tasks.metrics` reads them).
+``info``; the log's fields are :data:`LOG_KEYS` (:mod:`odd_gym.tasks.metrics` reads them). A caller that needs more
+of an episode than the log (a push at a given step, a rendered frame, the plant's state) passes a per-step hook
+(:data:`StepHook`) rather than writing a loop of its own.
 """
 
 from __future__ import annotations
@@ -20,6 +22,10 @@ import numpy as np
 
 import odd_gym
 from odd_gym.tasks.scenarios import Scenario
+
+#: ``on_step(k, obs, info, terminated)``: called by :func:`run_episode` after the reset (k = 0) and after every step k,
+#: with the observation the policy acts on next, the env's ``info`` and whether the step ended the episode.
+StepHook = Callable[[int, np.ndarray, dict, bool], None]
 
 LOG_KEYS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current", "wheel_speed", "reward")
 
@@ -40,11 +46,13 @@ def make_env(params=None, noise=None, contact: str = "virtual", solver=None):
     return OddEnv(params=params, contact=contact, sensor_noise=noise, solver=solver)
 
 
-def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndarray]:
+def run_episode(env, policy, scenario: Scenario, seed: int, on_step: StepHook | None = None) -> dict[str, np.ndarray]:
     """Run ``policy`` through ``scenario`` on ``env``; return the log (see :mod:`odd_gym.tasks.metrics`).
 
-    Stops early when the env terminates (fall or slide end stop). ``log["reward"][k]`` is the env's reward of step
-    ``k`` (0 at the reset), so ``log["reward"].sum()`` is the episode's return."""
+    Stops early when the env terminates (fall, slide end stop or an unstable simulation). ``log["reward"][k]`` is
+    the env's reward of step ``k`` (0 at the reset), so ``log["reward"].sum()`` is the episode's return.
+    ``on_step`` (:data:`StepHook`) sees the episode as it runs; what it does to the env (a push) acts from the next
+    step on."""
     cmds = scenario.step_commands(env.dt)
     obs, info = env.reset(seed=int(seed), options={"command": cmds[0], "d": scenario.d0, "yaw": scenario.yaw0,
                                                    "pitch": 0.0})
@@ -70,6 +78,8 @@ def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndar
         log["wheel_speed"][k] = inf["wheel_speeds"]
 
     record(0, info)
+    if on_step is not None:
+        on_step(0, obs, info, False)
     fell = end_stop = False
     last = cmds[0]
     k = 0
@@ -81,6 +91,8 @@ def run_episode(env, policy, scenario: Scenario, seed: int) -> dict[str, np.ndar
         obs, reward, terminated, _, info = env.step(policy.act(obs))
         record(k, info)
         log["reward"][k] = reward
+        if on_step is not None:
+            on_step(k, obs, info, terminated)
         if terminated:
             fell, end_stop = bool(info["fell"]), bool(info["slide_end_stop"])
             break

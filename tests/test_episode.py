@@ -1,0 +1,109 @@
+"""One episode runner: :func:`odd_gym.tasks.episode.run_episode` and its per-step hook.
+
+The callers that had loops of their own (the demo, the video, the push trial)
+now run through it; each test here keeps the loop a caller had as the oracle and asks for the same numbers, bit for
+bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eval.push import PushSpec, push_series
+from eval.runner import make_env, make_policy
+from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.scenarios import Scenario
+
+#: A short schedule with a stand-still first (as every benchmark scenario has) and all four commands changing.
+SHORT = Scenario(name="short", title="short", paper="", d0=0.32, segments=(
+    (0.2, (0.0, 0.0, 0.0, 0.0)), (0.3, (0.3, 0.1, 0.4, 0.02)), (0.2, (0.0, 0.0, 0.0, 0.0))))
+
+
+class _Seen:
+    """A policy that records the observations it is given."""
+
+    def __init__(self, policy) -> None:
+        self.policy, self.obs = policy, []
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, obs):
+        self.obs.append(obs.copy())
+        return self.policy.act(obs)
+
+
+def _equal(a: dict, b: dict) -> None:
+    assert set(a) == set(b)
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+
+
+def test_the_hook_sees_every_step_and_changes_nothing():
+    env = make_env()
+    plain = run_episode(env, make_policy("pid", env.dt), SHORT, 3)
+    seen = _Seen(make_policy("pid", env.dt))
+    calls = []
+    hooked = run_episode(env, seen, SHORT, 3, lambda k, obs, info, term: calls.append((k, obs.copy(), info, term)))
+    env.close()
+    _equal(plain, hooked)
+    n = len(SHORT.step_commands(env.dt))
+    assert [c[0] for c in calls] == list(range(n + 1))
+    for (_, obs, _, _), acted in zip(calls, seen.obs, strict=False):  # the observation the policy acts on next
+        assert np.array_equal(obs, acted)
+    assert [c[2]["time"] for c in calls] == list(plain["t"])
+    assert not any(c[3] for c in calls)
+
+
+def test_a_loop_setting_each_command_gives_the_same_episode():
+    """The demo's and the video's loop: reset with a zero command, set the command every step."""
+    env = make_env()
+    log = run_episode(env, make_policy("pid", env.dt), SHORT, 0)
+    pol = make_policy("pid", env.dt)
+    obs, info = env.reset(seed=0, options={"command": np.zeros(4), "d": SHORT.d0, "yaw": SHORT.yaw0, "pitch": 0.0})
+    pol.reset()
+    rows = []
+    for cmd in SHORT.step_commands(env.dt):
+        env.set_command(cmd)
+        obs, _, terminated, _, info = env.step(pol.act(obs))
+        rows.append((info["time"], info["command"], info["body_velocity"], info["pitch"], info["wheel_currents"]))
+        assert not terminated
+    env.close()
+    for j, key in enumerate(("t", "command", "velocity", "pitch", "current")):
+        assert np.array_equal(log[key][1:], np.asarray([r[j] for r in rows])), key
+
+
+def _push_loop(spec: PushSpec, impulse: float) -> tuple[bool, dict[str, np.ndarray]]:
+    """The push trial's loop as it was written before it ran through run_episode."""
+    env = make_env()
+    policy = make_policy(spec.policy, env.dt)
+    log: dict[str, list] = {"t": [], "pitch": [], "velocity": [], "current": []}
+    obs, _ = env.reset(seed=spec.seed, options={"command": np.zeros(4), "d": env.params.d_init, "yaw": 0.0,
+                                                "pitch": 0.0})
+    policy.reset()
+    n_settle = int(round(spec.settle_s / env.dt))
+    n_obs = int(round(spec.observe_s / env.dt))
+    survived = True
+    for k in range(n_settle + n_obs):
+        if k == n_settle:
+            env.push(impulse * np.array([0.0, 1.0]), spec.duration_s)
+        obs, _, terminated, _, info = env.step(policy.act(obs))
+        log["t"].append(info["time"] - spec.settle_s)
+        log["pitch"].append(info["pitch"])
+        log["velocity"].append(np.array(info["body_velocity"]))
+        log["current"].append(np.array(info["wheel_currents"]))
+        if terminated:
+            survived = False
+            break
+    env.close()
+    return survived, {k: np.asarray(v, dtype=float) for k, v in log.items()}
+
+
+@pytest.mark.parametrize("impulse", [6.0, 16.0])
+def test_push_trial_is_the_loop_it_was(impulse):
+    spec = PushSpec("pid", "+y", settle_s=0.5, observe_s=1.0)
+    survived, log = _push_loop(spec, impulse)
+    series = push_series(spec, impulse)
+    assert series["survived"] == survived == (impulse < 10)
+    _equal(log, {k: series[k] for k in log})
