@@ -1,6 +1,6 @@
 """One episode runner: :func:`odd_gym.tasks.episode.run_episode` and its per-step hook.
 
-The callers that had loops of their own (the demo, the video, the push trial)
+The callers that had loops of their own (the demo, the video, the push trial, the creep study, the headroom probes)
 now run through it; each test here keeps the loop a caller had as the oracle and asks for the same numbers, bit for
 bit.
 """
@@ -10,8 +10,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import policies
 from eval.push import PushSpec, push_series
 from eval.runner import make_env, make_policy
+from eval.studies.creep import rolling_error, schedule_errors
+from odd_gym.env import OddEnv
+from odd_gym.kinematics import body_velocity
+from odd_gym.params import RobotParams
+from odd_gym.plant import T_D, T_GYRO, T_VEL, T_WHEEL
+from odd_gym.sensors import SensorNoise
 from odd_gym.tasks.episode import run_episode
 from odd_gym.tasks.scenarios import Scenario
 
@@ -107,3 +114,43 @@ def test_push_trial_is_the_loop_it_was(impulse):
     series = push_series(spec, impulse)
     assert series["survived"] == survived == (impulse < 10)
     _equal(log, {k: series[k] for k in log})
+
+
+def _creep_loop(p: RobotParams, cmds: np.ndarray, d0: float, seed: int = 0):
+    """The creep study's loop as it was: the PID on the noiseless robot, (true - ideal rolling) body rates of every
+    step and the physics state every 4th step."""
+    env = OddEnv(params=p, sensor_noise=SensorNoise.none())
+    pid = policies.make("pid", env)
+    obs, _ = env.reset(seed=seed, options={"command": cmds[0], "d": d0, "yaw": 0.0, "pitch": 0.0})
+    pid.reset()
+    plant = env.task.plant
+    errs, states = [], []
+    last = cmds[0]
+    for k, c in enumerate(cmds):
+        if not np.array_equal(c, last):
+            env.set_command(c)
+            last = c
+        obs, _, terminated, _, _ = env.step(pid.act(obs))
+        assert not terminated
+        tr = plant.truth[0]
+        spin = tr[T_WHEEL:T_WHEEL + 4] + tr[T_GYRO + 1]
+        errs.append(tr[T_VEL:T_VEL + 4] - body_velocity(spin, tr[T_D], p.wheel_radius, p.wheel_spacing,
+                                                        np.asarray(p.roller_angles)))
+        if k % 4 == 0:
+            be = plant.backend
+            states.append((be.qpos[0].copy(), be.qvel[0].copy(), be.ctrl[0].copy()))
+    env.close()
+    return np.asarray(errs), states, env.dt
+
+
+def test_creep_runs_are_the_loops_they_were():
+    p = RobotParams.default()
+    cmd = np.array([0.2, 0.1, 0.4, 0.02])
+    errs, states, dt = _creep_loop(p, np.tile(cmd, (int(round(1.2 / 0.005)), 1)), 0.26)
+    e, st = rolling_error(p, cmd, seconds=1.2)
+    assert np.array_equal(e, np.mean([x for k, x in enumerate(errs) if k * dt >= 1.0], axis=0))
+    assert len(st) == len(states)
+    assert all(np.array_equal(a, b) for x, y in zip(st, states, strict=True) for a, b in zip(x, y, strict=True))
+    errs, _, _ = _creep_loop(p, SHORT.step_commands(dt), SHORT.d0)
+    e, t = schedule_errors(p, SHORT)
+    assert np.array_equal(e, errs) and np.array_equal(t, (np.arange(len(errs)) + 1) * dt)

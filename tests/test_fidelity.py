@@ -12,7 +12,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from eval.creep import rolling_error  # noqa: E402
+from eval.studies.creep import rolling_error  # noqa: E402
 from odd_gym.errors import InvalidParamsError  # noqa: E402
 from odd_gym.model import SOLVERS, ModelIndex, build_model  # noqa: E402
 from odd_gym.model.builder import CENTERING_TENDON, STRIBECK_ACTUATORS, centering_stiffness_limit  # noqa: E402

@@ -10,7 +10,7 @@ release's): what MuJoCo's constraint solver is told, not a property of the robot
   model, which removes the steady creep (-0.02 % of ddot at 10 mm/s) at 1.18-1.25x the vector env's step cost.
   No cheaper setting measured removes it (elliptic cones with a 20x impratio: -0.8 % at 1.16x, but a larger error
   in combined motion; tolerances, line-search caps and noslip_tolerance buy nothing): docs/model.md, "Contact
-  settings", made by ``python -m eval.creep --settings``. The rollers model keeps v0's settings (its low-speed
+  settings", made by ``python -m eval.studies.creep --settings``. The rollers model keeps v0's settings (its low-speed
   error is the rollers' geometry, which noslip makes worse).
 
 :func:`solver_settings` resolves a version name (or passes a :class:`SolverSettings` through); the builder applies

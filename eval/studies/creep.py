@@ -1,7 +1,7 @@
 """Contact creep: how far the simulated motion strays from ideal Mecanum rolling at the low speeds where it matters.
 
-``python -m eval.creep`` balances the robot with the tuned PID (noiseless sensors unless stated), commands a slow
-spacing rate (10, 20, 40 mm/s) or a combined motion, and compares, after a 1 s settle, the true motion with what
+``python -m eval.studies.creep`` balances the robot with the tuned PID (noiseless sensors unless stated), commands a
+slow spacing rate (10, 20, 40 mm/s) or a combined motion, and compares, after a 1 s settle, the true motion with what
 ideal rolling predicts from the wheels' true spin (:func:`odd_gym.kinematics.body_velocity`; a wheel's spin
 relative to the ground is its hinge rate plus the body's pitch rate). The PID closes its d loop on the draw-wire,
 so the commanded rate is met; the wheels spin faster than ideal rolling needs by the creep. Printed per case:
@@ -11,7 +11,7 @@ Each case runs on the ideal robot with the ODD-v0 contact settings (``solver="v0
 ``noslip_iterations`` (MuJoCo's noslip post-pass) and with the default ODD-v1 settings (``solver="v1"``), and the
 cost of one ``mj_step`` in each, measured on the same states in alternating rounds.
 
-``python -m eval.creep --settings`` measures the contact-solver settings that :mod:`odd_gym.model.solver` chose
+``python -m eval.studies.creep --settings`` measures the contact-solver settings that :mod:`odd_gym.model.solver` chose
 between (:data:`SETTINGS`): per setting the *schedule residual* (:func:`schedule_residual`: the PID drives the
 four 12 s schedules of :func:`schedule_12s`, all four commands varying at once, and the mean of (true - ideal
 rolling) body rates after the 1 s stand-still is given in % of the command scale, the env's command ranges
@@ -38,6 +38,8 @@ from odd_gym.model.solver import SOLVERS, SolverSettings
 from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_GYRO, T_VEL, T_WHEEL
 from odd_gym.sensors import SensorNoise
+from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.scenarios import Scenario
 
 SPEEDS = (0.010, 0.020, 0.040)
 """m/s: spacing rates of the pure-d cases."""
@@ -54,25 +56,34 @@ def rolling_error(params: RobotParams, command, contact: str = "virtual", second
     pid = policies.make("pid", env)
     cmd = np.asarray(command, dtype=float)
     d0 = 0.26 if cmd[3] > 0 else (0.44 if cmd[3] < 0 else params.d_init)
-    obs, _ = env.reset(seed=seed, options={"command": cmd, "d": d0, "pitch": 0.0, "yaw": 0.0})
-    pid.reset()
     plant = env.task.plant
-    r, w, alpha = params.wheel_radius, params.wheel_spacing, np.asarray(params.roller_angles)
     errs, states = [], []
-    for k in range(int(round(seconds / env.dt))):
-        obs, _, terminated, _, _ = env.step(pid.act(obs))
+
+    def on_step(k: int, _obs: np.ndarray, _info: dict, terminated: bool) -> None:
+        if k == 0:
+            return
         if terminated:
             raise RuntimeError(f"the robot fell or hit an end stop under command {command}")
-        tr = plant.truth[0]
-        if k * env.dt >= 1.0:
-            spin = tr[T_WHEEL:T_WHEEL + 4] + tr[T_GYRO + 1]  # hinge rate + pitch rate
-            ideal = body_velocity(spin, tr[T_D], r, w, alpha)
-            errs.append(tr[T_VEL:T_VEL + 4] - ideal)
-        if k % 4 == 0:
+        if (k - 1) * env.dt >= 1.0:
+            errs.append(_rolling_residual(plant.truth[0], params))
+        if (k - 1) % 4 == 0:
             be = plant.backend
             states.append((be.qpos[0].copy(), be.qvel[0].copy(), be.ctrl[0].copy()))
-    env.close()
+
+    hold = Scenario(name="creep", title="held command", paper="", d0=d0, segments=((seconds, tuple(cmd)),))
+    try:
+        run_episode(env, pid, hold, seed, on_step)
+    finally:
+        env.close()
     return np.mean(errs, axis=0), states
+
+
+def _rolling_residual(truth: np.ndarray, params: RobotParams) -> np.ndarray:
+    """True minus ideal-rolling body rates [xdot, ydot, phidot, ddot] of one robot's truth row: ideal rolling of the
+    wheels' true spin relative to the ground (hinge rate + pitch rate)."""
+    spin = truth[T_WHEEL:T_WHEEL + 4] + truth[T_GYRO + 1]
+    ideal = body_velocity(spin, truth[T_D], params.wheel_radius, params.wheel_spacing, np.asarray(params.roller_angles))
+    return truth[T_VEL:T_VEL + 4] - ideal
 
 
 def step_cost(models: dict[str, mujoco.MjModel], states: dict[str, list[tuple]], rounds: int = 7,
@@ -120,25 +131,21 @@ def schedule_errors(params: RobotParams, scenario, contact: str = "virtual", sol
     :func:`rolling_error`."""
     env = OddEnv(params=params, contact=contact, sensor_noise=None if noise else SensorNoise.none(), solver=solver)
     pid = policies.make("pid", env)
-    cmds = scenario.step_commands(env.dt)
-    obs, _ = env.reset(seed=0, options={"command": cmds[0], "d": scenario.d0, "yaw": scenario.yaw0, "pitch": 0.0})
-    pid.reset()
+    n = len(scenario.step_commands(env.dt))
     plant = env.task.plant
-    r, w, alpha = params.wheel_radius, params.wheel_spacing, np.asarray(params.roller_angles)
-    errs = np.zeros((len(cmds), 4))
-    last = cmds[0]
-    for k, c in enumerate(cmds):
-        if not np.array_equal(c, last):
-            env.set_command(c)
-            last = c
-        obs, _, terminated, _, _ = env.step(pid.act(obs))
+    errs = np.zeros((n, 4))
+
+    def on_step(k: int, _obs: np.ndarray, _info: dict, terminated: bool) -> None:
         if terminated:
             raise RuntimeError(f"the robot fell or hit an end stop on {scenario.name}")
-        tr = plant.truth[0]
-        spin = tr[T_WHEEL:T_WHEEL + 4] + tr[T_GYRO + 1]
-        errs[k] = tr[T_VEL:T_VEL + 4] - body_velocity(spin, tr[T_D], r, w, alpha)
-    env.close()
-    return errs, (np.arange(len(cmds)) + 1) * env.dt
+        if k:
+            errs[k - 1] = _rolling_residual(plant.truth[0], params)
+
+    try:
+        run_episode(env, pid, scenario, 0, on_step)
+    finally:
+        env.close()
+    return errs, (np.arange(n) + 1) * env.dt
 
 
 def schedule_residual(params: RobotParams | None = None, contact: str = "virtual", solver=None,
@@ -249,7 +256,7 @@ def settings_table(settings: dict[str, SolverSettings] | None = None, rounds: in
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m eval.creep", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m eval.studies.creep", description=__doc__.splitlines()[0])
     ap.add_argument("--noslip", type=int, default=2, help="noslip iterations of the fixed case (default 2)")
     ap.add_argument("--contact", default="virtual", choices=["virtual", "rollers"])
     ap.add_argument("--robot", default="default", help="profile or params YAML (default: the ideal robot)")

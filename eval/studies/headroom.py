@@ -12,7 +12,7 @@ measures what simple, explicit changes of the PID's loops buy on the nominal rob
 
 Tracking figure: ``sqrt(rmse_xdot^2 + rmse_ydot^2)`` averaged over ``a_square`` and ``e_d_change_x`` (the speed
 steps are where 99 % of the PID's squared error is, ``python -m eval.limits``).
-Usage: ``python -m eval.headroom [--iters 60] [--only push]``.
+Usage: ``python -m eval.studies.headroom [--iters 60] [--only push]``.
 """
 
 from __future__ import annotations
@@ -117,8 +117,12 @@ def probe_push(env, impulses=(11.0, 11.5, 12.5, 14.0, 16.0, 18.0)) -> list[tuple
     listed impulses, rising until the first fall. The last figure shows what the reflex costs at rest: it feeds
     back the noisy draw-wire rate."""
     from eval.push import PushSpec, trial
+    from eval.runner import run_episode
     from odd_gym import layout
+    from odd_gym.tasks.scenarios import Scenario
 
+    still = Scenario(name="stand", title="stand 3 s", paper="", d0=env.params.d_init,
+                     segments=((3.0, (0.0, 0.0, 0.0, 0.0)),))
     out = []
     for k, lim in ((0.0, 0.0), (2.0, 0.3), (10.0, 0.6), (20.0, 1.0)):
         def fn(obs, _st, k=k, lim=lim):
@@ -127,12 +131,8 @@ def probe_push(env, impulses=(11.0, 11.5, 12.5, 14.0, 16.0, 18.0)) -> list[tuple
 
         pol = _Corrected(env.params, env.dt, fn)
         row = [k, lim]
-        obs, _ = env.reset(seed=0, options={"command": np.zeros(4), "d": env.params.d_init, "yaw": 0.0, "pitch": 0.0})
-        pol.reset()
-        amps = []
-        for _ in range(int(3.0 / env.dt)):
-            obs, _, _, _, info = env.step(pol.act(obs))
-            amps.append(float(np.mean(np.abs(info["wheel_currents"]))))
+        log = run_episode(env, pol, still, 0)
+        amps = [float(np.mean(np.abs(c))) for c in log["current"][1:]]
         for sign in (1.0, -1.0):
             best = 0.0
             for j in impulses:
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     from eval.runner import make_env
     from odd_gym.tasks import scenarios as sc
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m eval.studies.headroom", description=__doc__.splitlines()[0])
     ap.add_argument("--iters", type=int, default=60, help="random-search steps of the feedback probe")
     ap.add_argument("--only", choices=("all", "push"), default="all", help="run every probe, or the push probe")
     args = ap.parse_args(argv)

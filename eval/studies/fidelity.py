@@ -1,8 +1,8 @@
 """The same benchmark on several simulated robots, side by side: the ideal robot, the ideal robot without the
 solver's contact creep, the realistic profile (a built robot's imperfections), an identified robot.
 
-``python -m eval.fidelity run --out out/fidelity`` runs ``eval.benchmark`` (the PID by default) once per robot
-into ``OUT/<label>/`` and prints the comparison; ``python -m eval.fidelity compare DIR...`` compares finished
+``python -m eval.studies.fidelity run --out out/fidelity`` runs ``eval.benchmark`` (the PID by default) once per robot
+into ``OUT/<label>/`` and prints the comparison; ``python -m eval.studies.fidelity compare DIR...`` compares finished
 benchmark folders. The tables: every scenario's nominal tracking figures, the randomised success and the push
 recovery per robot; then the paper's qualitative findings (``paper_checks.csv``) per robot: the measure, its
 value on the nominal run, the median over the randomised robots and whether the simulation shows it.
@@ -95,13 +95,13 @@ def _robot_arg(robot: str, out: Path) -> str:
     data = yaml.safe_load(DEFAULT_PARAMS_PATH.read_text())
     data["noslip_iterations"] = yaml.safe_load(REALISTIC_PARAMS_PATH.read_text())["noslip_iterations"]
     path = out / "ideal_noslip.yaml"
-    path.write_text("# the default robot with the realistic profile's noslip option (eval.fidelity)\n"
+    path.write_text("# the default robot with the realistic profile's noslip option (eval.studies.fidelity)\n"
                     + yaml.safe_dump(data, sort_keys=False))
     return str(path)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m eval.fidelity", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m eval.studies.fidelity", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run the benchmark on each robot, then compare")
     r.add_argument("--out", type=Path, default=Path("out/fidelity"))
