@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eval.curves import plot_curves
 from eval.goals import COMPONENTS, figures
 
 
@@ -74,32 +75,6 @@ def summarise(bench: Path, groups: dict[str, list[str]], baseline: str = "pid",
             cells.append(f"{m:.3f} +- {s:.3f}{ok} ({per})")
         lines.append(f"| {k} | {tgt} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
-
-def plot_curves(curves: dict[str, Path], out: Path) -> Path:
-    """Training curves (``curve.csv`` of runs: the mean episode return and the benchmark metric, the linear-velocity
-    RMSE on the config's eval scenarios, against wall time) side by side, one line per run; PNG at ``out``."""
-    import csv
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
-    for name, path in curves.items():
-        with open(path) as f:
-            rows = list(csv.DictReader(f))
-        t = [float(r["wall_s"]) / 60 for r in rows]
-        a.plot(t, [float(r["ep_return"]) for r in rows], marker="o", label=name)
-        b.plot(t, [float(r["lin_rmse"]) for r in rows], marker="o", label=name)
-    a.set(xlabel="wall time (min, 2 cores)", ylabel="mean training-episode return", title="return (ODD-v1 reward)")
-    b.set(xlabel="wall time (min, 2 cores)", ylabel="linear-velocity RMSE (m/s)", title="benchmark metric")
-    a.legend(fontsize=7)
-    fig.suptitle("RL phase from the clone: training curves per seed")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

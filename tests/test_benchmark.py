@@ -9,6 +9,7 @@ import pytest
 
 from eval import benchmark, report, runner
 from eval.push import PushSpec, run_push, summarize
+from eval.report import tables
 from eval.runner import RunResult, RunSpec
 from odd_gym.params import RobotParams
 from odd_gym.randomization import Randomization, sample
@@ -69,12 +70,12 @@ def _fake(policy, scenario, seed, success, path):
 def test_paired_rows():
     rs = [_fake("a", SHORT, k, True, 0.1) for k in range(4)]
     rs += [_fake("b", SHORT, k, k != 3, 0.1 + 0.01 * k) for k in range(4)]
-    rows = report.paired_rows(["a", "b"], [SHORT], rs)
+    rows = tables.paired_rows(["a", "b"], [SHORT], rs)
     assert len(rows) == 1
     r = rows[0]
     assert (r["n"], r["both"], r["only_baseline"], r["only_policy"]) == (4, 3, 1, 0)
     assert r["delta_path_err_mean"] == pytest.approx(0.01)
-    assert report.paired_rows(["a"], [SHORT], rs) == []
+    assert tables.paired_rows(["a"], [SHORT], rs) == []
 
 
 @pytest.mark.integration

@@ -9,6 +9,7 @@ pytest.importorskip("matplotlib")
 
 from eval import report  # noqa: E402
 from eval.push import PushResult, common_impulses  # noqa: E402
+from eval.report import plots  # noqa: E402
 from eval.runner import RunResult  # noqa: E402
 from odd_gym.tasks import metrics  # noqa: E402
 from odd_gym.tasks.scenarios import Gate, Scenario  # noqa: E402
@@ -33,10 +34,10 @@ def _log(scenario, policy_offset: float = 0.0) -> dict:
 
 
 def test_palette_keeps_controllers_apart_from_wheel_groups():
-    wheel_side = set(report.GROUP_COLORS.values()) | set(report.WHEEL_COLORS)
-    assert not set(report.CONTROLLER_COLORS) & wheel_side
-    assert len(set(report.CONTROLLER_COLORS)) == len(report.CONTROLLER_COLORS)
-    assert report.GROUP_COLORS["L"] == report.WHEEL_COLORS[0] and report.GROUP_COLORS["R"] == report.WHEEL_COLORS[2]
+    wheel_side = set(plots.GROUP_COLORS.values()) | set(plots.WHEEL_COLORS)
+    assert not set(plots.CONTROLLER_COLORS) & wheel_side
+    assert len(set(plots.CONTROLLER_COLORS)) == len(plots.CONTROLLER_COLORS)
+    assert plots.GROUP_COLORS["L"] == plots.WHEEL_COLORS[0] and plots.GROUP_COLORS["R"] == plots.WHEEL_COLORS[2]
 
 
 def test_scenario_figure_has_traces_gates_and_both_formats(tmp_path):
@@ -49,12 +50,12 @@ def test_scenario_figure_has_traces_gates_and_both_formats(tmp_path):
         m = metrics.evaluate(log, s, DT, 0.2, 0.4)
         runs.append(RunResult(name, s.name, 0, False, m, log=log))
     path = tmp_path / "h.png"
-    report.plot_scenario(s, runs, DT, path)
+    plots.plot_scenario(s, runs, DT, path)
     svg = path.with_suffix(".svg").read_text()
     for text in ("pitch (rad)", "current (A)", "wheel 4", "C620 limit", "gate: +-65 mm in x", "gate clearance"):
         assert text in svg, text
     w, h = Image.open(path).size
-    assert (w, h) == (round(14.9 * report.DPI), round(11.0 * report.DPI))  # figsize 4.2 * 2 + 6.5 by 11 in
+    assert (w, h) == (round(14.9 * plots.DPI), round(11.0 * plots.DPI))  # figsize 4.2 * 2 + 6.5 by 11 in
 
 
 def test_push_figure(tmp_path):
@@ -62,7 +63,7 @@ def test_push_figure(tmp_path):
     series = [{"t": t, "pitch": 0.1 * np.exp(-np.abs(t)), "velocity": np.zeros((len(t), 4)),
                "current": np.ones((len(t), 4)), "survived": p == "pid", "impulse": 8.0, "policy": p, "direction": d}
               for p in ("pid", "learned") for d in ("+x", "-y")]
-    report.plot_push(["pid", "learned"], series, tmp_path / "push.png")
+    plots.plot_push(["pid", "learned"], series, tmp_path / "push.png")
     svg = (tmp_path / "push.svg").read_text()
     assert (tmp_path / "push.png").stat().st_size > 10_000
     assert "push +x: 8.00 N s" in svg and "push -y" in svg and "learned (FELL)" in svg
@@ -87,3 +88,17 @@ def test_report_links_the_push_figure_and_svgs(tmp_path):
     assert "![push recovery over time](plots/push.png)" in md and "(plots/short.svg)" in md
     for f in ("short.png", "short.svg", "summary.png", "summary.svg", "push.png", "push.svg"):
         assert (tmp_path / "plots" / f).is_file(), f
+
+
+def test_training_curve_figures(tmp_path):
+    """The training-curve figure of docs/training.md (one run) and the ablation's (runs side by side)."""
+    from eval import curves
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("algo: sac\n")
+    (run / "curve.csv").write_text("wall_s,timesteps,ep_return,ep_len,lin_rmse,falls\n"
+                                   "60,1000,-5.0,400,0.12,0\n120,2000,-3.0,800,0.10,0\n")
+    assert curves.main([str(run), "--png", str(tmp_path / "one.png"), "--pid-lin-rmse", "0.11"]) == 0
+    assert curves.plot_curves({"a": run / "curve.csv", "b": run / "curve.csv"}, tmp_path / "two.png").is_file()
+    assert (tmp_path / "one.png").stat().st_size > 0

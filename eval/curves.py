@@ -1,0 +1,94 @@
+"""Training-curve figures of runs' ``curve.csv``: the return and the benchmark metric over training wall-clock.
+
+A training run writes ``curve.csv`` (``wall_s``, ``ep_return``, ``ep_len``, ``lin_rmse``: the mean training-episode
+return and length, and the linear-velocity RMSE of the deterministic policy on the config's eval scenarios, nominal
+robot).
+
+    python -m eval.curves runs/NAME [--png docs/img/training_curve.png] [--pid-lin-rmse X]
+
+:func:`plot_curve` draws one run (docs/training.md's figure), :func:`plot_curves` several side by side
+(``python -m eval.ablation --curves``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import yaml
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def plot_curve(run: Path, png: Path, pid_lin_rmse: float | None = None) -> None:
+    """One run's curve (``run/curve.csv``; the algorithm from ``run/config.yaml``): return and episode length, and
+    the linear-velocity RMSE against the tuned PID's (``pid_lin_rmse``, a dotted line) over wall-clock; PNG at
+    ``png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = _rows(run / "curve.csv")
+    t = [float(r["wall_s"]) / 60 for r in rows]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    a1.plot(t, [float(r["ep_return"]) for r in rows], "o-", ms=3)
+    a1.set_ylabel("mean episode return")
+    a1b = a1.twinx()
+    a1b.plot(t, [float(r["ep_len"]) / 200 for r in rows], "--", color="gray", lw=1)
+    a1b.set_ylabel("episode length s (dashed)")
+    a2.plot(t, [float(r["lin_rmse"]) for r in rows], "o-", ms=3, color="C1", label="learned (deterministic)")
+    if pid_lin_rmse:
+        a2.axhline(pid_lin_rmse, color="k", ls=":", label="tuned PID")
+    a2.set_ylabel("lin. velocity RMSE m/s\n(a_square, d_circle_y, nominal)")
+    a2.set_xlabel("training wall-clock (min, 2 CPU cores)")
+    a2.set_ylim(0, min(0.6, max(float(r["lin_rmse"]) for r in rows) * 1.1))
+    a2.legend()
+    algo = str(yaml.safe_load((run / "config.yaml").read_text()).get("algo", "ppo")).upper()
+    fig.suptitle(f"{algo} on ODD-v0: {run.name}")
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def plot_curves(curves: dict[str, Path], out: Path) -> Path:
+    """Training curves (``curve.csv`` of runs: the mean episode return and the benchmark metric, the linear-velocity
+    RMSE on the config's eval scenarios, against wall time) side by side, one line per run; PNG at ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    for name, path in curves.items():
+        rows = _rows(path)
+        t = [float(r["wall_s"]) / 60 for r in rows]
+        a.plot(t, [float(r["ep_return"]) for r in rows], marker="o", label=name)
+        b.plot(t, [float(r["lin_rmse"]) for r in rows], marker="o", label=name)
+    a.set(xlabel="wall time (min, 2 cores)", ylabel="mean training-episode return", title="return (ODD-v1 reward)")
+    b.set(xlabel="wall time (min, 2 cores)", ylabel="linear-velocity RMSE (m/s)", title="benchmark metric")
+    a.legend(fontsize=7)
+    fig.suptitle("RL phase from the clone: training curves per seed")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m eval.curves", description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path, help="a training run folder (curve.csv, config.yaml)")
+    ap.add_argument("--png", type=Path, default=Path("docs/img/training_curve.png"))
+    ap.add_argument("--pid-lin-rmse", type=float, default=None, help="the tuned PID's figure, drawn as a line")
+    args = ap.parse_args(argv)
+    plot_curve(args.run, args.png, args.pid_lin_rmse)
+    print("wrote", args.png)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
