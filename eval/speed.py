@@ -17,6 +17,8 @@ is shared, so absolute figures move). Protocols:
 * **breakdown**: per env step of the single env and per robot-step of the vector env, the time of each part
   (physics, motor loop, sensors, observation, reward) measured by calling it alone on the live state, and the
   rest of ``step`` (Python overhead).
+* **act** (``--act``, alone): the cost of one ``act()`` of the shipped LQR and of the tuned PID on the same
+  observations (:func:`act_cost`).
 
 This is a benchmark that prints figures, not a test: nothing here asserts a speed.
 """
@@ -42,7 +44,12 @@ from odd_gym.model import build_model
 from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_IMU, _drive
 from odd_gym.task import _OBS_OFFSETS, _observe, _reward
+from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.scenarios import Scenario
 from odd_gym.vector_env import OddVectorEnv
+from policies.lqr import SHIPPED_PATH as LQR_PATH
+from policies.lqr import LqrGains, LqrPolicy
+from policies.pid import CascadePid
 
 
 def random_steps_per_second(env: gym.Env, n_steps: int, seed: int = 0) -> float:
@@ -99,6 +106,45 @@ def record_pid(n_steps: int, seed: int) -> np.ndarray:
         obs, _, terminated, _, _ = env.step(out[k])
         if terminated:
             raise RuntimeError("the PID fell while recording the balancing actions")
+    return out
+
+
+#: The command of :func:`act_cost`'s observations [xdot_B, ydot_B, phidot_B, ddot]: all four channels at once.
+ACT_COMMAND = (0.3, 0.1, 0.5, 0.02)
+
+
+def act_cost(n: int = 4000, rounds: int = 5) -> dict[str, tuple[float, float]]:
+    """Per policy (the shipped LQR, the tuned PID): the median and 99th percentile (us) of one ``act`` over ``n``
+    observations, best of ``rounds``. The observations: the PID driving :data:`ACT_COMMAND` from d_init for ``n``
+    steps (seed 0; further episodes of seed 1, 2, ... should one end early)."""
+    p = RobotParams.default()
+    env = OddEnv(p)
+    pols = {"lqr": LqrPolicy(LqrGains.load(LQR_PATH), p), "pid": CascadePid(p, env.dt)}
+    drive = Scenario(name="drive", title="driving", paper="", d0=p.d_init, segments=((n * env.dt, ACT_COMMAND),))
+    observations: list[np.ndarray] = []
+
+    def keep(_k: int, obs: np.ndarray, _info: dict, terminated: bool) -> None:
+        if not terminated:
+            observations.append(obs.copy())
+
+    seed = 0
+    while len(observations) < n:
+        run_episode(env, pols["pid"], drive, seed, keep)
+        seed += 1
+    env.close()
+    out = {}
+    for name, pol in pols.items():
+        best = None
+        for _ in range(rounds):
+            pol.reset()
+            ts = np.empty(n)
+            for k, ob in enumerate(observations[:n]):
+                t0 = time.perf_counter()
+                pol.act(ob)
+                ts[k] = time.perf_counter() - t0
+            med, p99 = float(np.median(ts)) * 1e6, float(np.percentile(ts, 99)) * 1e6
+            best = (med, p99) if best is None or med < best[0] else best
+        out[name] = best
     return out
 
 
@@ -292,7 +338,14 @@ def main(argv: list[str] | None = None) -> None:
                         help="also compare mujoco.batch, mujoco.rollout and a Python loop for the vector env's physics")
     parser.add_argument("--ppo-target", type=float, default=25000.0, help="samples/s the PPO rows are compared with")
     parser.add_argument("--rollers-steps", type=int, default=1000, help="env steps of the rollers model (0: skip)")
+    parser.add_argument("--act", action="store_true", help="time the LQR's and the PID's act() on 4000 observations "
+                        "(best of 5 rounds) and exit")
     args = parser.parse_args(argv)
+    if args.act:
+        print("one act(), 4000 observations, best of 5 rounds (microseconds):")
+        for name, (med, p99) in act_cost().items():
+            print(f"  {name}: median {med:.1f}, p99 {p99:.1f}")
+        return
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     n = args.envs
 

@@ -57,7 +57,6 @@ import scipy.linalg as sla
 from odd_gym.actuators import SpeedLoopGains
 from odd_gym.config import EnvConfig
 from odd_gym.conventions import yaw_pitch_roll
-from odd_gym.env import OddEnv
 from odd_gym.kinematics import wheel_rates
 from odd_gym.model import DEFAULT_TIMESTEP, ModelIndex, build_model
 from odd_gym.params import RobotParams
@@ -69,10 +68,9 @@ from policies.lqr import (
     SHIPPED_PATH,
     STATE_NAMES,
     LqrGains,
-    LqrPolicy,
     runtime_matrices,
 )
-from policies.pid import D_REF_MARGIN, CascadePid
+from policies.pid import D_REF_MARGIN
 
 #: Index of each kept state in the reduced state vector z.
 Z = {name: i for i, name in enumerate(STATE_NAMES)}
@@ -686,42 +684,10 @@ def imu_delay_steps(imu_delay: float, dt: float) -> int:
     return max(0, math.ceil((imu_delay - 1e-6) / dt))
 
 
-def _bench(n: int = 4000, rounds: int = 5) -> int:
-    """Print the cost of one ``act`` (median and 99th percentile over ``n`` calls, best of ``rounds``) of the shipped
-    LQR and of the tuned PID, on the same observations (a standing-and-driving ODD-v0 run)."""
-    p = RobotParams.default()
-    pols = {"lqr": LqrPolicy(LqrGains.load(SHIPPED_PATH), p), "pid": CascadePid(p, EnvConfig().policy_dt)}
-    env = OddEnv(p)
-    o, _ = env.reset(seed=0, options={"command": np.array([0.3, 0.1, 0.5, 0.02]), "d": p.d_init})
-    observations = []
-    for _ in range(n):
-        observations.append(o.copy())
-        o, _, terminated, _, _ = env.step(pols["pid"].act(o))
-        if terminated:
-            o, _ = env.reset(seed=1)
-    print(f"one act(), {n} observations, best of {rounds} rounds (microseconds):")
-    for name, pol in pols.items():
-        best = None
-        for _ in range(rounds):
-            pol.reset()
-            ts = np.empty(n)
-            for k, ob in enumerate(observations):
-                t0 = time.perf_counter()
-                pol.act(ob)
-                ts[k] = time.perf_counter() - t0
-            med, p99 = float(np.median(ts)) * 1e6, float(np.percentile(ts, 99)) * 1e6
-            best = (med, p99) if best is None or med < best[0] else best
-        print(f"  {name}: median {best[0]:.1f}, p99 {best[1]:.1f}")
-    return 0
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help=f"write the default robot's gains to {SHIPPED_PATH}")
-    ap.add_argument("--bench", action="store_true", help="time LqrPolicy.act against the tuned PID's act and exit")
     args = ap.parse_args(argv)
-    if args.bench:
-        return _bench()
     p = RobotParams.default()
     gains = design(p)
     dt = gains.dt

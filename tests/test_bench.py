@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval.speed import breakdown, main, record_pid, vector_steps_per_second
+from eval.speed import act_cost, breakdown, main, record_pid, vector_steps_per_second
 from odd_gym.vector_env import OddVectorEnv
 
 
@@ -22,6 +22,11 @@ def test_replayed_pid_actions_keep_the_vector_env_balancing():
     v = OddVectorEnv(2)
     assert vector_steps_per_second(v, acts, seed=0, options={"command": [0, 0, 0, 0], "pitch": 0.0}) > 0
     assert not v.task.fell.any()
+
+
+def test_act_cost_of_the_lqr_and_the_pid():
+    cost = act_cost(n=50, rounds=1)
+    assert set(cost) == {"lqr", "pid"} and all(0 < med <= p99 for med, p99 in cost.values())
 
 
 @pytest.mark.integration
