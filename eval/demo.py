@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,7 @@ SIGNALS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current")
 
 
 def run(out: Path, scenario: str = "g_d_change_turn", policy_name: str = "pid", seed: int = 0,
-        contact: str = "virtual") -> dict[str, np.ndarray]:
+        contact: str = "virtual") -> dict[str, Any]:
     """Run one scenario with one policy; plot and return the logged :data:`SIGNALS` (one row per policy step, the
     reset left out), ``fell`` (the episode ended early) and ``title``."""
     odd_gym.use_headless_gl()
@@ -37,7 +38,7 @@ def run(out: Path, scenario: str = "g_d_change_turn", policy_name: str = "pid", 
         frame = env.render()
     finally:
         env.close()
-    data = {k: log[k][1:] for k in SIGNALS}
+    data: dict[str, Any] = {k: log[k][1:] for k in SIGNALS}
     data["fell"] = np.array(ended[-1])
     data["title"] = f"{policy_name}, {sc.title}"
     _plot(data, frame, out)

@@ -47,6 +47,7 @@ from odd_gym.task import _OBS_OFFSETS, _observe, _reward
 from odd_gym.tasks.episode import run_episode
 from odd_gym.tasks.scenarios import Scenario
 from odd_gym.vector_env import OddVectorEnv
+from policies.base import Policy
 from policies.lqr import SHIPPED_PATH as LQR_PATH
 from policies.lqr import LqrGains, LqrPolicy
 from policies.pid import CascadePid
@@ -119,7 +120,7 @@ def act_cost(n: int = 4000, rounds: int = 5) -> dict[str, tuple[float, float]]:
     steps (seed 0; further episodes of seed 1, 2, ... should one end early)."""
     p = RobotParams.default()
     env = OddEnv(p)
-    pols = {"lqr": LqrPolicy(LqrGains.load(LQR_PATH), p), "pid": CascadePid(p, env.dt)}
+    pols: dict[str, Policy] = {"lqr": LqrPolicy(LqrGains.load(LQR_PATH), p), "pid": CascadePid(p, env.dt)}
     drive = Scenario(name="drive", title="driving", paper="", d0=p.d_init, segments=((n * env.dt, ACT_COMMAND),))
     observations: list[np.ndarray] = []
 
@@ -134,7 +135,7 @@ def act_cost(n: int = 4000, rounds: int = 5) -> dict[str, tuple[float, float]]:
     env.close()
     out = {}
     for name, pol in pols.items():
-        best = None
+        figures = []
         for _ in range(rounds):
             pol.reset()
             ts = np.empty(n)
@@ -142,9 +143,8 @@ def act_cost(n: int = 4000, rounds: int = 5) -> dict[str, tuple[float, float]]:
                 t0 = time.perf_counter()
                 pol.act(ob)
                 ts[k] = time.perf_counter() - t0
-            med, p99 = float(np.median(ts)) * 1e6, float(np.percentile(ts, 99)) * 1e6
-            best = (med, p99) if best is None or med < best[0] else best
-        out[name] = best
+            figures.append((float(np.median(ts)) * 1e6, float(np.percentile(ts, 99)) * 1e6))
+        out[name] = min(figures, key=lambda f: f[0])
     return out
 
 
