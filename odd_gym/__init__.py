@@ -27,7 +27,7 @@ import sys
 from typing import Any
 
 from odd_gym.config import EnvConfig
-from odd_gym.errors import InvalidActionError, InvalidParamsError, OddGymError, PolicyMismatchError
+from odd_gym.errors import ConfigError, InvalidActionError, InvalidParamsError, OddGymError, PolicyMismatchError
 from odd_gym.params import RobotParams
 
 __all__ = [
@@ -37,6 +37,7 @@ __all__ = [
     "build_model",
     "ENV_IDS",
     "OddGymError",
+    "ConfigError",
     "InvalidParamsError",
     "InvalidActionError",
     "PolicyMismatchError",

@@ -1,24 +1,20 @@
 """Configuration of the ``ODD-v0`` task: rates, command ranges, reward weights, termination limits.
 
 Everything a user may want to change about the *task* lives here (the *robot* is :class:`RobotParams`).
-``EnvConfig.from_yaml`` reads the same fields from a YAML file; unknown keys are refused.
+``EnvConfig.from_dict`` / ``EnvConfig.from_yaml`` read the same fields from a mapping / a YAML file with the one
+strict loader (:mod:`odd_gym.loader`): unknown keys refused with a did-you-mean, every value type-checked, each
+problem one :class:`~odd_gym.errors.ConfigError` line naming the file and the key.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from odd_gym.errors import OddGymError
-from odd_gym.yamlio import YamlError, load_file
-
-
-class ConfigError(OddGymError, ValueError):
-    """An env configuration that is inconsistent or has unknown keys."""
+from odd_gym import loader
+from odd_gym.errors import ConfigError  # the one config error (re-exported: ``from odd_gym.config import ConfigError``)
 
 
 @dataclass(frozen=True)
@@ -171,64 +167,24 @@ class EnvConfig:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
-        if not isinstance(data, dict):
-            raise ConfigError(f"env: expected a mapping of fields, got {type(data).__name__}")
-        data = dict(data)
-        if "reward" in data and "reward_kind" not in data:
+    def from_dict(cls, data: Any, *, source: str = "") -> EnvConfig:
+        """Build from a mapping of the fields that differ from the defaults (:func:`odd_gym.loader.build`: unknown
+        keys, wrong types and values out of range refused, one :class:`ConfigError` line; ``source`` starts it). A
+        mapping written before ODD-v1 (``reward`` given, no ``reward_kind``) reads as ``reward_kind: kernels``."""
+        if isinstance(data, dict) and "reward" in data and "reward_kind" not in data:
             # written before ODD-v1 (a run folder's config, a shipped policy's provenance): the kernels were the reward
-            data["reward_kind"] = "kernels"
-        sub = {"commands": CommandRanges, "reward": RewardWeights, "measured": MeasuredReward}
-        for key, klass in sub.items():
-            if key in data:
-                data[key] = _build(klass, data[key], key)
-        return _build(cls, data, "env")
+            data = {**data, "reward_kind": "kernels"}
+        return loader.build(cls, data, source=source)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> EnvConfig:
         """Read the fields from a YAML file (:mod:`odd_gym.yamlio`: duplicate keys and non-text refused, one line);
         an empty file is refused too (name at least one field, or use ``EnvConfig()``)."""
-        try:
-            data = load_file(path, "env config file")
-        except YamlError as exc:
-            raise ConfigError(str(exc)) from None
-        if data is None:
-            raise ConfigError(f"env config file {path} is empty: name the fields that differ from the defaults")
-        return cls.from_dict(data)
+        what = "env config file"
+        data = loader.read_mapping(path, what, empty=": name the fields that differ from the defaults")
+        return cls.from_dict(data, source=f"{what} {path}")
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-def _build(klass: type, data: Any, where: str) -> Any:
-    if isinstance(data, klass):
-        return data
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
-    names = {f.name for f in dataclasses.fields(klass)}
-    unknown = sorted(set(map(str, data)) - names)
-    if unknown:
-        raise ConfigError(f"{where}: unknown keys {unknown}; known: {sorted(names)}")
-    hints = typing.get_type_hints(klass)
-    for key, value in data.items():
-        _check_type(f"{where}.{key}", value, hints.get(key, Any))
-    try:
-        return klass(**data)
-    except TypeError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
-
-
-def _check_type(where: str, value: Any, tp: Any) -> None:
-    """Refuse a YAML value of the wrong type for a float, int or bool field (``true`` is not a rate, ``"0.5"`` not a
-    number, NaN not a limit); other field types are the dataclass's to check."""
-    if value is None and type(None) in typing.get_args(tp):
-        return
-    base = next((a for a in typing.get_args(tp) if a is not type(None)), tp) if typing.get_args(tp) else tp
-    if base is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where} must be a finite number, got {value!r}")
-    elif base is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where} must be a whole number, got {value!r}")
-    elif base is bool and not isinstance(value, bool):
-        raise ConfigError(f"{where} must be true or false, got {value!r}")
+        """Plain data of every field (nested sections as dicts): :meth:`from_dict` reads it back to this config."""
+        result: dict[str, Any] = loader.to_plain(self)
+        return result

@@ -11,7 +11,13 @@ class OddGymError(Exception):
     """Base class of every error raised on purpose by ODD Gym."""
 
 
-class InvalidParamsError(OddGymError, ValueError):
+class ConfigError(OddGymError, ValueError):
+    """A configuration that cannot be read: an unknown or missing key, a value of the wrong type, out of its range
+    or inconsistent with another (:mod:`odd_gym.loader`, the one loader of every config kind; each kind's own error
+    derives from this one, so ``except ConfigError`` catches them all)."""
+
+
+class InvalidParamsError(ConfigError):
     """Robot parameters that describe a robot that cannot be built or driven."""
 
 

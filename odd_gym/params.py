@@ -9,7 +9,9 @@ an :class:`~odd_gym.errors.InvalidParamsError` before any simulation exists. ``R
 ``RobotParams.default()`` are the same robot, field for field (``tests/test_params.py`` compares them exactly).
 
 A YAML file names every parameter, or starts with ``base: default`` and names only what differs from the shipped
-robot: a file that forgets a key must not silently take a default. Every problem is one line naming its key.
+robot: a file that forgets a key must not silently take a default. The file is read by the one strict config loader
+(:mod:`odd_gym.loader`): unknown keys refused with a did-you-mean, every value type-checked; every problem is one
+:class:`~odd_gym.errors.InvalidParamsError` line (a :class:`~odd_gym.errors.ConfigError`) naming the file and its key.
 """
 
 from __future__ import annotations
@@ -18,16 +20,19 @@ import dataclasses
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
+import typing
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from odd_gym.errors import InvalidParamsError
-from odd_gym.yamlio import YamlError, load_file
+from odd_gym import loader
+from odd_gym.errors import ConfigError, InvalidParamsError
 
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("data") / "robot_default.yaml"
+#: What the message of an empty parameters file (or mapping) says after "... is empty".
+_EMPTY = ": name every parameter, or start with 'base: default' and name only what differs (docs/parameters.md)"
 #: The "realistic" profile: the default robot with the imperfections of a built one (docs/parameters.md).
 REALISTIC_PARAMS_PATH = Path(__file__).with_name("data") / "robot_realistic.yaml"
 #: Named robot profiles (:meth:`RobotParams.load`).
@@ -42,9 +47,6 @@ C620_MAX_CURRENT_A = 20.0
 
 #: Significant digits the digest keeps of every parameter: 0.30000000000000004 and 0.3 are one robot.
 DIGEST_DIGITS = 12
-
-#: The tuple-valued fields and their lengths.
-_TUPLE_FIELDS = {"roller_angles": 4, "payload_inertia": 3, "wheel_radius_offsets": 4}
 
 
 @dataclass(frozen=True)
@@ -153,18 +155,15 @@ class RobotParams:
     version's own (:mod:`odd_gym.model.solver`; v1, the default, has 2 on the virtual model, v0 none) is kept when
     larger. 0 = the version's (docs/model.md, "Creep")."""
 
-    extra: dict[str, Any] = field(default_factory=dict, compare=False, hash=False, repr=False)
-    """Unused keys are refused; this stays empty (reserved for forward-compatible YAML)."""
-
     def __post_init__(self) -> None:
+        """Every value checked against its field's type and stored as :data:`_STORED_TYPES` says (floats, tuples
+        of floats), with :func:`odd_gym.loader.convert`: a bool, a string, NaN or a list of the wrong length is
+        refused from Python as from a file; then :meth:`validate`."""
         problems = []
-        for f in dataclasses.fields(self):
-            if f.name == "extra":
-                continue
-            value = getattr(self, f.name)
+        for name, tp in _STORED_TYPES.items():
             try:
-                object.__setattr__(self, f.name, _as_float(f.name, value, _TUPLE_FIELDS.get(f.name)))
-            except InvalidParamsError as exc:
+                object.__setattr__(self, name, loader.convert(getattr(self, name), tp, where=name))
+            except ConfigError as exc:
                 problems.append(str(exc))
         if problems:
             raise InvalidParamsError("invalid robot parameters: " + "; ".join(problems))
@@ -222,20 +221,9 @@ class RobotParams:
 
     # ------------------------------------------------------------------------------------------
     def validate(self) -> None:
-        """Raise :class:`InvalidParamsError` listing every problem found."""
+        """Raise :class:`InvalidParamsError` listing every problem found (the values' types and lengths are
+        :meth:`__post_init__`'s: this checks their ranges and relations)."""
         problems: list[str] = []
-        if self.extra:
-            problems.append(f"unknown parameters: {sorted(self.extra)}")
-        for f in dataclasses.fields(self):
-            if f.name == "extra":
-                continue
-            value = getattr(self, f.name)
-            values = value if isinstance(value, tuple) else (value,)
-            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
-                problems.append(f"{f.name} must be finite numbers, got {value!r}")
-        if problems:
-            raise InvalidParamsError("invalid robot parameters: " + "; ".join(problems))
-
         positive = [
             "wheel_radius", "wheel_width", "wheel_spacing", "d_min", "d_max", "wheel_mass", "wheel_inertia",
             "group_mass", "platform_mass", "payload_mass", "payload_com_height", "suspension_stiffness",
@@ -256,16 +244,10 @@ class RobotParams:
             problems.append(f"slide_asymmetry must satisfy |a| < 1, got {self.slide_asymmetry}")
         if float(self.noslip_iterations) != int(self.noslip_iterations):
             problems.append(f"noslip_iterations must be a whole number, got {self.noslip_iterations}")
-        if len(self.wheel_radius_offsets) != 4:
-            problems.append(f"wheel_radius_offsets needs 4 values (wheels 1..4), got {len(self.wheel_radius_offsets)}")
-        elif any(abs(dr) >= 0.2 * self.wheel_radius for dr in self.wheel_radius_offsets):
+        if any(abs(dr) >= 0.2 * self.wheel_radius for dr in self.wheel_radius_offsets):
             problems.append(f"wheel_radius_offsets {self.wheel_radius_offsets} must stay within 20 % of wheel_radius")
         if any(v <= 0 for v in self.payload_inertia):
             problems.append(f"payload_inertia must be > 0, got {self.payload_inertia}")
-        if len(self.roller_angles) != 4:
-            problems.append(f"roller_angles needs 4 angles (wheels 1..4), got {len(self.roller_angles)}")
-        if len(self.payload_inertia) != 3:
-            problems.append(f"payload_inertia needs 3 values, got {len(self.payload_inertia)}")
         if self.max_current > C620_MAX_CURRENT_A:
             problems.append(f"max_current {self.max_current} A exceeds the C620's command range of "
                             f"{C620_MAX_CURRENT_A:g} A")
@@ -313,12 +295,7 @@ class RobotParams:
     # ------------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """Plain-python dict of every parameter (tuples as lists), suitable for YAML/JSON."""
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            if f.name == "extra":
-                continue
-            v = getattr(self, f.name)
-            out[f.name] = list(v) if isinstance(v, tuple) else v
+        out: dict[str, Any] = loader.to_plain(self)
         return out
 
     def digest(self) -> str:
@@ -347,47 +324,36 @@ class RobotParams:
     def from_dict(cls, data: Any, *, source: str = "robot parameters") -> RobotParams:
         """Build from a mapping that names every parameter, or has ``base: default`` and names what differs.
 
-        Unknown keys are refused (a typo must not silently use a default), and so are missing ones unless the
-        mapping starts from the shipped robot explicitly. Angles may be given in degrees as ``roller_angles_deg``.
-        ``source`` names the file in the messages."""
+        Read by :func:`odd_gym.loader.build`: unknown keys are refused with a did-you-mean (a typo must not silently
+        use a default), and so are missing ones unless the mapping starts from the shipped robot explicitly. Angles
+        may be given in degrees as ``roller_angles_deg``. ``source`` names the file in the messages."""
         if data is None:
-            raise InvalidParamsError(f"{source} is empty: name every parameter, or start with 'base: default' "
-                                     "and name only what differs (docs/parameters.md)")
-        if not isinstance(data, dict):
-            raise InvalidParamsError(f"{source} must be a mapping of parameter names to values, "
-                                     f"got {type(data).__name__}")
-        data = dict(data)
-        base = data.pop("base", None)
-        if base not in (None, "default"):
-            raise InvalidParamsError(f"{source}: base must be 'default' (the shipped robot), got {base!r}")
-        if "roller_angles_deg" in data:
-            if "roller_angles" in data:
-                raise InvalidParamsError(f"{source}: give roller_angles or roller_angles_deg, not both")
-            deg = data.pop("roller_angles_deg")
-            data["roller_angles"] = [math.radians(a) for a in _as_float("roller_angles_deg", deg, 4)]
-        names = [f.name for f in dataclasses.fields(cls) if f.name != "extra"]
-        unknown = sorted(k for k in data if k not in names)
-        if unknown:
-            raise InvalidParamsError(f"{source}: unknown parameters {unknown} (known: docs/parameters.md)")
-        missing = [n for n in names if n not in data]
-        if base is None and missing:
-            shown = ", ".join(n if n != "roller_angles" else "roller_angles (or roller_angles_deg)" for n in missing)
-            raise InvalidParamsError(f"{source}: missing parameters {shown}: name every parameter, or start with "
-                                     "'base: default' to take the shipped robot's values for the rest")
-        start = cls() if base == "default" else None
-        values = {n: data[n] if n in data else getattr(start, n) for n in names}
-        return cls(**values)
+            raise InvalidParamsError(f"{source} is empty{_EMPTY}")
+        base = None
+        if isinstance(data, dict):
+            data = dict(data)
+            base = data.pop("base", None)
+            if base not in (None, "default"):
+                raise InvalidParamsError(f"{source}: base must be 'default' (the shipped robot), got {base!r}")
+            if "roller_angles_deg" in data:
+                if "roller_angles" in data:
+                    raise InvalidParamsError(f"{source}: give roller_angles or roller_angles_deg, not both")
+                deg = loader.convert(data.pop("roller_angles_deg"), _STORED_TYPES["roller_angles"], source=source,
+                                     where="roller_angles_deg", error=InvalidParamsError)
+                data["roller_angles"] = tuple(math.radians(a) for a in deg)
+        # base: default: the missing ones are the dataclass's defaults, the shipped robot (RobotParams() == default())
+        required = list(_STORED_TYPES) if isinstance(data, dict) and base is None else []
+        return loader.build(cls, data, source=source, required=required, error=InvalidParamsError,
+                            missing_hint=": name every parameter (roller_angles may be roller_angles_deg), or start "
+                                         "with 'base: default' to take the shipped robot's values for the rest")
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> RobotParams:
         """Load from a YAML file (see :meth:`from_dict`); every problem is one :class:`InvalidParamsError` line
         (the strict reader :mod:`odd_gym.yamlio`: not text, not YAML or a duplicate key refused, ``2e-5`` a float)."""
-        p = Path(path)
-        try:
-            data = load_file(p, "robot parameters file")
-        except YamlError as exc:
-            raise InvalidParamsError(str(exc)) from None
-        return cls.from_dict(data, source=f"robot parameters file {p}")
+        what = "robot parameters file"
+        data = loader.read_mapping(path, what, empty=_EMPTY, error=InvalidParamsError)
+        return cls.from_dict(data, source=f"{what} {path}")
 
     @classmethod
     def default(cls) -> RobotParams:
@@ -421,6 +387,12 @@ ADDED_FIELDS = frozenset({
     "slide_stiction", "slide_stribeck_velocity", "slide_asymmetry", "centering_backlash", "centering_stiffness",
     "wheel_radius_offsets", "noslip_iterations",
 })
+
+
+#: The type each field is checked against and stored as (:meth:`RobotParams.__post_init__`): its annotation, but a
+#: float for the whole number ``noslip_iterations`` too (every parameter is stored as a float).
+_STORED_TYPES: dict[str, Any] = {name: float if tp is int else tp
+                                 for name, tp in typing.get_type_hints(RobotParams).items()}
 
 
 def _field_default(name: str) -> Any:
@@ -467,19 +439,6 @@ def _plausibility(p: RobotParams) -> list[str]:
         problems.append(f"wheel_inertia {p.wheel_inertia} kg m^2 exceeds wheel_mass x wheel_radius^2 "
                         f"({p.wheel_mass * p.wheel_radius ** 2:.3g}): more than a ring with all its mass at the rim")
     return problems
-
-
-def _as_float(name: str, value: Any, length: int | None) -> Any:
-    """``value`` as a float (or a tuple of ``length`` floats); refuses booleans, strings and wrong lengths."""
-    if length is not None:
-        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
-            raise InvalidParamsError(f"{name} must be a list of {length} numbers, got {value!r}")
-        if len(value) != length:
-            raise InvalidParamsError(f"{name} needs {length} values, got {len(value)}")
-        return tuple(_as_float(name, v, None) for v in value)
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidParamsError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
-    return float(value)
 
 
 def _canon(x: Any) -> str:

@@ -20,8 +20,6 @@ def test_default_yaml_is_exactly_the_dataclass_defaults():
     p = RobotParams.default()
     q = RobotParams()
     for f in dataclasses.fields(RobotParams):
-        if f.name == "extra":
-            continue
         assert getattr(p, f.name) == getattr(q, f.name), f.name  # exact: one robot, one digest
     assert p == q and p.digest() == q.digest()
     assert q.gear_ratio == pytest.approx(3591.0 / 187.0, rel=1e-10)
@@ -29,15 +27,13 @@ def test_default_yaml_is_exactly_the_dataclass_defaults():
 
 def test_yaml_names_every_field():
     data = yaml.safe_load(DEFAULT_PARAMS_PATH.read_text())
-    names = {f.name for f in dataclasses.fields(RobotParams)} - {"extra", "roller_angles"}
+    names = {f.name for f in dataclasses.fields(RobotParams)} - {"roller_angles"}
     assert names | {"roller_angles_deg"} == set(data)
 
 
 def test_every_field_has_a_docstring_with_a_unit():
     src = inspect.getsource(RobotParams)
     for f in dataclasses.fields(RobotParams):
-        if f.name == "extra":
-            continue
         m = re.search(rf"\n    {f.name}: (?:(?!\n    \w+:).)*?\n    \"\"\"([^\"]+)", src, re.DOTALL)
         assert m, f"{f.name} has no docstring"
         assert ":" in m.group(1)[:30], f"{f.name}: docstring must start with its unit, e.g. 'm: ...'"
@@ -148,7 +144,7 @@ def test_empty_yaml_is_refused(tmp_path):
 
 
 def test_missing_keys_are_refused_without_a_base(tmp_path):
-    with pytest.raises(InvalidParamsError, match="missing parameters.*gear_ratio") as exc:
+    with pytest.raises(InvalidParamsError, match="missing keys.*gear_ratio") as exc:
         RobotParams.from_yaml(_write(tmp_path, "wheel_radius: 0.08\n"))
     assert "base: default" in _one_line(exc)
 
@@ -191,7 +187,7 @@ def test_c620_limit_is_the_one_the_actuators_use():
 
 
 def test_boolean_and_string_fields_are_refused_in_python_too():
-    with pytest.raises(InvalidParamsError, match="wheel_radius must be a number"):
+    with pytest.raises(InvalidParamsError, match="wheel_radius: expected a number, got bool True"):
         RobotParams(wheel_radius=True)
     with pytest.raises(InvalidParamsError, match="roller_angles"):
         RobotParams(roller_angles="0.7")
