@@ -280,7 +280,8 @@ def test_a_bad_training_config_is_one_line_and_makes_no_folder(ppo_main, tmp_pat
     ("ppo.learning_rate=-1", "ppo: learning_rate must be > 0, got -1.0"),
     ("ppo.gamma=1.5", "ppo: gamma must lie in (0, 1], got 1.5"),
     ("ppo.batch_size=1", "ppo: batch_size must be >= 2"),
-    ("ppo.learning_rate=.nan", "ppo: learning_rate must be finite"),
+    ("ppo.learning_rate=.nan", "--set ppo.learning_rate=.nan: ppo.learning_rate: expected a finite number, "
+                               "got float nan"),
     ("sac.tau=0", "sac: tau must be > 0"),
 ])
 def test_bad_algorithm_settings_are_refused_before_anything_is_built(ppo_main, tmp_path, capsys, override, message):

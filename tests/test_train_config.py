@@ -37,7 +37,7 @@ def test_committed_configs_load_and_round_trip(path, tmp_path):
     ("seed", "expected KEY=VALUE"),
     ("seed=abc", "seed: expected an integer, got str 'abc'"),
     ("total_timesteps=1.5", "total_timesteps: expected an integer, got float 1.5"),
-    ("progress=3", "progress: expected true or false, got 3"),
+    ("progress=3", "--set progress=3: progress: expected true or false, got int 3"),
     ("algo=sacc", "algo: must be one of ['ppo', 'sac'], got 'sacc' (did you mean 'sac'?)"),
     ("policy.hidden=64", "policy.hidden: expected a list"),
     ("policy.hidden=[64,x]", "policy.hidden[1]: expected an integer"),
@@ -57,7 +57,8 @@ def test_unknown_keys_in_the_file_are_refused_at_every_level(tmp_path):
                        ({"env": {"action": {"bse": "pid"}}}, "env.action.bse"),
                        ({"env": {"config": {"commands": {"xdot_mx": 1}}}}, "env.config.commands.xdot_mx")]:
         (tmp_path / "c.yaml").write_text(yaml.safe_dump(raw))
-        with pytest.raises(C.TrainConfigError, match=f"^{where}: unknown key; did you mean"):
+        with pytest.raises(C.TrainConfigError, match=f"^training config {tmp_path / 'c.yaml'}: {where}: unknown key; "
+                                                      "did you mean"):
             C.load(tmp_path / "c.yaml")
 
 

@@ -9,9 +9,11 @@ algorithm (``ppo``: :class:`PpoSettings`, ``sac``: :class:`SacSettings`; only th
 back), ``env`` (:class:`train.randomization.EnvSpec`: the task config overrides, randomisation, pushes, curriculum,
 extra reward, the action map :class:`policies.action_map.ActionMapSpec`) and ``final_eval`` (:class:`FinalEval`).
 
-A key that is not a field of its section is refused with its path and the nearest known key
-(:class:`TrainConfigError`, one line); a value of the wrong type likewise (an int where a float goes is taken; a
-float where an int goes only if integral). Configs written before the sections were typed (``algo_kwargs``,
+The file is read by the one strict config loader (:mod:`odd_gym.loader`): a key that is not a field of its section is
+refused with its path and the nearest known key (:class:`TrainConfigError`, a :class:`~odd_gym.errors.ConfigError`,
+one line naming the file); a value of the wrong type likewise (an int where a float goes is taken; a float where an
+int goes only if integral; NaN nowhere); a ``--set`` item is checked against its field when it is parsed. Configs
+written before the sections were typed (``algo_kwargs``,
 ``sac_kwargs``, ``policy.vf_hidden``/``log_std_init``, the action keys directly under ``env``) are read with a
 one-line note per moved key (:data:`LEGACY_MOVES`), so old run folders still resume.
 """
@@ -20,24 +22,22 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import difflib
 import math
 import sys
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
 
-from odd_gym.errors import OddGymError
-from odd_gym.yamlio import YamlError, load_file, load_text
+from odd_gym import loader
+from odd_gym.errors import ConfigError
+from odd_gym.yamlio import YamlError, load_text
 from train.randomization import EnvSpec
 from train.teacher import Reflex
 
 
-class TrainConfigError(OddGymError, ValueError):
+class TrainConfigError(ConfigError):
     """A training config with an unknown key, a value of the wrong type or an inconsistent setting."""
 
 
@@ -303,169 +303,39 @@ class TrainConfig:
         return dataclasses.replace(self, **changes)
 
 
-# =============================================================================================
-# Typed reading of nested dicts
-# =============================================================================================
-def _fail(where: str, msg: str) -> TrainConfigError:
-    return TrainConfigError(f"{where}: {msg}" if where else msg)
-
-
-def _unknown(where: str, key: str, names: list[str]) -> TrainConfigError:
-    near = difflib.get_close_matches(key, names, n=1, cutoff=0.6)
-    hint = f"did you mean {near[0]!r}?" if near else f"known: {', '.join(sorted(names))}"
-    return _fail(_join(where, key), f"unknown key; {hint}")
-
-
-def _join(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
-
-
-def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
-
-
-def _is_union(tp: Any) -> bool:
-    return typing.get_origin(tp) is typing.Union or isinstance(tp, types.UnionType)
-
-
-def build(cls: type, data: Any, where: str = "") -> Any:
-    """An instance of dataclass ``cls`` from a nested mapping, every value checked against its field's type."""
-    if data is None:
-        data = {}
-    if dataclasses.is_dataclass(data) and isinstance(data, cls):
-        return data
-    if not isinstance(data, dict):
-        raise _fail(where, f"expected a mapping, got {type(data).__name__} {data!r}")
-    hints = _hints(cls)
-    names = [f.name for f in dataclasses.fields(cls) if f.init]
-    for key in data:
-        if key not in names:
-            raise _unknown(where, str(key), names)
-    kw = {k: _convert(v, hints[k], _join(where, k)) for k, v in data.items()}
-    try:
-        return cls(**kw)
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, TrainConfigError):
-            raise
-        raise _fail(where, str(exc)) from exc
-
-
-def _convert(value: Any, tp: Any, where: str) -> Any:
-    if tp is Any:
-        return value
-    if dataclasses.is_dataclass(tp):
-        return build(tp, value, where)
-    if _is_union(tp):
-        args = typing.get_args(tp)
-        if value is None:
-            if type(None) in args:
-                return None
-            raise _fail(where, "must not be null")
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _convert(value, a, where)
-            except TrainConfigError as exc:
-                errors.append(str(exc))
-        raise TrainConfigError(errors[-1] if len(errors) == 1 else f"{where}: expected {_name(tp)}, got {value!r}")
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        allowed = typing.get_args(tp)
-        if value not in allowed:
-            near = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1, cutoff=0.6)
-            hint = f" (did you mean {near[0]!r}?)" if near else ""
-            raise _fail(where, f"must be one of {list(allowed)}, got {value!r}{hint}")
-        return value
-    if origin in (tuple, list):
-        if not isinstance(value, (list, tuple)):
-            raise _fail(where, f"expected a list, got {type(value).__name__} {value!r}")
-        args = typing.get_args(tp)
-        if origin is list or (len(args) == 2 and args[1] is Ellipsis):
-            items = [_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value)]
-        else:
-            if len(value) != len(args):
-                raise _fail(where, f"expected {len(args)} values, got {len(value)}")
-            items = [_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))]
-        return tuple(items) if origin is tuple else items
-    if value is None:
-        raise _fail(where, f"must not be null (expected {_name(tp)})")
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise _fail(where, f"expected true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _fail(where, f"expected an integer, got {type(value).__name__} {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _fail(where, f"expected a number, got {type(value).__name__} {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise _fail(where, f"expected a string, got {type(value).__name__} {value!r}")
-        return value
-    raise _fail(where, f"unsupported field type {tp!r}")  # pragma: no cover - a new field type needs a case here
-
-
-def _name(tp: Any) -> str:
-    return getattr(tp, "__name__", str(tp))
-
-
-def to_dict(obj: Any) -> Any:
-    """Plain YAML-able data (tuples as lists); a :class:`TrainConfig` without the unused algorithm's section."""
-    if isinstance(obj, TrainConfig):
-        d = {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-        d.pop("sac" if obj.algo == "ppo" else "ppo")
-        return d
-    if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, (list, tuple)):
-        return [to_dict(v) for v in obj]
-    return obj
+def to_dict(cfg: TrainConfig) -> dict[str, Any]:
+    """Plain YAML-able data (:func:`odd_gym.loader.to_plain`: tuples as lists), without the unused algorithm's
+    section."""
+    d: dict[str, Any] = loader.to_plain(cfg)
+    d.pop("sac" if cfg.algo == "ppo" else "ppo")
+    return d
 
 
 # =============================================================================================
 # Overrides, legacy layouts, files
 # =============================================================================================
-def _field_type(cls: type, parts: list[str], item: str) -> None:
-    """Check that the dotted path ``parts`` names a field (refuse a typo before anything is built)."""
-    tp: Any = cls
-    where = ""
-    for p in parts:
-        while _is_union(tp):  # X | None: the non-null alternative
-            tp = next(a for a in typing.get_args(tp) if a is not type(None))
-        if not dataclasses.is_dataclass(tp):
-            raise _fail(f"--set {item}", f"{where} is a value, not a section")
-        names = [f.name for f in dataclasses.fields(tp) if f.init]
-        if p not in names:
-            raise TrainConfigError(f"--set {item}: {_unknown(where, p, names)}")
-        tp = _hints(tp)[p]
-        where = _join(where, p)
-
-
 def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """``key.sub=value`` items (values parsed as YAML) applied to the raw config; unknown paths refused."""
+    """``key.sub=value`` items (values parsed as YAML) applied to the raw config; an unknown path or a value of the
+    wrong type for its field is refused naming the item (``--set sac.gama=0.9: sac.gama: unknown key; ...``)."""
     for item in overrides:
-        key, eq, value = item.partition("=")
+        key, eq, text = item.partition("=")
+        source = f"--set {item}"
         if not eq or not key:
-            raise TrainConfigError(f"--set {item}: expected KEY=VALUE, e.g. seed=3 or sac.gamma=0.98")
+            raise TrainConfigError(f"{source}: expected KEY=VALUE, e.g. seed=3 or sac.gamma=0.98")
         parts = key.split(".")
-        _field_type(TrainConfig, parts, item)
+        tp = loader.field_type(TrainConfig, parts, source=source, error=TrainConfigError)
+        try:
+            value = load_text(text, source)
+        except YamlError as exc:
+            raise TrainConfigError(str(exc)) from None
+        loader.convert(value, tp, source=source, where=key, error=TrainConfigError)  # its type, before the rest
         node = raw
         for p in parts[:-1]:
             nxt = node.get(p)
             if not isinstance(nxt, dict):
                 nxt = node[p] = {}
             node = nxt
-        try:
-            node[parts[-1]] = load_text(value, f"--set {item}")
-        except YamlError as exc:
-            raise TrainConfigError(str(exc)) from None
+        node[parts[-1]] = value
     return raw
 
 
@@ -518,29 +388,26 @@ def migrate_legacy(raw: dict[str, Any], notes: list[str] | None = None) -> dict[
     return raw
 
 
-def from_dict(raw: dict[str, Any], overrides: list[str] | None = None, source: str = "config") -> TrainConfig:
-    """A :class:`TrainConfig` from the raw mapping (old layouts moved, overrides applied, everything checked)."""
+def from_dict(raw: dict[str, Any], overrides: list[str] | None = None,
+              source: str = "training config") -> TrainConfig:
+    """A :class:`TrainConfig` from the raw mapping (old layouts moved, overrides applied, everything checked by
+    :func:`odd_gym.loader.build`; ``source`` starts the messages)."""
     notes: list[str] = []
     raw = migrate_legacy(copy.deepcopy(dict(raw or {})), notes)
     if notes:
         print(f"note: {source} uses the old config layout, read as: {', '.join(notes)}", file=sys.stderr)
     raw = apply_overrides(raw, list(overrides or []))
-    return build(TrainConfig, raw)
+    return loader.build(TrainConfig, raw, source=source, error=TrainConfigError)
 
 
 def load(path: str | Path, overrides: list[str] | None = None) -> TrainConfig:
     """The YAML config at ``path`` with ``--set`` overrides."""
-    try:
-        raw = load_file(path, "training config")
-    except YamlError as exc:
-        raise TrainConfigError(str(exc)) from None
-    if raw is None:
-        raise TrainConfigError(f"training config {path} is empty (or only comments): refused rather than starting a "
-                               f"{TrainConfig.total_timesteps:,}-step run of the defaults; name at least algo and "
-                               "total_timesteps (train/configs/ppo.yaml is an example)")
-    if not isinstance(raw, dict):
-        raise TrainConfigError(f"training config {path}: expected a mapping at the top, got {type(raw).__name__}")
-    cfg = from_dict(raw, overrides, str(path))
+    what = "training config"
+    raw = loader.read_mapping(path, what, error=TrainConfigError,
+                              empty=f" (or only comments): refused rather than starting a "
+                                    f"{TrainConfig.total_timesteps:,}-step run of the defaults; name at least algo "
+                                    "and total_timesteps (train/configs/ppo.yaml is an example)")
+    cfg = from_dict(raw, overrides, f"{what} {path}")
     if "total_timesteps" not in raw and not any(o.partition("=")[0] == "total_timesteps" for o in overrides or []):
         raise TrainConfigError(f"training config {path} names no total_timesteps: refused rather than starting a "
                                f"{TrainConfig.total_timesteps:,}-step run of the default (a file cut short?); "
