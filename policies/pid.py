@@ -33,9 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from odd_gym import _jit, layout
+from odd_gym import _jit, layout, loader
 from odd_gym.params import RobotParams
-from odd_gym.yamlio import load_file
 
 #: m: the spacing reference stays this far inside [d_min, d_max] (the slides' end stops).
 D_REF_MARGIN = 0.015
@@ -93,16 +92,14 @@ TUNED_GAINS_PATH = Path(__file__).with_name("pid_gains.yaml")
 
 
 def load_gains(path: str | Path = TUNED_GAINS_PATH) -> PidGains:
-    """Gains from a YAML file written by ``train.tune_pid`` (keys ``balance``, ``steering``, ``distance``)."""
-    data = load_file(path, "PID gains file")  # odd_gym.yamlio: duplicate keys, non-text refused in one line
-    if not isinstance(data, dict):
-        raise ValueError(f"PID gains file {path}: expected a mapping of loops, got {type(data).__name__}")
-    loops = {}
-    for f_ in fields(PidGains):
-        if f_.name not in data:
-            raise ValueError(f"{path}: missing loop {f_.name!r}")
-        loops[f_.name] = LoopGains(**data[f_.name])
-    return PidGains(**loops)
+    """Gains from a YAML file written by ``train.tune_pid``: every loop (``balance``, ``steering``, ``distance``)
+    with every gain, and the ``searched`` record of the search that found them (not read). Read by the one strict
+    config loader (:mod:`odd_gym.loader`): an unknown or missing key, a value that is not a finite number, is one
+    :class:`~odd_gym.errors.ConfigError` line naming the file and the key."""
+    what = "PID gains file"
+    data = loader.read_mapping(path, what, empty=": name the gains of the balance, steering and distance loops")
+    data.pop("searched", None)  # train.tune_pid's record of the search, not a gain
+    return loader.build(PidGains, data, source=f"{what} {path}", required=[f.name for f in fields(PidGains)])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -31,8 +31,8 @@ ALLOWED = {
 #: odd_gym's plain modules: numpy, PyYAML and the standard library only -- no numba, MuJoCo, Gymnasium or torch.
 #: The robot side (deploy/) imports nothing else of odd_gym (the package itself loads nothing heavy on import: the
 #: subprocess test below), and nothing else of odd_gym reaches it through them.
-PLAIN = {"odd_gym.errors", "odd_gym.yamlio", "odd_gym.params", "odd_gym.layout", "odd_gym.conventions",
-         "odd_gym.kinematics", "odd_gym.drive", "odd_gym.measurement"}
+PLAIN = {"odd_gym.errors", "odd_gym.yamlio", "odd_gym.loader", "odd_gym.params", "odd_gym.layout",
+         "odd_gym.conventions", "odd_gym.kinematics", "odd_gym.drive", "odd_gym.measurement"}
 HEAVY = ("mujoco", "numba", "gymnasium", "torch")
 
 
