@@ -4,7 +4,8 @@ Every configuration the project reads is a dataclass -- the env config (:class:`
 robot parameters (:class:`odd_gym.params.RobotParams`), the PID gains (:class:`policies.pid.PidGains`), the training
 config (:class:`train.config.TrainConfig`), the action map of a policy's metadata
 (:class:`policies.action_map.ActionMapSpec`) -- and every one is read by :func:`build`, from a mapping that
-:func:`read_mapping` reads from a file (through the strict YAML reader :mod:`odd_gym.yamlio`):
+:func:`read_mapping` reads from a file (YAML through the strict reader :mod:`odd_gym.yamlio`; JSON, e.g. a sensor
+calibration, with the same refusals):
 
 * a key that is not a field is refused, with the nearest field's name (``did you mean 'gamma'?``) or the known ones;
 * a field without a default, and one a caller names in ``required``, must be given;
@@ -37,6 +38,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import enum
+import json
 import math
 import numbers
 import types
@@ -46,7 +48,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 from odd_gym.errors import ConfigError
-from odd_gym.yamlio import YamlError, load_file
+from odd_gym.yamlio import YamlError, decode, load_file
 
 __all__ = ["build", "convert", "field_type", "read_mapping", "suggest", "to_plain"]
 
@@ -95,12 +97,14 @@ def convert(value: Any, tp: Any, *, source: str = "", where: str = "", error: ty
         _raise(error, source, refusal)
 
 
-def read_mapping(path: str | Path, what: str, *, empty: str, error: type[ConfigError] = ConfigError) -> dict[str, Any]:
-    """The mapping at the top of the YAML file ``path`` (:func:`odd_gym.yamlio.load_file`: unreadable, not text, not
-    YAML, a duplicate key refused). Every message starts with ``"{what} {path}"``; an empty file (or only comments)
-    is refused with ``"{what} {path} is empty" + empty``, a document that is not a mapping with its type."""
+def read_mapping(path: str | Path, what: str, *, empty: str, error: type[ConfigError] = ConfigError,
+                 syntax: Literal["yaml", "json"] = "yaml") -> dict[str, Any]:
+    """The mapping at the top of the YAML (or, ``syntax="json"``, JSON) file ``path``: unreadable, not text, not
+    valid, a duplicate key refused (:func:`odd_gym.yamlio.load_file`; JSON alike). Every message starts with
+    ``"{what} {path}"``; an empty file (or only comments) is refused with ``"{what} {path} is empty" + empty``, a
+    document that is not a mapping with its type."""
     try:
-        data = load_file(path, what)
+        data = load_file(path, what) if syntax == "yaml" else _load_json(Path(path), f"{what} {path}")
     except YamlError as exc:
         raise error(str(exc)) from None
     if data is None:
@@ -108,6 +112,36 @@ def read_mapping(path: str | Path, what: str, *, empty: str, error: type[ConfigE
     if not isinstance(data, dict):
         raise error(f"{what} {path}: expected a mapping of keys to values, got {_got(data)}")
     return data
+
+
+def _load_json(path: Path, source: str) -> Any:
+    """The JSON document in ``path`` (None if the file is blank), refused as :func:`odd_gym.yamlio.load_file`
+    refuses a YAML file: one :class:`~odd_gym.yamlio.YamlError` line (unreadable, not text, not JSON, a duplicate
+    key)."""
+    try:
+        text = decode(path.read_bytes(), source, "a JSON file")
+    except OSError as exc:
+        raise YamlError(f"{source}: {exc.strerror or exc}") from None
+    if not text.strip():
+        return None
+    try:
+        return json.loads(text, object_pairs_hook=_unique)
+    except json.JSONDecodeError as exc:
+        raise YamlError(f"{source}: not valid JSON at line {exc.lineno}: {exc.msg}") from None
+    except ValueError as exc:  # _unique's
+        raise YamlError(f"{source}: {exc}") from None
+    except RecursionError:
+        raise YamlError(f"{source}: not valid JSON: nested too deeply") from None
+
+
+def _unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object's pairs as a dict, a duplicate key refused (as the YAML reader refuses one)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
 
 
 def field_type(cls: type, path: Sequence[str], *, source: str = "", error: type[ConfigError] = ConfigError) -> Any:

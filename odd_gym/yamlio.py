@@ -82,15 +82,16 @@ def load_text(text: str, source: str = "YAML") -> Any:
         raise YamlError(f"{source}: not valid YAML: nested too deeply") from None
 
 
-def decode(data: bytes, source: str) -> str:
-    """``data`` as UTF-8 text, or a one-line :class:`YamlError` naming the first byte that is not."""
+def decode(data: bytes, source: str, expected: str = "a YAML file") -> str:
+    """``data`` as UTF-8 text, or a one-line :class:`YamlError` naming the first byte that is not (and saying that
+    ``expected`` was expected)."""
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise YamlError(f"{source}: not a text file (byte 0x{data[exc.start]:02x} at offset {exc.start} is not "
-                        "UTF-8); expected a YAML file") from None
+                        f"UTF-8); expected {expected}") from None
     if "\x00" in text:
-        raise YamlError(f"{source}: not a text file (a NUL byte at offset {text.index(chr(0))}); expected a YAML file")
+        raise YamlError(f"{source}: not a text file (a NUL byte at offset {text.index(chr(0))}); expected {expected}")
     return text.removeprefix("\ufeff")
 
 
