@@ -114,36 +114,6 @@ def read_mapping(path: str | Path, what: str, *, empty: str, error: type[ConfigE
     return data
 
 
-def _load_json(path: Path, source: str) -> Any:
-    """The JSON document in ``path`` (None if the file is blank), refused as :func:`odd_gym.yamlio.load_file`
-    refuses a YAML file: one :class:`~odd_gym.yamlio.YamlError` line (unreadable, not text, not JSON, a duplicate
-    key)."""
-    try:
-        text = decode(path.read_bytes(), source, "a JSON file")
-    except OSError as exc:
-        raise YamlError(f"{source}: {exc.strerror or exc}") from None
-    if not text.strip():
-        return None
-    try:
-        return json.loads(text, object_pairs_hook=_unique)
-    except json.JSONDecodeError as exc:
-        raise YamlError(f"{source}: not valid JSON at line {exc.lineno}: {exc.msg}") from None
-    except ValueError as exc:  # _unique's
-        raise YamlError(f"{source}: {exc}") from None
-    except RecursionError:
-        raise YamlError(f"{source}: not valid JSON: nested too deeply") from None
-
-
-def _unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    """A JSON object's pairs as a dict, a duplicate key refused (as the YAML reader refuses one)."""
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"duplicate key {key!r}")
-        out[key] = value
-    return out
-
-
 def field_type(cls: type, path: Sequence[str], *, source: str = "", error: type[ConfigError] = ConfigError) -> Any:
     """The annotation of the field at the key path ``path`` (``["sac", "gamma"]``) below the dataclass ``cls``: a
     typo is refused with a did-you-mean before anything is built, a path through a value with ``"... is a value,
@@ -180,6 +150,39 @@ def to_plain(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: to_plain(v) for k, v in obj.items()}
     return obj
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON files (YAML ones: odd_gym.yamlio)
+# ---------------------------------------------------------------------------------------------
+def _load_json(path: Path, source: str) -> Any:
+    """The JSON document in ``path`` (None if the file is blank), refused as :func:`odd_gym.yamlio.load_file`
+    refuses a YAML file: one :class:`~odd_gym.yamlio.YamlError` line (unreadable, not text, not JSON, a duplicate
+    key)."""
+    try:
+        text = decode(path.read_bytes(), source, "a JSON file")
+    except OSError as exc:
+        raise YamlError(f"{source}: {exc.strerror or exc}") from None
+    if not text.strip():
+        return None
+    try:
+        return json.loads(text, object_pairs_hook=_unique)
+    except json.JSONDecodeError as exc:
+        raise YamlError(f"{source}: not valid JSON at line {exc.lineno}: {exc.msg}") from None
+    except ValueError as exc:  # _unique's
+        raise YamlError(f"{source}: {exc}") from None
+    except RecursionError:
+        raise YamlError(f"{source}: not valid JSON: nested too deeply") from None
+
+
+def _unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object's pairs as a dict, a duplicate key refused (as the YAML reader refuses one)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
