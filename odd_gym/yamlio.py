@@ -11,8 +11,8 @@ What it does differently from ``yaml.safe_load``:
   the first bad byte, not a ``UnicodeDecodeError``;
 * every YAML syntax error is one line with its line number.
 
-Errors are :class:`YamlError` (an :class:`~odd_gym.errors.OddGymError` and a ``ValueError``); each loader wraps it
-into its own error type (robot parameters, env config, training config).
+Errors are :class:`YamlError` (an :class:`~odd_gym.errors.OddGymError` and a ``ValueError``); the config loader
+(:func:`odd_gym.loader.read_mapping`) turns it into the config kind's :class:`~odd_gym.errors.ConfigError`.
 """
 
 from __future__ import annotations
