@@ -2,10 +2,10 @@
 
 Every configuration the project reads is a dataclass -- the env config (:class:`odd_gym.config.EnvConfig`), the
 robot parameters (:class:`odd_gym.params.RobotParams`), the PID gains (:class:`policies.pid.PidGains`), the training
-config (:class:`train.config.TrainConfig`), the action map of a policy's metadata
-(:class:`policies.action_map.ActionMapSpec`) -- and every one is read by :func:`build`, from a mapping that
-:func:`read_mapping` reads from a file (YAML through the strict reader :mod:`odd_gym.yamlio`; JSON, e.g. a sensor
-calibration, with the same refusals):
+config (:class:`train.config.TrainConfig`, with the action map :class:`policies.action_map.ActionMapSpec` as its
+``env.action`` section) -- and every one is read by :func:`build`, from a mapping that :func:`read_mapping` reads
+from a file (YAML through the strict reader :mod:`odd_gym.yamlio`; JSON, e.g. a sensor calibration, with the same
+refusals):
 
 * a key that is not a field is refused, with the nearest field's name (``did you mean 'gamma'?``) or the known ones;
 * a field without a default, and one a caller names in ``required``, must be given;

@@ -46,8 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from odd_gym import layout, loader
-from odd_gym.errors import ConfigError, PolicyMismatchError
+from odd_gym import layout
+from odd_gym.errors import PolicyMismatchError
 from odd_gym.kinematics import wheel_rates
 from odd_gym.params import RobotParams
 from policies.pid import (
@@ -185,8 +185,7 @@ class ActionMapSpec:
     @classmethod
     def from_metadata(cls, meta: dict[str, Any], source: str = "policy") -> ActionMapSpec:
         """The map an exported policy was trained with; :class:`PolicyMismatchError` if it cannot be rebuilt here
-        (unknown base or correction, other PID gains or loop inputs, a malformed scale: the fields are read by the
-        one strict config loader, :func:`odd_gym.loader.build`, so a value of the wrong type is named too)."""
+        (unknown base or correction, other PID gains or loop inputs, a malformed scale)."""
         base, correction = meta.get("base"), meta.get("correction", "full")
         if base not in BASES:
             raise PolicyMismatchError(f"{source}: unknown base policy {base!r}")
@@ -214,9 +213,9 @@ class ActionMapSpec:
             kw["ik_cubic"] = tuple(meta.get("ik_cubic") or (0.0, 0.0, 0.0, 0.0))
         kw["inputs"] = tuple(meta.get("inputs") or ())
         try:
-            spec = loader.build(cls, kw, source=source)
-        except ConfigError as exc:
-            raise PolicyMismatchError(str(exc)) from None
+            spec = cls(**kw)
+        except (TypeError, ValueError) as exc:
+            raise PolicyMismatchError(f"{source}: {exc}") from exc
         n = meta.get("output_size", spec.output_size)
         if n != spec.output_size:
             raise PolicyMismatchError(f"{source}: output_size {n} != the {spec.output_size} outputs a "
