@@ -1,13 +1,14 @@
-# RL from scratch: PPO on ODD-v1's reward, no teacher, no clone (docs/training.md, "RL from scratch").
+# RL from scratch: PPO on ODD-v1's reward (odd_gym.config.MeasuredReward), no teacher, no clone, no extra reward
+# terms (docs/training.md, "RL from scratch"). Every key is a train/config.py field; --set key.sub=value overrides.
 algo: ppo
 seed: 1
-total_timesteps: 12000000   # decisions: ~30 min on the 2 cores
+total_timesteps: 10000000  # decisions (5 ms each): ~20-25 min on the 2 cores
 torch_threads: 1
-n_workers: 2
-n_envs: 128
-checkpoint_every: 2000000
-keep_checkpoints: 3
-eval_every: 1000000
+n_workers: 2               # MuJoCo batch threads of the training env
+n_envs: 128                # robots in one process on the batched plant
+checkpoint_every: 1000000
+keep_checkpoints: 10
+eval_every: 500000         # decisions between training-curve points (a_square, d_circle_y, nominal robot)
 eval_scenarios: [a_square, d_circle_y]
 progress: true
 
@@ -16,34 +17,35 @@ normalize:
   clip_obs: 10.0
 
 policy:
-  hidden: [64, 64]
+  hidden: [64, 64]         # the actor, exported; small: the map below does the kinematics
   activation: tanh
 
 ppo:
-  n_steps: 64
+  n_steps: 64              # x 128 robots = 8192 decisions per update
   batch_size: 4096
   n_epochs: 4
   learning_rate: 3.0e-4
-  gamma: 0.99
+  gamma: 0.99              # per decision: a 0.5 s horizon (a fall takes ~0.3 s; the lean before a speed step ~0.2 s)
   gae_lambda: 0.95
   clip_range: 0.2
-  target_kl: 0.05
+  target_kl: 0.02
   vf_hidden: [128, 128]
-  log_std_init: -1.5
+  log_std_init: -2.0       # std 0.14 of the [-1, 1] outputs: 2.7 m/s^2 of forward acceleration noise
+  privileged_critic: true  # the critic sees the plant's truth and the drawn robot (train/asymmetric.py)
 
 imitation:
   enabled: false
 
 env:
-  action:
-    base: ik
-    ik_scale: [20.0, 0.3, 1.0, 0.3]
+  action:                  # the e2e policy's map (policies/action_map.py): a structure, not a teacher
+    base: ik               # forward acceleration integrated into the commanded speed + the command's inverse
+    ik_scale: [20.0, 0.3, 1.0, 0.3]   # kinematics with corrections of ydot, phidot, ddot
     ik_cubic: [60.0, 0.0, 0.0, 2.2]
     v_max: 3.0
     inputs: [v_cmd, x_int, yaw_int, d_err]
   decimation: 1
   max_episode_steps: 2000
-  config: {}
+  config: {}               # ODD-v1's task and reward as gym.make gives them
   extra_reward: {lin_sq: 0.0, yaw_sq: 0.0, d_sq: 0.0, du_sq: 0.0}
   randomization:
     enabled: true
@@ -53,12 +55,12 @@ env:
     slide_friction_scale: [0.5, 1.5]
     action_latency_p: 0.5
     nominal_p: 0.1
-  pushes:
-    enabled: true
-    rate: 0.5
-    min_impulse: 6.0
-    max_impulse: 22.0
+  pushes:                  # around the PID's limits (11 N s sideways, 16.75 forward): survivable ones dominate.
+    enabled: true          # U(6, 22) N s at 0.5/s (the e2e DAgger's) drove a first scratch run to a fast drift
+    rate: 0.3              # and 1000-step episodes after 5 M decisions (docs/training.md)
+    min_impulse: 2.0
+    max_impulse: 12.0
     duration: 0.02
-  curriculum:
+  curriculum:              # commands and pushes from 0.2 x to 1 x over the first 30 % of the run
     start: 0.2
     ramp: 0.3
