@@ -82,7 +82,26 @@ def test_the_actor_ignores_the_privileged_columns_and_the_critic_uses_them(tmp_p
     venv.close()
 
 
-def test_a_privileged_critic_with_imitation_is_refused():
-    cfg = train_config.load(CONFIGS / "e2e.yaml")
+def test_a_privileged_critic_is_ppos():
+    cfg = train_config.load(CONFIGS / "sac.yaml")
     with pytest.raises(ValueError, match="privileged_critic"):
         cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True}))
+
+
+def test_the_imitation_fit_sees_the_actors_columns_only():
+    """DAgger fits the actor through ``actor_forward``: with a privileged critic it must mask as the policy does."""
+    from train.imitate import actor_forward
+
+    cfg = _cfg()
+    cfg = cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True}))
+    venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
+    model = make_model(cfg, venv, Path("/nonexistent/tb"))
+    fwd, _ = actor_forward(model)
+    k = cfg.env.action.input_size
+    x = torch.randn(5, k + len(PRIVILEGED))
+    y = x.clone()
+    y[:, k:] = torch.randn(5, len(PRIVILEGED))
+    with torch.no_grad():
+        torch.testing.assert_close(fwd(x), fwd(y))
+        torch.testing.assert_close(fwd(x), model.policy.get_distribution(x).distribution.mean)
+    venv.close()

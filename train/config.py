@@ -285,9 +285,8 @@ class TrainConfig:
         if (self.imitation.enabled or self.init_from) and (self.env.action.base != "ik" or self.env.decimation != 1):
             raise ValueError("imitation: the PID teacher labels the ik map at every step (env.action.base: ik, "
                              "env.decimation: 1)")
-        if self.ppo.privileged_critic and (self.algo != "ppo" or self.imitation.enabled or self.init_from):
-            raise ValueError("ppo.privileged_critic: PPO from scratch only for now (not with imitation or init_from: "
-                             "a clone's actor and statistics have the sensor-only width)")
+        if self.ppo.privileged_critic and self.algo != "ppo":
+            raise ValueError("ppo.privileged_critic is PPO's (algo: ppo)")
 
     @property
     def dt(self) -> float:

@@ -46,9 +46,10 @@ def actor_forward(model: BaseAlgorithm):
     pol = model.policy
     if hasattr(pol, "mlp_extractor"):  # PPO
         params = list(pol.mlp_extractor.policy_net.parameters()) + list(pol.action_net.parameters())
+        feats = pol.pi_features_extractor  # identity, or the asymmetric actor's mask of the privileged columns
 
         def fwd(x: torch.Tensor) -> torch.Tensor:
-            return pol.action_net(pol.mlp_extractor.policy_net(x))
+            return pol.action_net(pol.mlp_extractor.policy_net(feats(x)))
     else:  # SAC
         actor = pol.actor
         params = list(actor.latent_pi.parameters()) + list(actor.mu.parameters())
