@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from odd_gym.params import RobotParams
+from odd_gym.params import GRAVITY, HOLD_PITCH, RobotParams, gravity_moment
 
 G = 9.81
 #: -: the largest growth of an uncorrected tilt error accepted over one gap (see the module docstring).
@@ -85,4 +85,19 @@ def gap_budget(params: RobotParams, growth: float = GAP_GROWTH) -> float:
     return fall_time_constant(params) * math.log(growth)
 
 
-__all__ = ["FallModel", "fall_model", "fall_time_constant", "gap_budget", "GAP_GROWTH"]
+def friction_current(params: RobotParams) -> float:
+    """A: the current at which a motor's torque equals the gearbox's Coulomb friction (``motor_coulomb_friction /
+    torque_constant``, 0.43 A for the default robot): a current limit at or below it cannot turn a wheel even in the
+    air (the lower bound of ``--current-limit``)."""
+    return float(params.motor_coulomb_friction) / float(params.torque_constant)
+
+
+def hold_current(params: RobotParams) -> float:
+    """A: the current per motor that holds the robot at ``odd_gym.params.HOLD_PITCH`` (0.6 rad) of tilt: the gravity
+    torque ``g sum m_i h_i sin(0.6)`` shared by four motors (7.0 A for the default robot). A limit below it balances
+    only a robot close to upright: the wheels-off bring-up's low limits (docs/deploy.md) are below it on purpose."""
+    return gravity_moment(params) * GRAVITY * math.sin(HOLD_PITCH) / (4.0 * float(params.torque_constant))
+
+
+__all__ = ["FallModel", "fall_model", "fall_time_constant", "gap_budget", "GAP_GROWTH", "friction_current",
+           "hold_current"]

@@ -15,6 +15,22 @@ motors unpowered or disarmed; see ``docs/deploy.md``):
 
 Pure stdlib + numpy; the file also records the robot parameters' digest so a calibration of another robot
 configuration is refused.
+
+**Plausibility bounds** (:meth:`Calibration.check`; ``docs/deploy.md``, "Refusals"): a calibration that passes the
+type checks but that no working sensor on this robot reads is refused when it is loaded and before it is saved, with
+:class:`~odd_gym.errors.CalibrationError`:
+
+* ``tilt_offset``: |pitch|, |roll| offset <= the arming tilt (``Limits.arm_max_pitch``, 0.1 rad). The offset is
+  what the IMU reads while the robot is held upright; more than the runtime accepts for arming means the robot was
+  not upright during the calibration, or the IMU is mounted askew (fix the mount, do not calibrate it away).
+* ``gyro_bias``: each rate <= :data:`MAX_GYRO_BIAS` (20 deg/s): the largest raw zero-rate offset of the MEMS IMUs
+  the STM32 board may carry (MPU-6050 +-20 deg/s, BMI055 +-1 deg/s; ``docs/hardware.md``, "IMU"). More means the
+  robot turned during the calibration window or the IMU is broken.
+* ``draw_wire_offset``: |offset| <= the slides' travel ``d_max - d_min`` (0.3 m): a zero error larger than the whole
+  range of d is a wrong ``--d-ref`` or another sensor, not an offset (``--d-ref`` itself must lie in
+  ``[d_min, d_max]``; the CLI refuses it before collecting readings).
+* ``encoder_offsets``: 0 .. ``deploy.protocol.ANGLE_MAX_COUNTS`` (8191), the C620's rotor-angle range.
+* ``esc_signs``: +1 or -1 each (``__post_init__``).
 """
 
 from __future__ import annotations
@@ -23,10 +39,25 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from odd_gym.errors import PolicyMismatchError
+from deploy.protocol import ANGLE_MAX_COUNTS
+from odd_gym.errors import CalibrationError, PolicyMismatchError
+
+if TYPE_CHECKING:
+    from odd_gym.params import RobotParams
 
 CALIBRATION_VERSION = "odd-calib-v1"
+#: rad/s: the largest gyro bias a calibration may hold: 20 deg/s, the largest raw zero-rate offset of the MEMS IMUs
+#: the STM32 board may carry (MPU-6050 +-20 deg/s; docs/hardware.md, "IMU"; see the module docstring).
+MAX_GYRO_BIAS = math.radians(20.0)
+
+
+def max_tilt_offset() -> float:
+    """rad: the largest IMU tilt offset a calibration may hold: the arming tilt ``Limits.arm_max_pitch``."""
+    from deploy.supervisor import Limits  # deploy.supervisor imports deploy.state, which imports this module
+
+    return float(Limits.__dataclass_fields__["arm_max_pitch"].default)
 
 
 @dataclass
@@ -53,17 +84,53 @@ class Calibration:
             raise ValueError(f"esc_signs must be four values, each +1 or -1, got {self.esc_signs}")
         self.esc_signs = tuple(int(s) for s in self.esc_signs)
 
+    def problems(self, params: RobotParams | None = None) -> list[str]:
+        """What is implausible about this calibration (the module docstring's bounds; the draw-wire bound needs
+        ``params``): one phrase per value out of bounds, [] if none."""
+        out = []
+        tilt_max = max_tilt_offset()
+        for name, v in zip(("pitch", "roll"), self.tilt_offset, strict=True):
+            if not abs(v) <= tilt_max:
+                out.append(f"tilt_offset {name} {v:+.4f} rad exceeds the arming tilt {tilt_max} rad (the robot was "
+                           "not upright during the calibration, or the IMU is mounted askew)")
+        for axis, v in zip("xyz", self.gyro_bias, strict=True):
+            if not abs(v) <= MAX_GYRO_BIAS:
+                out.append(f"gyro_bias {axis} {v:+.4f} rad/s exceeds {MAX_GYRO_BIAS:.3f} rad/s (20 deg/s, the largest "
+                           "MEMS zero-rate offset: the robot moved during the calibration, or the IMU is broken)")
+        if params is not None:
+            travel = float(params.d_max) - float(params.d_min)
+            if not abs(self.draw_wire_offset) <= travel:
+                out.append(f"draw_wire_offset {self.draw_wire_offset:+.4f} m exceeds the slides' travel d_max - d_min "
+                           f"= {travel:.3f} m (a wrong --d-ref, or another sensor)")
+        bad = [c for c in self.encoder_offsets if not 0 <= c <= ANGLE_MAX_COUNTS]
+        if bad:
+            out.append(f"encoder_offsets {list(self.encoder_offsets)} outside the C620's rotor-angle range "
+                       f"0..{ANGLE_MAX_COUNTS}")
+        return out
+
+    def check(self, params: RobotParams | None = None, source: str = "calibration") -> None:
+        """Raise :class:`CalibrationError` (one line) when :meth:`problems` finds any."""
+        found = self.problems(params)
+        if found:
+            raise CalibrationError(f"{source}: implausible: {'; '.join(found)} "
+                                   "(docs/deploy.md, \"Refusals\"; recalibrate)")
+
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(asdict(self), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path, params_digest: str | None = None) -> Calibration:
+    def load(cls, path: str | Path, params_digest: str | None = None,
+             params: RobotParams | None = None) -> Calibration:
         """Read a calibration file. Raises ValueError (one line: the file and what is wrong) for a missing or
-        unknown key, a value of the wrong kind, an ESC sign other than +1 / -1; :class:`PolicyMismatchError` for a
+        unknown key, a value of the wrong kind, an ESC sign other than +1 / -1, a value out of the plausibility
+        bounds (:class:`CalibrationError`, the draw-wire bound with ``params``); :class:`PolicyMismatchError` for a
         calibration of another robot configuration."""
         try:
-            data = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as exc:
+            data = json.loads(Path(path).read_bytes().decode("utf-8"))
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not a calibration file (not UTF-8 text: byte {exc.object[exc.start]:#04x} "
+                             f"at offset {exc.start})") from None
+        except (json.JSONDecodeError, RecursionError) as exc:
             raise ValueError(f"{path}: not a calibration file (invalid JSON: {exc})") from None
         if not isinstance(data, dict):
             raise ValueError(f"{path}: not a calibration file (a JSON object expected)")
@@ -95,6 +162,7 @@ class Calibration:
                 f"{path}: calibration was taken on robot configuration {cal.params_digest[:12]}, "
                 f"this runtime runs {params_digest[:12]}: recalibrate (python -m deploy --calibrate {path})"
             )
+        cal.check(params, str(path))
         return cal
 
 
@@ -126,12 +194,14 @@ def parse_esc_signs(text: str) -> tuple[int, int, int, int]:
 
 
 def compute_calibration(samples: dict, d_ref: float | None, params_digest: str,
-                        esc_signs: tuple[int, int, int, int] = (1, 1, 1, 1)) -> Calibration:
+                        esc_signs: tuple[int, int, int, int] = (1, 1, 1, 1),
+                        params: RobotParams | None = None) -> Calibration:
     """Calibration from raw (uncalibrated) readings collected by the runtime in dry-run mode.
 
     ``samples``: ``{"tilt": [[pitch, roll], ...], "gyro": [[x, y, z], ...], "d": [d, ...],
     "angles": [[c1, c2, c3, c4], ...]}``. ``d_ref``: the true spacing (m) during the window, or None to
-    leave the draw-wire uncorrected.
+    leave the draw-wire uncorrected. Raises :class:`CalibrationError` for readings out of the plausibility bounds
+    (the module docstring; the draw-wire bound with ``params``): nothing implausible is ever saved.
     """
     import numpy as np
 
@@ -148,7 +218,7 @@ def compute_calibration(samples: dict, d_ref: float | None, params_digest: str,
         d_off = float(d_ref - mean("d", 1)[0])
     angles = np.asarray(samples.get("angles", []), dtype=int)
     enc = tuple(int(c) for c in angles[-1]) if angles.size else (0, 0, 0, 0)
-    return Calibration(
+    cal = Calibration(
         tilt_offset=(float(tilt[0]), float(tilt[1])),
         gyro_bias=(float(gyro[0]), float(gyro[1]), float(gyro[2])),
         draw_wire_offset=d_off,
@@ -158,3 +228,5 @@ def compute_calibration(samples: dict, d_ref: float | None, params_digest: str,
         notes={"n_imu": int(len(samples.get("tilt", []))), "n_d": int(len(samples.get("d", []))),
                "gyro_std": [float(x) for x in np.asarray(samples["gyro"], float).std(axis=0)]},
     )
+    cal.check(params, "calibration readings")
+    return cal

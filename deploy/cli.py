@@ -20,47 +20,77 @@ import math
 import os
 import sys
 import warnings
+from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import can
 
+import odd_gym
 import policies
+from deploy.budgets import friction_current, hold_current
 from deploy.calibration import Calibration, compute_calibration, parse_esc_signs
 from deploy.faults import FaultSpec, FaultyBus
 from deploy.rt import fifo_granted, pin_cpu, realtime_setup
-from deploy.runtime import RealClock, RobotLike, Runtime, RuntimeConfig, print_status
+from deploy.runtime import RealClock, RobotLike, Runtime, RuntimeConfig, events_path, print_status
 from deploy.supervisor import FAULT_NAMES, Limits
 from odd_gym.errors import PolicyMismatchError
 from odd_gym.params import RobotParams
 
 SIM_COMMAND = "python -m simrobot.run"
+#: s: the longest ``--seconds``: a day (for longer, give no ``--seconds`` on the robot and stop with Ctrl-C).
+MAX_SECONDS = 86400.0
+#: the largest ``--seed`` (numpy's and Python's generators take any whole number >= 0; 63 bits keep it printable).
+MAX_SEED = 2**63 - 1
+#: The project's package folders: no output (``--log``, ``--summary``, ``--calibrate``) may land inside them (the
+#: shipped policies, gains and robot parameters are inputs of every run).
+PACKAGE_DIRS = (*(Path(m.__file__).resolve().parent for m in (policies, odd_gym)), Path(__file__).resolve().parent)
 
 
 class Refused(Exception):
     """A start refused with one line (exit 2)."""
 
 
-def finite_float(name: str, lo: float | None = None):
-    """argparse type: a finite float (>= ``lo``)."""
+def finite_float(name: str, lo: float | None = None, hi: float | None = None):
+    """argparse type: a finite float (>= ``lo``, <= ``hi``)."""
 
     def conv(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} needs a number, got {text!r}") from None
-        if not math.isfinite(v) or (lo is not None and v < lo):
-            raise argparse.ArgumentTypeError(f"{name} needs a finite number{f' >= {lo}' if lo is not None else ''}, "
-                                             f"got {text!r}")
+        if not math.isfinite(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
+            rng = (f" in [{lo:g}, {hi:g}]" if lo is not None and hi is not None
+                   else f" >= {lo:g}" if lo is not None else f" <= {hi:g}" if hi is not None else "")
+            raise argparse.ArgumentTypeError(f"{name} needs a finite number{rng}, got {text!r}")
         return v
 
     return conv
 
 
-class _Parser(argparse.ArgumentParser):
+def whole_number(name: str, lo: int, hi: int):
+    """argparse type: a whole number in [``lo``, ``hi``]."""
+
+    def conv(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} needs a whole number, got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{name} needs a whole number in [{lo}, {hi}], got {text!r}")
+        return v
+
+    return conv
+
+
+class OneLineParser(argparse.ArgumentParser):
     """argparse with its errors as one line (no usage block): ``error: ... (python -m deploy --help)``."""
 
     def error(self, message: str):
         self.exit(2, f"error: {message} ({self.prog} --help)\n")
+
+
+_Parser = OneLineParser
 
 
 def build_parser(prog: str = "python -m deploy", description: str = "ODD robot runtime (docs/deploy.md)"
@@ -71,12 +101,12 @@ def build_parser(prog: str = "python -m deploy", description: str = "ODD robot r
     ap.add_argument("--fallback", default="pid",
                     help="the fallback balancer, a name policies.make takes (numpy; default pid)")
     ap.add_argument("--params", default=None, help="robot parameters YAML (default: the package's)")
-    ap.add_argument("--seconds", type=finite_float("--seconds", 0.0), default=None,
-                    help="run length (default: until Ctrl-C on the robot, 10 s in simulation)")
+    ap.add_argument("--seconds", type=finite_float("--seconds", 0.0, MAX_SECONDS), default=None,
+                    help="run length, at most a day (default: until Ctrl-C on the robot, 10 s in simulation)")
     ap.add_argument("--log", default=None, help="CSV log of every cycle (+ LOG.events.csv: every event)")
     ap.add_argument("--summary", default=None, help="write a JSON summary of the run here (benchmarks)")
     ap.add_argument("--dry-run", action="store_true", help="read, decode and print; never send a frame")
-    ap.add_argument("--print-every", type=finite_float("--print-every", 0.0), default=None,
+    ap.add_argument("--print-every", type=finite_float("--print-every", 0.0, MAX_SECONDS), default=None,
                     help="s between status lines (default 0.5 in dry-run)")
     ap.add_argument("--quiet", action="store_true", help="no console line per event")
     ap.add_argument("--calibration", default=None, help="calibration JSON to apply")
@@ -91,7 +121,8 @@ def build_parser(prog: str = "python -m deploy", description: str = "ODD robot r
     ap.add_argument("--no-realtime", action="store_true",
                     help="do not ask for SCHED_FIFO / mlockall / CPU pinning (asked by default in real time)")
     ap.add_argument("--inject", default=None, help="faults on the runtime's bus, e.g. drop=0.05,jitter=0.002")
-    ap.add_argument("--seed", type=int, default=0, help="random seed of --inject (and of the simulated robot)")
+    ap.add_argument("--seed", type=whole_number("--seed", 0, MAX_SEED), default=0,
+                    help="random seed of --inject (and of the simulated robot), >= 0")
     return ap
 
 
@@ -103,6 +134,54 @@ def _robot_parser() -> argparse.ArgumentParser:
     for moved in ("--sim", "--sim-thread", "--sim-process"):  # the simulated robot's command is the sim side's now
         bus.add_argument(moved, action="store_true", help=argparse.SUPPRESS)
     return ap
+
+
+def _identity(path: str | os.PathLike) -> tuple:
+    """What makes two paths the same file: (device, inode) of an existing file, else the resolved path."""
+    try:
+        st = os.stat(path)
+        return ("inode", st.st_dev, st.st_ino)
+    except OSError:
+        return ("path", str(Path(path).resolve()))
+
+
+def policy_files(policy: Any) -> list[Path]:
+    """The files a policy object was loaded from (a learned policy's ``path`` and its metadata JSON beside it)."""
+    p = getattr(policy, "path", None)
+    if not isinstance(p, (str, os.PathLike)):
+        return []
+    p = Path(p)
+    return [p, p.with_suffix(".json")]
+
+
+def check_files(outputs: dict[str, str | None], inputs: dict[str, Any]) -> None:
+    """Refuse (:class:`Refused`, before anything runs or is written) an output that would lose a file or be lost
+    itself: an output equal to an input (the same resolved path or inode: a hard link counts) or to another
+    output, one inside the project's package folders (:data:`PACKAGE_DIRS`), one whose folder does not exist or
+    cannot be written, one that is a folder. ``outputs``/``inputs``: {what (an option), path or None}."""
+    outs = {k: v for k, v in outputs.items() if v}
+    ins = {k: v for k, v in inputs.items() if v}
+    seen: dict[tuple, str] = {}
+    for what, path in ins.items():
+        seen.setdefault(_identity(path), what)
+    for what, path in outs.items():
+        ident = _identity(path)
+        if ident in seen:
+            raise Refused(f"{what} {path} is the same file as {seen[ident]}: it would be overwritten (choose another "
+                          "file)")
+        seen[ident] = f"{what} {path}"
+        full = Path(path).resolve()
+        for pkg in PACKAGE_DIRS:
+            if full.is_relative_to(pkg):
+                raise Refused(f"{what} {path} lies inside the package folder {pkg}: it would overwrite the "
+                              "package's own files (write it elsewhere)")
+        if full.is_dir():
+            raise Refused(f"{what} {path} is a folder, not a file")
+        parent = full.parent
+        if not parent.is_dir():
+            raise Refused(f"{what} {path}: the folder {parent} does not exist (create it first)")
+        if not os.access(parent, os.W_OK | os.X_OK) or (full.exists() and not os.access(full, os.W_OK)):
+            raise Refused(f"{what} {path}: not writable")
 
 
 def load_params(path: str | None) -> RobotParams:
@@ -146,6 +225,8 @@ class Target:
     real_time = True
     #: the CPU to pin the runtime to under SCHED_FIFO (None: no pinning)
     runtime_cpu: int | None = None
+    #: why :meth:`start` returned False (one line; the refusal says it)
+    start_error: str = ""
 
     def open(self, a: argparse.Namespace, params: RobotParams, limits: Limits, seconds: float | None,
              realtime: bool) -> tuple[Any, Any]:
@@ -214,14 +295,33 @@ def run(a: argparse.Namespace, target: Target) -> int:
             signs = parse_esc_signs(a.esc_signs)
         except ValueError as exc:
             raise Refused(f"--esc-signs: {exc}") from None
+        if a.calibration:
+            raise Refused("--calibrate collects raw readings: give no --calibration with it")
+        if a.d_ref is not None and not params.d_min <= a.d_ref <= params.d_max:
+            raise Refused(f"--d-ref {a.d_ref} m lies outside the slides' range [d_min, d_max] = [{params.d_min}, "
+                          f"{params.d_max}] m (measure d in metres)")
+    elif a.d_ref is not None:
+        raise Refused("--d-ref is the spacing during --calibrate: give --calibrate FILE with it")
+    if a.calibration and not os.path.isfile(a.calibration):
+        raise Refused(f"--calibration {a.calibration}: no such file")
     try:
-        cal = Calibration.load(a.calibration, params.digest()) if a.calibration else None
+        cal = Calibration.load(a.calibration, params.digest(), params) if a.calibration else None
     except (PolicyMismatchError, ValueError, OSError) as exc:
         raise Refused(f"refused: {exc}") from None
+    if a.current_limit is not None:
+        i_min = friction_current(params)
+        if not a.current_limit > i_min:
+            raise Refused(f"--current-limit {a.current_limit:g} A cannot turn a wheel: it must exceed the "
+                          f"{i_min:.2f} A that overcome the gearbox friction (motor_coulomb_friction / "
+                          "torque_constant)")
     try:
         limits = Limits.for_params(params, **({} if a.current_limit is None else {"current_limit": a.current_limit}))
     except ValueError as exc:
         raise Refused(str(exc)) from None
+    if a.current_limit is not None and a.current_limit < hold_current(params):
+        print(f"note: --current-limit {a.current_limit:g} A is below the {hold_current(params):.1f} A the four motors "
+              "need to hold the robot at 0.6 rad of tilt: for the wheels-off bring-up, not for balancing",
+              file=sys.stderr)
     spec = None
     if a.inject:
         try:
@@ -237,6 +337,11 @@ def run(a: argparse.Namespace, target: Target) -> int:
             raise PolicyMismatchError(f"policy action mode {cfg.action_mode!r} is not supported by the runtime")
     except (PolicyMismatchError, ValueError, OSError, TypeError) as exc:
         raise Refused(f"refused: policy {a.policy!r}: {exc}") from None
+    inputs: dict[str, Any] = {"--params": a.params, "--calibration": a.calibration}
+    for k, f in enumerate(policy_files(policy)):
+        inputs["--policy" if k == 0 else "the --policy's metadata"] = str(f)
+    check_files({"--log": a.log, "--log's events file": str(events_path(a.log)) if a.log else None,
+                 "--summary": a.summary, "--calibrate": a.calibrate}, inputs)
 
     realtime = not a.no_realtime and target.real_time
     bus, clock = target.open(a, params, limits, seconds, realtime)
@@ -275,7 +380,7 @@ def run(a: argparse.Namespace, target: Target) -> int:
         warnings.warn(note, stacklevel=1)
     if not target.start():
         target.close()
-        raise Refused("the simulated robot's process did not start (see its error above)")
+        raise Refused(f"the simulated robot's process did not start: {target.start_error or 'no reason given'}")
     try:
         res = rt.run(seconds=seconds)
     except KeyboardInterrupt:
@@ -285,11 +390,16 @@ def run(a: argparse.Namespace, target: Target) -> int:
 
     if a.calibrate:
         try:
-            c = compute_calibration(samples, a.d_ref, params.digest(), signs)
+            c = compute_calibration(samples, a.d_ref, params.digest(), signs, params)
         except ValueError as exc:
             print(f"calibration failed: {exc}", file=sys.stderr)
             return 1
-        c.save(a.calibrate)
+        try:
+            c.save(a.calibrate)
+        except OSError as exc:  # checked before the run; the folder went away since: keep the readings
+            print(f"error: calibration not saved to {a.calibrate} ({exc.strerror or exc}); its values: "
+                  f"{json.dumps(asdict(c))}", file=sys.stderr)
+            return 1
         print(f"calibration saved to {a.calibrate}: tilt offset {c.tilt_offset}, gyro bias {c.gyro_bias}, "
               f"draw-wire offset {c.draw_wire_offset:+.5f} m, encoder offsets {c.encoder_offsets}")
         return 0
@@ -318,14 +428,23 @@ def run(a: argparse.Namespace, target: Target) -> int:
         print("run ended without arming", file=sys.stderr)
         code = 1
     if a.summary:
-        with open(a.summary, "w") as f:
-            json.dump({"exit": code, "state": res.state, "fault": res.fault_name, "degraded": res.degraded_name,
-                       "armed_at": res.armed_at - res.t_start, "cycles": res.cycles, "overruns": res.overruns,
-                       "missed": res.missed, "late_max_ms": res.late_max_ms, "gaps": res.gaps, **pst,
-                       "fifo": fifo_granted(), "policy_cpu_us": res.policy_cpu_us, "sim": sim_summary,
-                       "events": [[round(t - res.t_start, 6), e] for t, e in res.events[:50]],
-                       "runtime_imported_mujoco": "mujoco" in sys.modules}, f)
+        try:
+            _write_summary(a.summary, {
+                "exit": code, "state": res.state, "fault": res.fault_name, "degraded": res.degraded_name,
+                "armed_at": res.armed_at - res.t_start, "cycles": res.cycles, "overruns": res.overruns,
+                "missed": res.missed, "late_max_ms": res.late_max_ms, "gaps": res.gaps, **pst,
+                "fifo": fifo_granted(), "policy_cpu_us": res.policy_cpu_us, "sim": sim_summary,
+                "events": [[round(t - res.t_start, 6), e] for t, e in res.events[:50]],
+                "runtime_imported_mujoco": "mujoco" in sys.modules})
+        except OSError as exc:  # checked before the run; the folder went away since
+            print(f"error: --summary {a.summary} not written ({exc.strerror or exc})", file=sys.stderr)
     return code
 
 
-__all__ = ["Refused", "Target", "RobotTarget", "build_parser", "finite_float", "load_params", "main", "run"]
+def _write_summary(path: str, summary: dict) -> None:
+    with open(path, "w") as f:
+        json.dump(summary, f)
+
+
+__all__ = ["Refused", "Target", "RobotTarget", "build_parser", "check_files", "finite_float", "load_params", "main",
+           "policy_files", "run", "whole_number"]

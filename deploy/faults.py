@@ -21,8 +21,10 @@ the runtime *receives*:
 ``gap=SRC@T:D``  drop every frame of SRC between T and T + D s (one source silent for a while)
 ``busoff=T``     from T s on, every ``recv`` and ``send`` raises ``can.CanError`` (the controller went bus-off)
 ``hot=ESC@T:C``  from T s on, ESC (``esc1``..``esc4``, ``esc``) reports a motor temperature of C deg C
+                 (0..255: the feedback frame's temperature byte)
 ``current=ESC@T:A`` from T s on, ESC reports a torque current of A amperes whatever it is commanded (a dead
-                 phase, a broken current sensor: feedback contradicting the commands)
+                 phase, a broken current sensor: feedback contradicting the commands); signed, within the C620's
+                 +-20 A
 ``txdrop=p``     drop each frame the runtime *sends* with probability p
 ``txerror=p``    make a ``send`` call raise ``can.CanError`` with probability p
 ``NAME=V@T``     any of the above from T s on (``delay=0.004@1.5``)
@@ -43,6 +45,7 @@ from dataclasses import dataclass, field
 import can
 
 from deploy import protocol as P
+from odd_gym.params import C620_MAX_CURRENT_A
 
 SOURCE_IDS = {
     "esc1": {0x201}, "esc2": {0x202}, "esc3": {0x203}, "esc4": {0x204},
@@ -136,7 +139,12 @@ class FaultSpec:
                     ids = _ids(src)
                     if not ids <= SOURCE_IDS["esc"]:
                         raise ValueError
-                    getattr(spec, name).append((ids, _time(t), _finite(v)))
+                    val = _finite(v)
+                    if name == "hot" and not 0 <= val <= 255:  # the temperature byte: a negative one is no reading
+                        raise ValueError
+                    if name == "current" and not abs(val) <= C620_MAX_CURRENT_A:
+                        raise ValueError
+                    getattr(spec, name).append((ids, _time(t), val))
                 else:
                     raise KeyError(name)
             except KeyError:
@@ -144,7 +152,8 @@ class FaultSpec:
                                  f"{', '.join(_SCHEDULED)}") from None
             except ValueError:
                 raise ValueError(f"--inject: bad value in {item!r} (sources: {', '.join(SOURCE_IDS)}; "
-                                 f"times in s, finite, >= 0)") from None
+                                 f"times in s, finite, >= 0; probabilities in [0, 1]; hot C in 0..255; "
+                                 f"current A within +-{C620_MAX_CURRENT_A:g})") from None
         return spec
 
     def onset(self) -> float | None:

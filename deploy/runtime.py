@@ -73,6 +73,7 @@ from deploy.supervisor import (
     Supervisor,
 )
 from odd_gym import layout
+from odd_gym.config import CommandRanges
 from odd_gym.drive import SpeedLoop, SpeedLoopGains
 from odd_gym.errors import InvalidActionError, PolicyMismatchError
 from odd_gym.params import RobotParams
@@ -176,7 +177,17 @@ class RuntimeConfig:
     console: bool = True
     """print every supervisor event as one line (gaps rate-limited to ``console_gap_lines`` per second)."""
     console_gap_lines: int = 5
+    command_max: tuple[float, float, float, float] = field(default_factory=lambda: command_limits())
+    """[m/s, m/s, rad/s, m/s]: the operator command [xdot_B, ydot_B, phidot_B, ddot] is clamped to +-this before any
+    controller sees it (default: the env's command ranges, :class:`odd_gym.config.CommandRanges`: what the policies
+    were trained and tuned on); a ``command_clamped`` INFO event (console line) each time clamping starts."""
     extra: dict = field(default_factory=dict)
+
+
+def command_limits(ranges: CommandRanges | None = None) -> tuple[float, float, float, float]:
+    """[m/s, m/s, rad/s, m/s]: the largest |operator command| per component: the env's command ranges."""
+    c = ranges if ranges is not None else CommandRanges()
+    return (float(c.xdot_max), float(c.ydot_max), float(c.phidot_max), float(c.ddot_max))
 
 
 class RobotLike:
@@ -216,6 +227,61 @@ def check_policy(policy: Any, cfg: RuntimeConfig, params: RobotParams, action_mo
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise PolicyMismatchError(f"policy period {cfg.policy_dt} s is not a whole multiple of the loop "
                                   f"period {cfg.period} s")
+
+
+#: rad: the forward / backward lean of :func:`check_fallback`'s probe (a tenth of the env's fall limit).
+PROBE_LEAN = 0.05
+#: policy calls of the probe per lean (a balancer's filters settle in a few periods).
+PROBE_STEPS = 3
+
+
+def check_fallback(fallback: Any, params: RobotParams) -> None:
+    """Refuse a fallback that is no balancer (:class:`PolicyMismatchError`), by what it *is* and what it does, never
+    by its name:
+
+    * it must declare ``balancer = True`` (:data:`policies.base.BALANCER_DOC`): an excitation run (a prescribed
+      schedule, open loop on the stand) or a learned policy declares False, an object without the attribute is
+      refused too. A harmless sensor loss hands the robot to the fallback: it must be the designed controller.
+    * its answer to a standing robot leaning forward by :data:`PROBE_LEAN` must drive every wheel forward, leaning
+      backward every wheel backward (catch the fall, ``odd_gym.conventions``): a balancer with a sign error is
+      refused before arming.
+
+    (A balance check in virtual time would need the robot's plant, i.e. MuJoCo, which the runtime never imports; a
+    second, linear model of the robot here would be a second source of truth.)"""
+    declared = getattr(fallback, "balancer", None)
+    if declared is not True:
+        why = ("declares balancer = False" if declared is False
+               else "does not declare balancer = True" if declared is None else f"declares balancer = {declared!r}")
+        raise PolicyMismatchError(f"fallback {type(fallback).__name__} is no balancer ({why}; the fallback must be a "
+                                  "closed-loop balancer such as pid or lqr)")
+    i_pitch = layout.OBS_SLICES["tilt"].start
+    for lean in (PROBE_LEAN, -PROBE_LEAN):
+        obs = upright_observation(params)
+        obs[i_pitch] = lean
+        try:
+            fallback.reset()
+            for _ in range(PROBE_STEPS):
+                a = coerce_action(fallback.act(obs.copy()))
+            fallback.reset()
+        except Exception as exc:  # noqa: BLE001 - whatever it is, it must not reach the robot
+            raise PolicyMismatchError(f"fallback balancer fails on a leaning robot's observation: "
+                                      f"{type(exc).__name__}: {exc}") from None
+        if not all(x * lean > 0 for x in a.tolist()):
+            raise PolicyMismatchError(f"fallback {type(fallback).__name__} does not catch a lean of {lean:+.2f} rad "
+                                      f"(wheel-speed targets {np.round(a, 4).tolist()}, every one must have the "
+                                      "lean's sign): no balancer, or a sign error")
+
+
+def check_decision_hold(policy: Any, limits: Limits) -> None:
+    """Refuse a policy that holds each decision (``decimation`` x ``dt``) longer than the gap budget
+    (``Limits.gap_budget_s``, :mod:`deploy.budgets`): a controller that looks at the robot less often than the
+    supervisor tolerates a silent IMU cannot catch it."""
+    k = getattr(policy, "decimation", 1)
+    hold = float(k) * float(policy.dt)
+    if not hold <= limits.gap_budget_s:
+        raise PolicyMismatchError(f"policy holds each decision {hold * 1e3:.0f} ms (decimation {k} x dt "
+                                  f"{float(policy.dt) * 1e3:g} ms), longer than the gap budget "
+                                  f"{limits.gap_budget_s * 1e3:.0f} ms (deploy.budgets)")
 
 
 def coerce_action(raw: Any) -> np.ndarray:
@@ -398,6 +464,12 @@ class Runtime:
         check_policy(fallback, cfg, params, action_mode=getattr(fallback, "action_mode", None))
         if fallback.action_mode not in layout.ACTION_MODES:
             raise PolicyMismatchError(f"fallback action mode {fallback.action_mode!r} is not supported")
+        check_fallback(fallback, params)
+        cmax = tuple(float(x) for x in cfg.command_max)
+        if len(cmax) != 4 or not all(math.isfinite(x) and x >= 0 for x in cmax):
+            raise ValueError(f"command_max must be 4 finite values >= 0, got {cfg.command_max!r}")
+        self._cmd_max = cmax
+        self._clamping = False
         self.bus = bus
         self.policy = policy
         self.fallback = fallback
@@ -407,6 +479,8 @@ class Runtime:
         self._esc_signs = tuple(float(x) for x in self.state.cal.esc_signs)
         self.supervisor = Supervisor(params, cfg.limits, require_cmd_input=cfg.require_cmd_input, period=cfg.period)
         self.limits = self.supervisor.limits
+        check_decision_hold(policy, self.limits)
+        check_decision_hold(fallback, self.limits)
         self.speed_loop = SpeedLoop(params)
         self.fallback_loop = HoldingSpeedLoop(params, SpeedLoopGains.design(params, cfg.fallback_speed_hz))
         self.policy_every = int(round(cfg.policy_dt / cfg.period))
@@ -432,7 +506,7 @@ class Runtime:
         self.missed = 0
         self.counters = {"foreign": 0, "error_frames": 0, "malformed": 0, "recv_errors": 0, "send_errors": 0,
                          "frames": 0, "sent": 0, "policy_calls": 0, "fallback_calls": 0, "fallback_errors": 0,
-                         "wheel_holds": 0, "safe_stop_bursts": 0, "console_suppressed": 0}
+                         "wheel_holds": 0, "safe_stop_bursts": 0, "console_suppressed": 0, "command_clamped": 0}
         self._starts = np.empty(0)  # cycle start times, preallocated by run() (no list growth on the hot path)
         self._n_starts = 0
         self.policy_cpu: list[float] = []
@@ -548,11 +622,36 @@ class Runtime:
 
     def _command(self, t: float) -> list[float]:
         if not self.using_fallback:
-            return self.state.command_now(t)
+            return self._clamp_command(self.state.command_now(t), t)
         k = 1.0 - (t - self._ramp_t0) / self.limits.command_ramp_s
         k = k if k > 0.0 else 0.0
         r = self._ramp_from
         return [r[0] * k, r[1] * k, r[2] * k, r[3] * k]
+
+    def _clamp_command(self, cmd: list[float], t: float) -> list[float]:
+        """The operator command clamped to +-``RuntimeConfig.command_max`` (the env's ranges); an INFO event (one
+        console line) when clamping starts, none while it goes on."""
+        m = self._cmd_max
+        if -m[0] <= cmd[0] <= m[0] and -m[1] <= cmd[1] <= m[1] and -m[2] <= cmd[2] <= m[2] and -m[3] <= cmd[3] <= m[3]:
+            self._clamping = False
+            return cmd
+        out = [min(max(cmd[k], -m[k]), m[k]) for k in range(4)]
+        self.counters["command_clamped"] += 1
+        if not self._clamping:
+            self._clamping = True
+            self._note(Event(t, "INFO", "command_clamped",
+                             f"operator command [{', '.join(f'{c:+.3f}' for c in cmd)}] clamped to the robot's "
+                             f"ranges +-[{', '.join(f'{x:g}' for x in m)}] (m/s, m/s, rad/s, m/s)"))
+        return out
+
+    def _note(self, ev: Event) -> None:
+        """An event of the runtime's own (no supervisor state: the supervisor changes only through its three
+        calls): a row of the events CSV and a console line, like the supervisor's."""
+        sup = self.supervisor
+        if self.log is not None:
+            self.log.event(self.cycle, sup.state, ev.t - self.t_start, ev)
+        if self.cfg.console:
+            print(f"[{ev.t - self.t_start:9.3f} s] {STATE_NAMES[sup.state]:8s} {ev.text()}", flush=True)
 
     def _run_fallback(self, obs: np.ndarray, in_control: bool) -> str | None:
         """The fallback's action (in control: it becomes the target); what went wrong, or None."""
@@ -760,7 +859,8 @@ class Runtime:
         k = 1
         self.running = True
         perf = time.perf_counter
-        n_max = int(seconds / period) + 16 if seconds is not None else self.STARTS_RING
+        # the ring: a run longer than STARTS_RING cycles keeps the newest ones (no allocation of seconds' size)
+        n_max = min(int(seconds / period) + 16, self.STARTS_RING) if seconds is not None else self.STARTS_RING
         if self._starts.size < n_max:
             self._starts = np.zeros(n_max)
         starts = self._starts

@@ -29,3 +29,7 @@ class ProtocolError(OddGymError, ValueError):
 
 class SafetyStop(OddGymError):
     """Raised inside the robot runtime when the supervisor latches a fault."""
+
+
+class CalibrationError(OddGymError, ValueError):
+    """A sensor calibration outside what the hardware can read or the robot can stand on (``deploy.calibration``)."""

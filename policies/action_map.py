@@ -39,6 +39,7 @@ every period), for the loader and for training-time evaluation alike. Pure numpy
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,6 +55,7 @@ from policies.pid import (
     CORRECTION_NAMES,
     CORRECTION_WASHOUT_S,
     D_REF_MARGIN,
+    PITCH_REF_MAX,
     TUNED_GAINS_PATH,
     YAW_ERR_MAX,
     CascadePid,
@@ -74,6 +76,29 @@ X_INT_MAX = 1.0
 #: rad: limit of the ``yaw_int`` input (integral of the yaw-rate error; the PID's limit).
 YAW_INT_MAX = YAW_ERR_MAX
 _S = layout.OBS_SLICES
+#: -: the largest ``residual_scale``: the width of the normalised action range [-1, 1] (a correction, or one step of
+#: the residual parameterisation, larger than the whole range only saturates the wheels: bang-bang).
+RESIDUAL_SCALE_MAX = 2.0
+
+
+def _finite(name: str, values: tuple[float, ...] | float) -> None:
+    vals = values if isinstance(values, tuple) else (values,)
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+        raise ValueError(f"{name} must be finite, got {values!r}")
+
+
+def wheel_rate_per_unit(params: RobotParams) -> np.ndarray:
+    """rad/s at the wheel per unit of each body rate [xdot_B m/s, ydot_B m/s, phidot_B rad/s, ddot m/s]: the largest
+    |wheel rate| :func:`odd_gym.kinematics.wheel_rates` mixes from it over the spacing range [d_min, d_max]."""
+    d = np.array([params.d_min, params.d_max], dtype=np.float64)
+    out = np.zeros(4)
+    for k in range(4):
+        body = np.zeros((2, 4))
+        body[:, k] = 1.0
+        w = wheel_rates(body, d, float(params.wheel_radius), float(params.wheel_spacing),
+                        np.asarray(params.roller_angles, dtype=np.float64))
+        out[k] = float(np.abs(w).max())
+    return out
 
 
 def pid_gains_sha256(path: str | Path = TUNED_GAINS_PATH) -> str:
@@ -114,9 +139,14 @@ class ActionMapSpec:
             raise ValueError(f"correction must be one of {CORRECTIONS}, got {self.correction!r}")
         if self.correction != "full" and self.base != "pid":
             raise ValueError(f"correction {self.correction!r} needs base: pid")
-        if not self.residual_scale >= 0:
-            raise ValueError(f"residual_scale must be >= 0, got {self.residual_scale!r}")
+        _finite("residual_scale", self.residual_scale)
+        if not 0 <= self.residual_scale <= RESIDUAL_SCALE_MAX:
+            raise ValueError(f"residual_scale must lie in [0, {RESIDUAL_SCALE_MAX}] (the width of the normalised "
+                             f"action range), got {self.residual_scale!r}")
         object.__setattr__(self, "loop_scale", tuple(float(v) for v in self.loop_scale))
+        _finite("loop_scale", self.loop_scale)
+        _finite("washout_s", self.washout_s)
+        _finite("v_max", self.v_max)
         if self.correction == "loops" and len(self.loop_scale) != len(CORRECTION_NAMES):
             raise ValueError(f"loop_scale needs {len(CORRECTION_NAMES)} values {CORRECTION_NAMES}, "
                              f"got {self.loop_scale!r}")
@@ -130,6 +160,8 @@ class ActionMapSpec:
             if len(self.ik_scale) != 4 or not all(v >= 0 for v in self.ik_scale) or not self.ik_scale[0] > 0:
                 raise ValueError(f"ik_scale needs 4 values >= 0 (the first > 0), got {self.ik_scale!r}")
             object.__setattr__(self, "ik_cubic", tuple(float(v) for v in self.ik_cubic))
+            _finite("ik_scale", self.ik_scale)
+            _finite("ik_cubic", self.ik_cubic)
             if len(self.ik_cubic) != 4 or not all(v >= 0 for v in self.ik_cubic):
                 raise ValueError(f"ik_cubic needs 4 values >= 0, got {self.ik_cubic!r}")
             if not self.v_max > 0:
@@ -143,6 +175,44 @@ class ActionMapSpec:
             raise ValueError("inputs: a PID base feeds the network the observation only")
         if "v_cmd" in self.inputs and self.base != "ik":
             raise ValueError("input v_cmd needs base: ik")
+
+    def range_problems(self, params: RobotParams, dt: float) -> list[str]:
+        """What this map asks beyond what the robot can do (one phrase each; [] if nothing), for ``params``' robot at
+        the control period ``dt`` (s). An output of +-1 may ask at most the whole normalised wheel-speed range
+        (+-``layout.WHEEL_SPEED_SCALE`` rad/s at the wheel) in one decision, a larger scale only saturates the wheels
+        and makes the map bang-bang:
+
+        * ``loops``: the pitch-reference share <= :data:`policies.pid.PITCH_REF_MAX` (the PID's own limit of the
+          corrected reference); the ydot and ddot shares mixed into wheel rates <= the range;
+        * ``ik``: ``ik_scale + ik_cubic`` (the largest correction) mixed into wheel rates <= the range, the forward
+          acceleration over one period (``dt``); ``v_max`` mixed into wheel rates <= the range.
+
+        :meth:`__post_init__` already refused non-finite values and ``residual_scale`` above
+        :data:`RESIDUAL_SCALE_MAX`."""
+        out: list[str] = []
+        per = wheel_rate_per_unit(params)
+        top = float(layout.WHEEL_SPEED_SCALE)
+        if self.correction == "loops":
+            if abs(self.loop_scale[0]) > PITCH_REF_MAX:
+                out.append(f"loop_scale pitch_ref {self.loop_scale[0]} rad exceeds the PID's pitch-reference limit "
+                           f"{PITCH_REF_MAX} rad")
+            for k, name in ((1, "ydot"), (2, "ddot")):
+                ask = abs(self.loop_scale[k]) * per[1 if k == 1 else 3]
+                if ask > top:
+                    out.append(f"loop_scale {name} {self.loop_scale[k]} m/s asks {ask:.0f} rad/s at the wheels, more "
+                               f"than the action range {top:g} rad/s")
+        if self.base == "ik":
+            names = ("forward acceleration (m/s^2 x dt)", "ydot (m/s)", "phidot (rad/s)", "ddot (m/s)")
+            for k in range(4):
+                c = self.ik_scale[k] + self.ik_cubic[k]
+                step = c * float(dt) if k == 0 else c
+                if step * per[k] > top:
+                    out.append(f"ik_scale + ik_cubic {names[k]} {c:g} asks {step * per[k]:.0f} rad/s at the wheels in "
+                               f"one decision, more than the action range {top:g} rad/s")
+            if self.v_max * per[0] > top:
+                out.append(f"v_max {self.v_max} m/s asks {self.v_max * per[0]:.0f} rad/s at the wheels, more than the "
+                           f"action range {top:g} rad/s (v_max <= {top / per[0]:.2f} m/s)")
+        return out
 
     @property
     def output_size(self) -> int:
@@ -197,22 +267,29 @@ class ActionMapSpec:
                 old = str(meta.get("base_gains_sha256"))[:12]
                 raise PolicyMismatchError(f"{source} was trained on top of PID gains {old}, policies/pid_gains.yaml "
                                           f"is now {sha[:12]}: retrain (python -m train.ppo)")
-        kw: dict[str, Any] = {"base": base, "correction": correction,
-                              "residual_scale": float(meta.get("residual_scale") or 0.0)}
         if correction == "loops":
-            if list(meta.get("correction_names") or []) != list(CORRECTION_NAMES):
+            names = meta.get("correction_names")
+            if not isinstance(names, list) or names != list(CORRECTION_NAMES):
                 raise PolicyMismatchError(f"{source}: a loops correction {meta.get('correction_names')} needs a "
                                           f"PID base with the loop inputs {list(CORRECTION_NAMES)}")
             w = meta.get("correction_washout_s")
-            if not isinstance(w, (int, float)) or not w > 0:
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not w > 0:
                 raise PolicyMismatchError(f"{source}: a loops correction needs correction_washout_s > 0 s, "
                                           f"got {w!r}")
-            kw["loop_scale"], kw["washout_s"] = tuple(meta.get("loop_scale") or ()), float(w)
-        if base == "ik":
-            kw["ik_scale"], kw["v_max"] = tuple(meta.get("ik_scale") or ()), meta.get("v_max")
-            kw["ik_cubic"] = tuple(meta.get("ik_cubic") or (0.0, 0.0, 0.0, 0.0))
-        kw["inputs"] = tuple(meta.get("inputs") or ())
         try:
+            kw: dict[str, Any] = {"base": base, "correction": correction,
+                                  "residual_scale": _number(meta.get("residual_scale") or 0.0, "residual_scale")}
+            if correction == "loops":
+                kw["loop_scale"] = _numbers(meta.get("loop_scale") or (), "loop_scale")
+                kw["washout_s"] = float(meta["correction_washout_s"])
+            if base == "ik":
+                kw["ik_scale"] = _numbers(meta.get("ik_scale") or (), "ik_scale")
+                kw["v_max"] = _number(meta.get("v_max"), "v_max")
+                kw["ik_cubic"] = _numbers(meta.get("ik_cubic") or (0.0, 0.0, 0.0, 0.0), "ik_cubic")
+            inputs = meta.get("inputs") or ()
+            if not isinstance(inputs, (list, tuple)) or not all(isinstance(n, str) for n in inputs):
+                raise ValueError(f"inputs must be a list of names, got {inputs!r}")
+            kw["inputs"] = tuple(inputs)
             spec = cls(**kw)
         except (TypeError, ValueError) as exc:
             raise PolicyMismatchError(f"{source}: {exc}") from exc
@@ -225,6 +302,20 @@ class ActionMapSpec:
             raise PolicyMismatchError(f"{source}: input_size {n_in} != the observation plus the inputs "
                                       f"{list(spec.inputs)} ({spec.input_size})")
         return spec
+
+
+def _number(v: Any, name: str) -> float:
+    """A metadata value as a float: a JSON number only (a bool, a string, null refused)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"{name} must be a number, got {v!r}")
+    return float(v)
+
+
+def _numbers(v: Any, name: str) -> tuple[float, ...]:
+    """A metadata list as floats (numbers only)."""
+    if not isinstance(v, (list, tuple)):
+        raise ValueError(f"{name} must be a list of numbers, got {v!r}")
+    return tuple(_number(x, name) for x in v)
 
 
 class ActionMap:

@@ -11,6 +11,14 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+#: What a ``balancer = True`` class attribute on a policy declares (the robot runtime's fallback must have it,
+#: ``deploy.runtime.check_fallback``): a closed-loop controller designed to keep the robot upright from the
+#: observation alone -- it follows the operator command it is given and stands still at a zero command (the runtime
+#: ramps the command to zero when the fallback takes over). The tuned cascade PID and the LQR declare it; an
+#: excitation run (a prescribed schedule in place of the command) and a learned policy declare ``balancer = False``;
+#: an object without the attribute is no balancer either.
+BALANCER_DOC = "closed-loop controller that keeps the robot upright and stands still at a zero command"
+
 
 @runtime_checkable
 class Policy(Protocol):

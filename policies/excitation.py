@@ -120,6 +120,9 @@ class ExcitationPolicy:
 
     action_mode = "speed"
     obs_version = layout.OBS_VERSION
+    #: not a balancer (:data:`policies.base.BALANCER_DOC`): it runs a prescribed schedule in place of the operator's
+    #: command (``wheels_off``: open loop), so it can never be the runtime's fallback.
+    balancer = False
 
     def __init__(self, params: RobotParams, dt: float, run: str | ExcitationRun) -> None:
         if isinstance(run, str):

@@ -22,6 +22,7 @@ policy file that does not match is refused before the runtime arms. The digest o
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ import numpy as np
 
 from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
+from odd_gym.params import RobotParams
 from policies import onnx_reader
 from policies.action_map import ActionMapSpec, NetworkPolicy
 
@@ -54,7 +56,17 @@ def load_metadata(onnx_path: str | Path) -> dict[str, Any]:
     mp = metadata_path(p)
     if not mp.is_file():
         raise PolicyMismatchError(f"{p}: no metadata file {mp.name} beside it; export with train/export.py")
-    return json.loads(mp.read_text())
+    try:
+        meta = json.loads(mp.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise PolicyMismatchError(f"{mp}: not a policy metadata file (not UTF-8 text: byte "
+                                  f"{exc.object[exc.start]:#04x} at offset {exc.start})") from None
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise PolicyMismatchError(f"{mp}: not a policy metadata file (invalid JSON: {exc})") from None
+    if not isinstance(meta, dict):
+        raise PolicyMismatchError(f"{mp}: not a policy metadata file (a JSON object expected, got a "
+                                  f"{type(meta).__name__})")
+    return meta
 
 
 def check_metadata(meta: dict[str, Any], params: Any, dt: float, action_mode: str = "speed", *,
@@ -116,6 +128,9 @@ class _Base:
     dt: float
     action_mode: str
     obs_version: str
+    #: not a designed balancer (:data:`policies.base.BALANCER_DOC`): a learned policy's balance is whatever it
+    #: learned, so the runtime runs it as the policy, never as the fallback that catches it.
+    balancer = False
 
     def __init__(self, path: str | Path, params: Any, dt: float, action_mode: str = "speed",
                  allow_param_mismatch: bool = False) -> None:
@@ -127,10 +142,18 @@ class _Base:
         self.dt = float(self.meta["dt"])
         self.action_mode = str(self.meta["action_mode"])
         self.obs_version = str(self.meta["obs_version"])
-        self.decimation = int(self.meta.get("decimation", 1))
-        if self.decimation < 1:
-            raise PolicyMismatchError(f"{self.path}: decimation {self.decimation} must be >= 1")
+        k = self.meta.get("decimation", 1)
+        if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k != int(k) or k < 1:
+            raise PolicyMismatchError(f"{self.path}: decimation {k!r} must be a whole number >= 1 (policy periods "
+                                      "per decision)")
+        self.decimation = int(k)
+        for key in ("input", "output"):
+            if not isinstance(self.meta.get(key, ""), str):
+                raise PolicyMismatchError(f"{self.path}: the metadata's {key} {self.meta.get(key)!r} is no name")
         self.action_spec = ActionMapSpec.from_metadata(self.meta, str(self.path))
+        problems = self.action_spec.range_problems(params if params is not None else RobotParams.default(), self.dt)
+        if problems:
+            raise PolicyMismatchError(f"{self.path}: the metadata's action map is out of range: {'; '.join(problems)}")
         if self.action_spec.base == "pid" and params is None:
             raise PolicyMismatchError(f"{self.path} has a PID base, which needs the robot parameters")
         self._policy = NetworkPolicy(self._network, self.action_spec.build(params, dt), self.decimation, self.dt,
@@ -189,7 +212,12 @@ class OnnxPolicy(_Base):
         so = ort.SessionOptions()
         so.intra_op_num_threads = 1
         so.inter_op_num_threads = 1
-        self._sess = ort.InferenceSession(str(self.path), sess_options=so, providers=["CPUExecutionProvider"])
+        try:
+            self._sess = ort.InferenceSession(str(self.path), sess_options=so, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # noqa: BLE001 - onnxruntime's InvalidProtobuf / Fail / ...: one line
+            text = " ".join(str(exc).split())
+            raise PolicyMismatchError(f"{self.path}: onnxruntime cannot load the graph ({type(exc).__name__}: "
+                                      f"{text[:300]})") from None
         self._in = self.meta.get("input", "obs")
         self._out = [self.meta.get("output", "u")]
         outs = {o.name: o.shape for o in self._sess.get_outputs()}

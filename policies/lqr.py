@@ -246,6 +246,8 @@ class LqrPolicy:
 
     action_mode = "speed"
     obs_version = layout.OBS_VERSION
+    #: a closed-loop balancer (:data:`policies.base.BALANCER_DOC`): the robot runtime accepts it as the fallback.
+    balancer = True
 
     def __init__(self, gains: LqrGains, params: RobotParams | None = None, *, lean_limit: float = LEAN_LIMIT,
                  allow_param_mismatch: bool = False) -> None:

@@ -306,6 +306,8 @@ class CascadePid:
 
     action_mode = "speed"
     obs_version = layout.OBS_VERSION
+    #: a closed-loop balancer (:data:`policies.base.BALANCER_DOC`): the robot runtime accepts it as the fallback.
+    balancer = True
 
     def __init__(self, params: RobotParams, dt: float, gains: PidGains | None = None,
                  correction_washout_s: float = CORRECTION_WASHOUT_S, n: int = 1) -> None:

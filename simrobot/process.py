@@ -56,20 +56,58 @@ class SimProcess:
             cmd += ["--cpu", str(int(cpu))]
         self._cmd, self._fd = cmd, fd
         self.proc: subprocess.Popen | None = None
+        # the child's stderr goes to a file (never a pipe: a real-time child must not block on a full pipe); read
+        # back whole when it did not start (error()) and relayed after the run (finish())
+        self._err = tempfile.TemporaryFile()  # noqa: SIM115 (closed in finish() / kill())
+        self.error = ""
+        """why the child did not start (its last stderr line, or what happened), set by :meth:`start`"""
 
     def launch(self) -> None:
         """Start the child process (call before this process asks for SCHED_FIFO: the child must build its model
         under the normal scheduler; it asks for its own real-time priority when ``realtime``)."""
         env = dict(os.environ)
         env["PYTHONPATH"] = _PKG_ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        self.proc = subprocess.Popen(self._cmd, pass_fds=(self._fd,), env=env)
+        self.proc = subprocess.Popen(self._cmd, pass_fds=(self._fd,), env=env, stderr=self._err)
         os.close(self._fd)
 
     def start(self, timeout: float = 60.0) -> bool:
-        """Wait for the child's model build (``timeout`` s at most) and start it; False if it died or timed out."""
+        """Wait for the child's model build (``timeout`` s at most) and start it; False if it died or timed out
+        (then :attr:`error` says why, in one line: the child's own last line of stderr, whole)."""
         if self.proc is None:
             self.launch()
-        return self.bus.handshake(timeout, alive=lambda: self.proc.poll() is None)
+        ok = self.bus.handshake(timeout, alive=lambda: self.proc.poll() is None)
+        if not ok:
+            code = self.proc.poll()
+            if code is None:
+                self.error = f"it did not get ready within {timeout:g} s"
+            else:
+                try:
+                    self.proc.wait(timeout=5.0)  # its stderr is complete once it has exited
+                except subprocess.TimeoutExpired:  # pragma: no cover
+                    pass
+                last = self.stderr_text().strip().splitlines()
+                self.error = f"exit {code}" + (f": {last[-1].strip()}" if last else " (no message)")
+        return ok
+
+    def stderr_text(self) -> str:
+        """Everything the child wrote to stderr so far."""
+        try:
+            self._err.flush()
+            self._err.seek(0)
+            return self._err.read().decode("utf-8", "replace")
+        except (OSError, ValueError):
+            return ""
+
+    def _relay_stderr(self) -> None:
+        """The child's stderr (its warnings, notes) onto this process's, once, after the run."""
+        text = self.stderr_text()
+        if text.strip():
+            sys.stderr.write(text if text.endswith("\n") else text + "\n")
+            sys.stderr.flush()
+        try:
+            self._err.close()
+        except OSError:  # pragma: no cover
+            pass
 
     def finish(self, timeout: float = 10.0) -> dict:
         """Wait for the child's end (killed after ``timeout`` s) and return its summary ({} if it wrote none)."""
@@ -81,6 +119,7 @@ class SimProcess:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait(timeout=5.0)
+        self._relay_stderr()
         try:
             with open(self.summary_path) as f:
                 text = f.read()
@@ -103,6 +142,10 @@ class SimProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=5.0)
+        try:
+            self._err.close()
+        except OSError:  # pragma: no cover
+            pass
         self.bus.shutdown()
         try:
             os.unlink(self.summary_path)

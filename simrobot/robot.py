@@ -362,36 +362,74 @@ def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript
     return constant_command(parse_command(command))
 
 
+def build_parser():
+    """``python -m simrobot``'s options (errors as one line, exit 2: :class:`deploy.cli.OneLineParser`)."""
+    from deploy.cli import MAX_SECONDS, MAX_SEED, OneLineParser, finite_float, whole_number
+    from odd_gym.params import C620_MAX_CURRENT_A
+
+    ap = OneLineParser(prog="python -m simrobot", description="simulated ODD robot on a CAN bus")
+    ap.add_argument("--fd", type=whole_number("--fd", 0, 2**31 - 1), default=None,
+                    help="file descriptor of a PipeBus socket (from the runtime)")
+    ap.add_argument("--interface", default="udp_multicast")
+    ap.add_argument("--channel", default="239.74.163.2")
+    ap.add_argument("--seconds", type=finite_float("--seconds", 0.0, MAX_SECONDS), default=10.0)
+    ap.add_argument("--scenario", default=None, help="an odd_gym.tasks.scenarios name (e.g. stand, a_square)")
+    ap.add_argument("--command", default="0,0,0,0")
+    ap.add_argument("--seed", type=whole_number("--seed", 0, MAX_SEED), default=0)
+    ap.add_argument("--init-pitch", type=finite_float("--init-pitch"), default=0.0)
+    ap.add_argument("--params", default=None, help="robot parameters YAML (default: the package's)")
+    ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO 70 + mlockall where permitted")
+    ap.add_argument("--cpu", type=whole_number("--cpu", 0, 4095), default=None, help="pin to this CPU")
+    ap.add_argument("--summary", default=None, help="write a JSON summary of the run here")
+    ap.add_argument("--current-limit", type=finite_float("--current-limit", 0.0, C620_MAX_CURRENT_A), default=20.0,
+                    help="A: frames above this are counted")
+    return ap
+
+
+def _pipe_bus(fd: int):
+    """The :class:`~simrobot.pipe_bus.PipeBus` on ``fd``; :class:`deploy.cli.Refused` unless it is an open socket."""
+    import stat
+
+    from deploy.cli import Refused
+    from simrobot.pipe_bus import PipeBus
+
+    try:
+        mode = os.fstat(fd).st_mode
+    except OSError as exc:
+        raise Refused(f"--fd {fd}: not an open file descriptor ({exc.strerror})") from None
+    if not stat.S_ISSOCK(mode):
+        raise Refused(f"--fd {fd}: not a socket (the runtime's end of a PipeBus pair: python -m simrobot.run)")
+    return PipeBus(fd)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m simrobot``: the robot as its own process, the runtime in another -- over the file
     descriptor of a :class:`simrobot.pipe_bus.PipeBus` pair (``--fd``, what ``python -m simrobot.run`` uses) or a
-    python-can interface (``--interface udp_multicast --channel GROUP``)."""
-    import argparse
+    python-can interface (``--interface udp_multicast --channel GROUP``). A refused start is one line on stderr,
+    exit 2 (what :class:`simrobot.process.SimProcess` reports as the reason its child did not start)."""
+    import sys
+
+    from deploy.cli import Refused
+
+    try:
+        return _main(build_parser().parse_args(argv))
+    except Refused as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+
+
+def _main(a) -> int:
     import json
 
-    ap = argparse.ArgumentParser(description="simulated ODD robot on a CAN bus")
-    ap.add_argument("--fd", type=int, default=None, help="file descriptor of a PipeBus socket (from the runtime)")
-    ap.add_argument("--interface", default="udp_multicast")
-    ap.add_argument("--channel", default="239.74.163.2")
-    ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--scenario", default=None, help="an odd_gym.tasks.scenarios name (e.g. stand, a_square)")
-    ap.add_argument("--command", default="0,0,0,0")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--init-pitch", type=float, default=0.0)
-    ap.add_argument("--params", default=None, help="robot parameters YAML (default: the package's)")
-    ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO 70 + mlockall where permitted")
-    ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
-    ap.add_argument("--summary", default=None, help="write a JSON summary of the run here")
-    ap.add_argument("--current-limit", type=float, default=20.0, help="A: frames above this are counted")
-    a = ap.parse_args(argv)
-    script = make_script(a.scenario, a.command)
-    params = RobotParams.from_yaml(a.params) if a.params else RobotParams.default()
-    if a.fd is not None:
-        from simrobot.pipe_bus import PipeBus
+    from deploy.cli import Refused, _open_bus, check_files, load_params
 
-        bus = PipeBus(a.fd)
-    else:
-        bus = can.Bus(interface=a.interface, channel=a.channel, receive_own_messages=False)
+    try:
+        script = make_script(a.scenario, a.command)
+    except ValueError as exc:
+        raise Refused(str(exc)) from None
+    params = load_params(a.params)
+    check_files({"--summary": a.summary}, {"--params": a.params})
+    bus = _pipe_bus(a.fd) if a.fd is not None else _open_bus(a.interface, a.channel)
     timing: dict = {}
     robot = None
     try:

@@ -96,6 +96,7 @@ class SimTarget(Target):
 
     def start(self) -> bool:
         if self.simproc is not None and not self.simproc.start():
+            self.start_error = self.simproc.error
             return False
         if self.robot_thread is not None:
             self.robot_thread.start()

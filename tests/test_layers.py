@@ -32,7 +32,7 @@ ALLOWED = {
 #: The robot side (deploy/) imports nothing else of odd_gym (the package itself loads nothing heavy on import: the
 #: subprocess test below), and nothing else of odd_gym reaches it through them.
 PLAIN = {"odd_gym.errors", "odd_gym.yamlio", "odd_gym.params", "odd_gym.layout", "odd_gym.conventions",
-         "odd_gym.kinematics", "odd_gym.drive", "odd_gym.measurement"}
+         "odd_gym.kinematics", "odd_gym.drive", "odd_gym.measurement", "odd_gym.config"}
 HEAVY = ("mujoco", "numba", "gymnasium", "torch")
 
 
