@@ -32,7 +32,15 @@ from deploy.budgets import friction_current, hold_current
 from deploy.calibration import Calibration, compute_calibration, parse_esc_signs
 from deploy.faults import FaultSpec, FaultyBus
 from deploy.rt import fifo_granted, pin_cpu, realtime_setup
-from deploy.runtime import RealClock, RobotLike, Runtime, RuntimeConfig, events_path, print_status
+from deploy.runtime import (
+    RealClock,
+    RobotLike,
+    Runtime,
+    RuntimeConfig,
+    check_fallback,
+    events_path,
+    print_status,
+)
 from deploy.supervisor import FAULT_NAMES, Limits
 from odd_gym.errors import PolicyMismatchError
 from odd_gym.params import RobotParams
@@ -337,9 +345,15 @@ def run(a: argparse.Namespace, target: Target) -> int:
             raise PolicyMismatchError(f"policy action mode {cfg.action_mode!r} is not supported by the runtime")
     except (PolicyMismatchError, ValueError, OSError, TypeError) as exc:
         raise Refused(f"refused: policy {a.policy!r}: {exc}") from None
+    try:  # the fallback before the bus: what it is decides whether the robot may arm at all
+        fallback = policies.make(a.fallback, RobotLike(params, cfg.policy_dt))
+        check_fallback(fallback, params)
+    except (PolicyMismatchError, ValueError, OSError, TypeError) as exc:
+        raise Refused(f"refused: fallback balancer {a.fallback!r}: {exc}") from None
     inputs: dict[str, Any] = {"--params": a.params, "--calibration": a.calibration}
-    for k, f in enumerate(policy_files(policy)):
-        inputs["--policy" if k == 0 else "the --policy's metadata"] = str(f)
+    for opt, pol in (("--policy", policy), ("--fallback", fallback)):
+        for k, f in enumerate(policy_files(pol)):
+            inputs[opt if k == 0 else f"the {opt}'s metadata"] = str(f)
     check_files({"--log": a.log, "--log's events file": str(events_path(a.log)) if a.log else None,
                  "--summary": a.summary, "--calibrate": a.calibrate}, inputs)
 
@@ -368,7 +382,8 @@ def run(a: argparse.Namespace, target: Target) -> int:
         printer = _printer
 
     try:
-        rt = Runtime(bus, policy, params, cfg, clock=clock, calibration=cal, log_path=a.log, printer=printer)
+        rt = Runtime(bus, policy, params, cfg, clock=clock, calibration=cal, log_path=a.log, printer=printer,
+                     fallback=fallback)
     except (PolicyMismatchError, OSError) as exc:
         target.close()
         raise Refused(f"refused: {exc}") from None

@@ -77,14 +77,11 @@ class SimProcess:
             self.launch()
         ok = self.bus.handshake(timeout, alive=lambda: self.proc.poll() is None)
         if not ok:
-            code = self.proc.poll()
-            if code is None:
+            try:  # it closed its end or exited: its stderr is complete once it has exited
+                code = self.proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
                 self.error = f"it did not get ready within {timeout:g} s"
             else:
-                try:
-                    self.proc.wait(timeout=5.0)  # its stderr is complete once it has exited
-                except subprocess.TimeoutExpired:  # pragma: no cover
-                    pass
                 last = self.stderr_text().strip().splitlines()
                 self.error = f"exit {code}" + (f": {last[-1].strip()}" if last else " (no message)")
         return ok
