@@ -367,3 +367,11 @@ def test_the_childs_error_is_the_refusals_reason_whole():
     assert not sp.start(timeout=30)
     assert sp.error == "exit 1: error: --params x.yaml: the model cannot be built (a long reason, kept whole)"
     sp.kill()
+
+
+def test_the_simulated_robots_summary_never_overwrites_its_params(tmp_path):
+    params = _params_file(tmp_path)
+    before = digest(params)
+    refused(srobot.main, "--params", str(params), "--summary", str(params), "--interface", "virtual",
+            words=["--summary", "is the same file as --params"])
+    assert digest(params) == before
