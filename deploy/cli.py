@@ -52,7 +52,8 @@ MAX_SECONDS = 86400.0
 MAX_SEED = 2**63 - 1
 #: The project's package folders: no output (``--log``, ``--summary``, ``--calibrate``) may land inside them (the
 #: shipped policies, gains and robot parameters are inputs of every run).
-PACKAGE_DIRS = (*(Path(m.__file__).resolve().parent for m in (policies, odd_gym)), Path(__file__).resolve().parent)
+PACKAGE_DIRS = (*(Path(str(m.__file__)).resolve().parent for m in (policies, odd_gym)),
+                Path(__file__).resolve().parent)
 
 
 class Refused(Exception):
@@ -384,7 +385,7 @@ def run(a: argparse.Namespace, target: Target) -> int:
     try:
         rt = Runtime(bus, policy, params, cfg, clock=clock, calibration=cal, log_path=a.log, printer=printer,
                      fallback=fallback)
-    except (PolicyMismatchError, OSError) as exc:
+    except (PolicyMismatchError, ValueError, OSError) as exc:
         target.close()
         raise Refused(f"refused: {exc}") from None
     target.launch()  # a simulated robot's process: under the normal scheduler, it asks for its own priority
@@ -405,7 +406,7 @@ def run(a: argparse.Namespace, target: Target) -> int:
 
     if a.calibrate:
         try:
-            c = compute_calibration(samples, a.d_ref, params.digest(), signs, params)
+            c = compute_calibration(samples, a.d_ref, params.digest(), signs or (1, 1, 1, 1), params)
         except ValueError as exc:
             print(f"calibration failed: {exc}", file=sys.stderr)
             return 1

@@ -475,6 +475,8 @@ class Runtime:
         self.fallback = fallback
         self.params = params
         self.clock = clock if clock is not None else RealClock()
+        if calibration is not None:  # CalibrationError: the plausibility bounds (deploy.calibration)
+            calibration.check(params)
         self.state = RobotState(params, calibration)
         self._esc_signs = tuple(float(x) for x in self.state.cal.esc_signs)
         self.supervisor = Supervisor(params, cfg.limits, require_cmd_input=cfg.require_cmd_input, period=cfg.period)

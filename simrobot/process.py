@@ -75,10 +75,12 @@ class SimProcess:
         (then :attr:`error` says why, in one line: the child's own last line of stderr, whole)."""
         if self.proc is None:
             self.launch()
-        ok = self.bus.handshake(timeout, alive=lambda: self.proc.poll() is None)
+        proc = self.proc
+        assert proc is not None
+        ok = self.bus.handshake(timeout, alive=lambda: proc.poll() is None)
         if not ok:
             try:  # it closed its end or exited: its stderr is complete once it has exited
-                code = self.proc.wait(timeout=5.0)
+                code = proc.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 self.error = f"it did not get ready within {timeout:g} s"
             else:

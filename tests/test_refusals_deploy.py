@@ -140,6 +140,12 @@ def test_calibrate_refuses_an_absurd_d_ref_before_the_run_and_saves_nothing(tmp_
     assert not out.exists()
 
 
+def test_the_runtime_refuses_an_implausible_calibration_object():
+    with pytest.raises(CalibrationError, match="gyro_bias x"):
+        Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), PARAMS, RuntimeConfig(), clock=VirtualClock(),
+                calibration=Calibration(gyro_bias=(1.0, 0.0, 0.0)))
+
+
 def test_compute_calibration_never_returns_implausible_readings():
     ok = {"tilt": [[0.01, -0.02]] * 5, "gyro": [[0.001, 0.0, -0.002]] * 5, "d": [0.318] * 5, "angles": [[1, 2, 3, 4]]}
     compute_calibration(ok, 0.32, PARAMS.digest(), params=PARAMS)
