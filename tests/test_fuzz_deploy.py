@@ -30,7 +30,8 @@ import deploy.runtime as drt
 import simrobot.robot as srobot
 import simrobot.run as srun
 from deploy.calibration import Calibration
-from policies import learned
+from odd_gym.params import RobotParams
+from policies import learned, pid
 
 #: the package's own files, which no case may change
 PACKAGE_FILES = (learned.SHIPPED_PATH, learned.metadata_path(learned.SHIPPED_PATH),
@@ -102,6 +103,12 @@ def harness(monkeypatch, tmp_path):
         self.shutdown()
         return self.result()
 
+    # the same objects every case: the shipped robot parameters and PID gains are parsed once (YAML: most of a case's
+    # time otherwise), both frozen
+    params = RobotParams.default()
+    monkeypatch.setattr(RobotParams, "default", classmethod(lambda cls: params))
+    gains = pid.load_gains()
+    monkeypatch.setattr(pid, "load_gains", lambda path=pid.TUNED_GAINS_PATH: gains)
     monkeypatch.setattr(drt.Runtime, "run", _no_loop)
     monkeypatch.setattr(drt, "CsvLog", _StubLog)
     monkeypatch.setattr(dcli, "realtime_setup", lambda prio: [])
@@ -109,7 +116,11 @@ def harness(monkeypatch, tmp_path):
     monkeypatch.setattr(srun, "SimTarget", _StubSimTarget)
     monkeypatch.setattr(srobot, "SimRobot", _StubRobot)
     monkeypatch.chdir(tmp_path)
-    return tmp_path
+    yield tmp_path
+    stray = sorted(learned.SHIPPED_PATH.parent.glob("fuzz*"))  # an output the checks let into the package folder
+    for p in stray:
+        p.unlink()
+    assert not stray, f"written into the package folder: {stray}"
 
 
 class Files:
@@ -130,7 +141,7 @@ class Files:
         pol.write_bytes(learned.SHIPPED_PATH.read_bytes())
         (root / "in" / "pol.json").write_bytes(learned.metadata_path(learned.SHIPPED_PATH).read_bytes())
         params = root / "in" / "robot.yaml"
-        params.write_text("base: default\npayload_mass: 4.0\n")
+        params.write_text("base: default\n")  # the shipped robot: --fallback lqr uses its shipped gains (no design)
         self.inputs += [calib, pol, root / "in" / "pol.json", params]
         self.valid = {".json": calib, ".onnx": pol, ".yaml": params}
         self._file = open(root / "in" / "fd.txt", "w")  # noqa: SIM115 - an fd that is no socket (closed by close())
