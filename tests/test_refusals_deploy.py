@@ -333,6 +333,10 @@ def test_bad_numbers_are_one_line(args, words):
 
 def test_a_low_current_limit_for_the_bring_up_is_a_note_not_a_refusal():
     assert 0.4 < friction_current(PARAMS) < 0.45 and 6.9 < hold_current(PARAMS) < 7.1
+    code, out, err = call(dcli.main, robot("--dry-run", "--seconds", "0", "--no-realtime", "--current-limit", "3"))
+    assert code == 0, (out, err)
+    assert err.strip() == ("note: --current-limit 3 A is below the 7.0 A the four motors need to hold the robot at "
+                           "0.6 rad of tilt: for the wheels-off bring-up, not for balancing")
     from deploy.faults import FaultSpec
 
     assert FaultSpec.parse("current=esc1@1:-5").current  # a signed current is a reading, not a refusal
