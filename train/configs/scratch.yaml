@@ -2,7 +2,7 @@
 # terms (docs/training.md, "RL from scratch"). Every key is a train/config.py field; --set key.sub=value overrides.
 algo: ppo
 seed: 1
-total_timesteps: 10000000  # decisions (5 ms each): ~20-25 min on the 2 cores
+total_timesteps: 8000000   # decisions (5 ms each): ~17-20 min on the 2 cores
 torch_threads: 1
 n_workers: 2               # MuJoCo batch threads of the training env
 n_envs: 128                # robots in one process on the batched plant
@@ -25,7 +25,7 @@ ppo:
   batch_size: 4096
   n_epochs: 4
   learning_rate: 3.0e-4
-  gamma: 0.99              # per decision: a 0.5 s horizon (a fall takes ~0.3 s; the lean before a speed step ~0.2 s)
+  gamma: 0.995             # per decision: a 1 s horizon (a speed change is a lean, then the speed: ~0.5-1 s)
   gae_lambda: 0.95
   clip_range: 0.2
   target_kl: 0.02
@@ -46,7 +46,8 @@ env:
   decimation: 1
   max_episode_steps: 2000
   config: {}               # ODD-v1's task and reward as gym.make gives them
-  extra_reward: {lin_sq: 0.0, yaw_sq: 0.0, d_sq: 0.0, du_sq: 0.0}
+  extra_reward:            # one training-only term: - 2 |v_xy error|^2 (m/s)^2 beside ODD-v1's Huber terms, which
+    lin_sq: 2.0            # are linear beyond 0.75 m/s of xdot error (a 2nd scratch run drifted at 1 m/s standing)
   randomization:
     enabled: true
     widen: 1.0
