@@ -5,6 +5,7 @@ return and length, and the linear-velocity RMSE of the deterministic policy on t
 robot).
 
     python -m eval.curves runs/NAME [--png docs/img/training_curve.png] [--pid-lin-rmse X]
+    python -m eval.curves runs/A runs/B runs/C --png out.png --title "..."    # several runs, one line each
 
 :func:`plot_curve` draws one run (docs/training.md's figure), :func:`plot_curves` several side by side
 (``python -m eval.ablation --curves``).
@@ -56,9 +57,11 @@ def plot_curve(run: Path, png: Path, pid_lin_rmse: float | None = None) -> None:
     plt.close(fig)
 
 
-def plot_curves(curves: dict[str, Path], out: Path) -> Path:
+def plot_curves(curves: dict[str, Path], out: Path, title: str = "RL phase from the clone: training curves per seed",
+                pid_lin_rmse: float | None = None) -> Path:
     """Training curves (``curve.csv`` of runs: the mean episode return and the benchmark metric, the linear-velocity
-    RMSE on the config's eval scenarios, against wall time) side by side, one line per run; PNG at ``out``."""
+    RMSE on the config's eval scenarios, against wall time) side by side, one line per run; the tuned PID's metric
+    as a dotted line where given; PNG at ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -71,9 +74,12 @@ def plot_curves(curves: dict[str, Path], out: Path) -> Path:
         a.plot(t, [float(r["ep_return"]) for r in rows], marker="o", label=name)
         b.plot(t, [float(r["lin_rmse"]) for r in rows], marker="o", label=name)
     a.set(xlabel="wall time (min, 2 cores)", ylabel="mean training-episode return", title="return (ODD-v1 reward)")
+    if pid_lin_rmse is not None:
+        b.axhline(pid_lin_rmse, ls=":", color="k", label="tuned PID")
+        b.legend(fontsize=7)
     b.set(xlabel="wall time (min, 2 cores)", ylabel="linear-velocity RMSE (m/s)", title="benchmark metric")
     a.legend(fontsize=7)
-    fig.suptitle("RL phase from the clone: training curves per seed")
+    fig.suptitle(title)
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
@@ -81,11 +87,16 @@ def plot_curves(curves: dict[str, Path], out: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m eval.curves", description=__doc__.splitlines()[0])
-    ap.add_argument("run", type=Path, help="a training run folder (curve.csv, config.yaml)")
+    ap.add_argument("runs", type=Path, nargs="+", help="training run folders (curve.csv, config.yaml); several: one "
+                    "line each, named by the folder")
     ap.add_argument("--png", type=Path, default=Path("docs/img/training_curve.png"))
     ap.add_argument("--pid-lin-rmse", type=float, default=None, help="the tuned PID's figure, drawn as a line")
+    ap.add_argument("--title", default="training curves per seed", help="the figure's title (several runs)")
     args = ap.parse_args(argv)
-    plot_curve(args.run, args.png, args.pid_lin_rmse)
+    if len(args.runs) == 1:
+        plot_curve(args.runs[0], args.png, args.pid_lin_rmse)
+    else:
+        plot_curves({r.name: r / "curve.csv" for r in args.runs}, args.png, args.title, args.pid_lin_rmse)
     print("wrote", args.png)
     return 0
 

@@ -101,4 +101,9 @@ def test_training_curve_figures(tmp_path):
                                    "60,1000,-5.0,400,0.12,0\n120,2000,-3.0,800,0.10,0\n")
     assert curves.main([str(run), "--png", str(tmp_path / "one.png"), "--pid-lin-rmse", "0.11"]) == 0
     assert curves.plot_curves({"a": run / "curve.csv", "b": run / "curve.csv"}, tmp_path / "two.png").is_file()
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "curve.csv").write_text((run / "curve.csv").read_text())
+    assert curves.main([str(run), str(other), "--png", str(tmp_path / "three.png"), "--pid-lin-rmse", "0.11"]) == 0
+    assert (tmp_path / "three.png").stat().st_size > 0
     assert (tmp_path / "one.png").stat().st_size > 0
