@@ -6,6 +6,7 @@
 * ``"lqr"`` -- a gain-scheduled LQR designed from the robot parameters alone (:mod:`policies.lqr`; the shipped
   gains for the default robot, a fresh design, which needs MuJoCo, for another);
 * ``"learned"`` -- the shipped learned policy (``policies/shipped/learned.onnx``, :mod:`policies.learned`);
+* ``"scratch"`` -- the policy PPO learned from scratch on the env's reward (``policies/shipped/scratch.onnx``);
 * ``"excite:<run>"`` -- a prescribed excitation run for system identification (:mod:`policies.excitation`);
 * a path of an exported policy file (``*.onnx`` with its ``*.json`` metadata beside it, ``train/export.py``).
 
@@ -26,7 +27,7 @@ from policies.base import Policy
 __all__ = ["Policy", "make", "NAMES"]
 
 #: Names :func:`make` understands besides file paths.
-NAMES = ("pid", "lqr", "learned")
+NAMES = ("pid", "lqr", "learned", "scratch")
 
 
 def _robot_of(env: Any) -> tuple[Any, float]:
@@ -54,10 +55,10 @@ def make(name_or_path: str, env: Any, *, allow_param_mismatch: bool = False) -> 
         from policies.excitation import PREFIX, ExcitationPolicy
 
         return ExcitationPolicy(params, dt, str(name_or_path)[len(PREFIX):])
-    if name_or_path == "learned" or str(name_or_path).endswith(".onnx"):
+    if name_or_path in ("learned", "scratch") or str(name_or_path).endswith(".onnx"):
         from policies import learned
 
-        path = learned.SHIPPED_PATH if name_or_path == "learned" else name_or_path
+        path = {"learned": learned.SHIPPED_PATH, "scratch": learned.SCRATCH_PATH}.get(name_or_path, name_or_path)
         mode = getattr(getattr(env, "unwrapped", env), "action_mode", "speed")
         return learned.load(path, params, dt, mode, allow_param_mismatch=allow_param_mismatch)
     raise ValueError(f"unknown policy {name_or_path!r}: expected one of {NAMES}, excite:<run> or a policy file path")

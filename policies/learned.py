@@ -40,6 +40,9 @@ SHIPPED_PATH = Path(__file__).with_name("shipped") / "learned.onnx"
 #: The previous shipped policy, kept as an ablation (the tuned PID plus a learned spacing-rate correction inside its
 #: distance loop): loadable by path, ``policies.make(str(RESIDUAL_PATH), env)``.
 RESIDUAL_PATH = Path(__file__).with_name("shipped") / "residual.onnx"
+#: The policy PPO learned from scratch on ODD-v1's reward, no teacher and no clone (``policies.make("scratch", env)``;
+#: ``train/configs/scratch.yaml``, docs/training.md).
+SCRATCH_PATH = Path(__file__).with_name("shipped") / "scratch.onnx"
 FORMAT = "odd-policy-v2"
 #: Formats that :func:`check_metadata` refuses with the command that upgrades them.
 OLD_FORMATS = ("odd-policy-v1",)

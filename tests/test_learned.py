@@ -356,26 +356,28 @@ def test_graph_output_width_must_match_the_map(exported_loops, tmp_path):
         learned.load(tmp_path / "p.onnx", RobotParams.default(), 0.005)
 
 
-def test_shipped_metadata_matches_current_env():
-    meta = learned.load_metadata(learned.SHIPPED_PATH)
+@pytest.mark.parametrize("path", [learned.SHIPPED_PATH, learned.SCRATCH_PATH], ids=["learned", "scratch"])
+def test_shipped_metadata_matches_current_env(path):
+    meta = learned.load_metadata(path)
     assert meta["obs_version"] == layout.OBS_VERSION
     assert meta["obs_names"] == list(layout.OBS_NAMES)
     assert meta["params_digest"] == RobotParams.default().digest()
     assert meta["provenance"]["seed"] is not None and meta["provenance"]["git"]
     import hashlib
 
-    assert hashlib.sha256(learned.SHIPPED_PATH.read_bytes()).hexdigest() == meta["onnx_sha256"]
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == meta["onnx_sha256"]
 
 
-def test_shipped_policy_balances():
-    """Loads through policies.make("learned", env) and stands, then drives, for a few seconds without falling."""
+@pytest.mark.parametrize("name", ["learned", "scratch"])
+def test_shipped_policy_balances(name):
+    """Loads through policies.make(name, env) and stands, then drives, for a few seconds without falling."""
     import gymnasium as gym
 
     import odd_gym  # noqa: F401
 
     env = gym.make("ODD-v1")
-    pol = policies.make("learned", env)
-    assert "learned" in policies.NAMES
+    pol = policies.make(name, env)
+    assert name in policies.NAMES
     for seed, cmd in ((0, [0.0, 0.0, 0.0, 0.0]), (1, [0.3, 0.0, 0.0, 0.0]), (2, [0.0, 0.2, 0.5, 0.0])):
         obs, _ = env.reset(seed=seed, options={"command": np.array(cmd), "pitch": 0.03})
         pol.reset()
