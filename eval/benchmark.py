@@ -2,8 +2,11 @@
 
 ``python -m eval.benchmark`` (console script ``odd-benchmark``) runs every policy on every scenario with the nominal
 robot (seed ``--seed``; logged and plotted), on ``--seeds`` randomised robots per scenario (seeds ``--seed`` + 1 ..
-``--seed`` + N, the same for every policy) and the push-recovery test, on a pool of ``--workers`` processes, and
-writes ``report.md``, CSVs and plots into ``--out``. Deterministic given the seeds. See ``docs/benchmark.md``.
+``--seed`` + N, the same for every policy) and the push-recovery test, and writes ``report.md``, CSVs and plots into
+``--out``. The episodes run on the batched plant: each of ``--workers`` processes steps its share of them together on
+one vector env of ``--slots`` robots (:func:`eval.runner.run_jobs`; every robot has its own policy object and
+schedule; the numbers are the single env's to the last bit, tests/test_benchmark.py). Deterministic given the seeds.
+It prints, and the report records, its wall clock and the machine's load. See ``docs/benchmark.md``.
 
 Examples::
 
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import os
 import subprocess
 import sys
 import time
@@ -24,8 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import odd_gym
-from eval.push import DIRECTIONS, PushSpec, common_impulses, push_series, run_push
-from eval.runner import RunSpec, parallel_map, run_spec
+from eval.push import DIRECTIONS, PushSpec, common_impulses, search_program, series_program
+from eval.runner import DEFAULT_SLOTS, RunSpec, run_jobs, run_program
 from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS
 from odd_gym.model.solver import describe as solver_label
 from odd_gym.randomization import Randomization
@@ -44,6 +48,8 @@ class BenchmarkConfig:
     seed: int = 0
     contact: str = "virtual"
     workers: int = 2
+    slots: int = DEFAULT_SLOTS
+    """robots per worker's vector env."""
     push: bool = True
     quick: bool = False
     plots: bool = True
@@ -66,11 +72,23 @@ def _default_policies() -> tuple[str, ...]:
 DEFAULT_POLICIES = _default_policies()
 
 
-def _dispatch(task: tuple[str, Any]) -> Any:
-    kind, spec = task
-    if kind == "series":
-        return push_series(*spec)
-    return run_spec(spec) if kind == "run" else run_push(spec)
+def _program(job: Any, dt: float) -> Any:
+    """A benchmark job as the batched runner's program: a run (:class:`RunSpec`), a push search
+    (:class:`PushSpec`) or a push series (``(PushSpec, impulse N s)``)."""
+    if isinstance(job, RunSpec):
+        return run_program(job, dt)
+    if isinstance(job, PushSpec):
+        return search_program(job, dt)
+    return series_program(job[0], job[1], dt)
+
+
+def load_text() -> str:
+    """The machine's load now: the 1-minute load average over the CPUs it has (what the time was measured on)."""
+    try:
+        load = f"load average {os.getloadavg()[0]:.1f}"
+    except OSError:
+        load = "load average unknown"
+    return f"{load} on {os.cpu_count()} CPU(s)"
 
 
 def _git_commit() -> str:
@@ -85,20 +103,19 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def build_tasks(cfg: BenchmarkConfig) -> tuple[list, list, list]:
-    """(nominal, randomised, push) task lists of ``(kind, spec)``."""
+def build_tasks(cfg: BenchmarkConfig) -> tuple[list[RunSpec], list[RunSpec], list[PushSpec]]:
+    """(nominal, randomised, push) job lists."""
     scen = _scenarios.get(list(cfg.scenarios))
     rscen = [s for s in _scenarios.get(list(cfg.robust_scenarios)) if s in scen]
     ranges = _ranges(cfg.randomization)
-    nominal = [("run", RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True, robot=cfg.robot, solver=cfg.solver))
+    nominal = [RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True, robot=cfg.robot, solver=cfg.solver)
                for s in scen for p in cfg.policies]
-    robust = [("run", RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact, robot=cfg.robot, solver=cfg.solver))
+    robust = [RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact, robot=cfg.robot, solver=cfg.solver)
               for s in rscen for i in range(cfg.seeds) for p in cfg.policies]
     pushes = []
     if cfg.push:
         kw = {"step": 2.0, "refine": 1, "observe_s": 2.0} if cfg.quick else {}
-        pushes = [("push", PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, robot=cfg.robot,
-                                         solver=cfg.solver, **kw))
+        pushes = [PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, robot=cfg.robot, solver=cfg.solver, **kw)
                   for p in cfg.policies for d in DIRECTIONS]
     return nominal, robust, pushes
 
@@ -117,27 +134,32 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
 
     odd_gym.use_headless_gl()
     t0 = time.perf_counter()
+    load0 = load_text()
     nominal, robust, pushes = build_tasks(cfg)
-    tasks = pushes + robust + nominal  # longest first: better packing on the pool
+    runs = sorted(robust + nominal, key=lambda r: -r.scenario.duration)  # stable: the order within a length kept
+    jobs: list[Any] = [*pushes, *runs]  # longest first: the searches, then the runs by length
+    order = {id(j): i for i, j in enumerate(jobs)}
     bar = None
     if cfg.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(tasks), desc="benchmark", unit="run", file=sys.stderr)
+        bar = tqdm(total=len(jobs), desc="benchmark", unit="run", file=sys.stderr)
     try:
-        results = parallel_map(_dispatch, tasks, workers=cfg.workers, progress=bar)
+        results = run_jobs(jobs, _program, cfg.contact, cfg.solver, workers=cfg.workers, slots=cfg.slots,
+                           progress=bar)
     finally:
         if bar is not None:
             bar.close()
     push_res = results[: len(pushes)]
-    rob_res = results[len(pushes) : len(pushes) + len(robust)]
-    nom_res = results[len(pushes) + len(robust) :]
+    rob_res = [results[order[id(r)]] for r in robust]
+    nom_res = [results[order[id(r)]] for r in nominal]
     series = []
     if push_res and cfg.plots:  # each policy on the same push per direction: the largest one all survived
         common = common_impulses(push_res)
-        series = parallel_map(_dispatch, [("series", (spec, common[spec.direction])) for _, spec in pushes],
-                              workers=cfg.workers)
+        series = run_jobs([(spec, common[spec.direction]) for spec in pushes], _program, cfg.contact, cfg.solver,
+                          workers=cfg.workers, slots=cfg.slots)
     elapsed = time.perf_counter() - t0
+    load1 = load_text()
     scen = _scenarios.get(list(cfg.scenarios))
     dt = 0.005
     meta = {
@@ -154,10 +176,13 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
                                           if robust else "none"),
         "runs": f"{len(nominal)} nominal, {len(robust)} randomised, {len(pushes)} push series"
                 + (" (quick)" if cfg.quick else ""),
-        "runtime": f"{elapsed:.0f} s on {cfg.workers} worker(s)",
+        "runtime": f"{elapsed:.0f} s wall clock on {cfg.workers} worker(s) x {cfg.slots} robots; {load0} at the "
+                   f"start, {load1.split(' on ')[0]} at the end",
     }
     path = write_report(out, list(cfg.policies), scen, nom_res, rob_res, push_res, dt, meta,
                         ranges_table=_ranges(cfg.randomization).table(), plots=cfg.plots, push_series=series)
+    print(f"benchmark: {elapsed:.0f} s wall clock ({cfg.workers} worker(s) x {cfg.slots} robots); {load0} at the "
+          f"start, {load1} at the end")
     return path
 
 
@@ -179,7 +204,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--out", type=Path, default=Path("out/benchmark"), help="report folder (default out/benchmark)")
     ap.add_argument("--contact", default="virtual", choices=["virtual", "rollers"])
-    ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="worker processes, each with one vector env (default 2)")
+    ap.add_argument("--slots", type=int, default=DEFAULT_SLOTS,
+                    help=f"robots in each worker's vector env (default {DEFAULT_SLOTS})")
     ap.add_argument("--robot", default=None,
                     help="the simulated robot: a profile (default, realistic) or a params YAML, e.g. one written by "
                          "python -m sysid fit (default: the default robot; policies are built for the default)")
@@ -211,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--policies: {exc}")
     cfg = BenchmarkConfig(policies=tuple(args.policies), scenarios=scen, robust_scenarios=rscen or ("all",),
                           seeds=seeds if rscen else 0, seed=args.seed, contact=args.contact,
-                          workers=max(1, args.workers), push=not args.no_push, quick=args.quick,
+                          workers=max(1, args.workers), slots=max(1, args.slots), push=not args.no_push, quick=args.quick,
                           plots=not args.no_plots, progress=not args.no_progress, robot=args.robot,
                           randomization=args.randomization, solver=args.solver)
     path = run_benchmark(cfg, args.out)

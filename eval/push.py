@@ -12,7 +12,13 @@ failure; then ``refine`` bisection steps between the last survived and the first
 0.0625 N s resolution). The result is the largest survived impulse before the first failure (0 if even the first
 step fell; ``max_impulse`` if none fell, reported as a lower bound). Deterministic: every trial uses the same seed.
 
-:func:`push_series` records one trial as a time series (pitch, body velocity, wheel currents) for the report's
+:func:`search_program` runs the search as a program of the batched runner
+(:func:`odd_gym.tasks.episode.run_batched`, each trial :func:`trial_episode` on its own robot): the rising impulses
+``wave`` at a time on as many robots, the bisection one at a time. The result counts the rising trials in order up
+to the first failure (those after it in its wave are dropped), so it is the one-trial-at-a-time search's to the
+last bit (tests/test_benchmark.py keeps that search as the oracle).
+
+:func:`series_program` records one trial as a time series (pitch, body velocity, wheel currents) for the report's
 push-recovery figure; :func:`common_impulses` picks, per direction, the largest impulse every policy survived, so
 the policies are compared on the same push.
 """
@@ -23,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.episode import Episode, Program
 from odd_gym.tasks.scenarios import Scenario
 
 DIRECTIONS: dict[str, tuple[float, float]] = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
@@ -58,7 +64,7 @@ class PushResult:
     trials: list[tuple[float, bool]]
 
 
-#: What :func:`push_series` logs per policy step (see :mod:`odd_gym.tasks.metrics` for the units).
+#: What :func:`series_program` logs per policy step (see :mod:`odd_gym.tasks.metrics` for the units).
 SERIES_KEYS = ("t", "pitch", "velocity", "current")
 
 
@@ -68,43 +74,68 @@ def stand(spec: PushSpec, d0: float) -> Scenario:
                     segments=tuple((s, (0.0, 0.0, 0.0, 0.0)) for s in (spec.settle_s, spec.observe_s) if s > 0))
 
 
-def trial_log(env, policy, impulse: np.ndarray, spec: PushSpec) -> tuple[bool, dict[str, np.ndarray]]:
-    """One push trial (:func:`run_episode` on :func:`stand` with the push after the settle): whether the robot
-    survived, and the episode's log."""
-    n_settle = int(round(spec.settle_s / env.dt))
-    survived = True
-
-    def on_step(k: int, _obs: np.ndarray, _info: dict, terminated: bool) -> None:
-        nonlocal survived
-        if k == n_settle:
-            env.push(impulse, spec.duration_s)
-        survived = survived and not terminated
-
-    log = run_episode(env, policy, stand(spec, env.params.d_init), spec.seed, on_step)
-    return survived, log
-
-
-def trial(env, policy, impulse: np.ndarray, spec: PushSpec) -> bool:
-    """One push trial; True if the robot survived."""
-    return trial_log(env, policy, impulse, spec)[0]
-
-
-def push_series(spec: PushSpec, impulse: float) -> dict[str, np.ndarray]:
-    """One trial of ``spec.policy`` pushed with ``impulse`` (N s) along ``spec.direction``, as arrays of
-    :data:`SERIES_KEYS` (t in s from the push, pitch rad, velocity (n, 4) in B, current (n, 4) A; one row per policy
-    step) plus ``survived``, ``impulse``, ``policy`` and ``direction``."""
-    from eval.runner import make_env, make_policy
-
-    env = make_env(None, None, spec.contact, spec.solver)
-    try:
-        policy = make_policy(spec.policy, env.dt)
-        ok, log = trial_log(env, policy, float(impulse) * np.asarray(DIRECTIONS[spec.direction]), spec)
-    finally:
-        env.close()
+def _series(spec: PushSpec, impulse: float, ok: bool, log: dict[str, np.ndarray]) -> dict:
     out: dict = {"t": log["t"][1:] - spec.settle_s, "pitch": log["pitch"][1:], "velocity": log["velocity"][1:],
                  "current": log["current"][1:]}
     out.update(survived=bool(ok), impulse=float(impulse), policy=spec.policy, direction=spec.direction)
     return out
+
+
+def trial_episode(spec: PushSpec, impulse: float, dt: float, params=None) -> Episode:
+    """One trial, pushed with ``impulse`` (N s) along ``spec.direction``, as an
+    :class:`~odd_gym.tasks.episode.Episode` (control period ``dt`` s) on robot ``params`` (None: the default):
+    :func:`stand` from the robot's ``d_init``, the push after the settle. Survived: its log's ``terminated`` is
+    False."""
+    from odd_gym.params import RobotParams
+
+    p = params if params is not None else RobotParams.default()
+    j = float(impulse) * np.asarray(DIRECTIONS[spec.direction])
+    return Episode(spec.policy, stand(spec, p.d_init), spec.seed, p,
+                   push=(int(round(spec.settle_s / dt)), tuple(j.tolist()), spec.duration_s))
+
+
+def search_program(spec: PushSpec, dt: float, wave: int = 4) -> Program:
+    """The search of the module docstring in ``spec.direction`` on ``spec.robot`` (policy built for the default
+    robot), as a program for the batched runner (``dt``: the control period, s); returns its :class:`PushResult`."""
+    from eval.runner import nominal_params
+
+    params = nominal_params(spec.robot)
+    trials: list[tuple[float, bool]] = []
+    good, bad = 0.0, float("inf")
+    n = int(np.floor(spec.max_impulse / spec.step + 1e-9))
+    k = 1
+    while k <= n and not np.isfinite(bad):
+        ks = list(range(k, min(k + wave, n + 1)))
+        logs = yield [trial_episode(spec, i * spec.step, dt, params) for i in ks]
+        for i, log in zip(ks, logs, strict=True):
+            j = i * spec.step
+            ok = not bool(log["terminated"])
+            trials.append((float(j), ok))
+            if ok:
+                good = j
+            else:
+                bad = j
+                break
+        k += wave
+    if np.isfinite(bad):
+        for _ in range(spec.refine):
+            mid = 0.5 * (good + bad)
+            ok = not bool((yield [trial_episode(spec, mid, dt, params)])[0]["terminated"])
+            trials.append((float(mid), ok))
+            if ok:
+                good = mid
+            else:
+                bad = mid
+    return PushResult(policy=spec.policy, direction=spec.direction, survived=good, failed=bad, trials=trials)
+
+
+def series_program(spec: PushSpec, impulse: float, dt: float) -> Program:
+    """One trial of ``spec.policy`` pushed with ``impulse`` (N s) along ``spec.direction`` on the default robot, as
+    a program for the batched runner; returns arrays of :data:`SERIES_KEYS` (t in s from the push, pitch rad,
+    velocity (n, 4) in B, current (n, 4) A; one row per policy step) plus ``survived``, ``impulse``, ``policy`` and
+    ``direction``."""
+    log = (yield [trial_episode(spec, impulse, dt)])[0]
+    return _series(spec, impulse, not bool(log["terminated"]), log)
 
 
 def common_impulses(results: list[PushResult]) -> dict[str, float]:
@@ -113,42 +144,6 @@ def common_impulses(results: list[PushResult]) -> dict[str, float]:
     for r in results:
         out[r.direction] = min(out.get(r.direction, np.inf), r.survived)
     return out
-
-
-def run_push(spec: PushSpec) -> PushResult:
-    """Rising impulses then bisection in one direction (see the module docstring)."""
-    from eval.runner import make_env, make_policy, nominal_params
-
-    env = make_env(None if spec.robot is None else nominal_params(spec.robot), None, spec.contact, spec.solver)
-    policy = make_policy(spec.policy, env.dt)
-    u = np.asarray(DIRECTIONS[spec.direction])
-    trials: list[tuple[float, bool]] = []
-
-    def ok(j: float) -> bool:
-        res = trial(env, policy, j * u, spec)
-        trials.append((float(j), bool(res)))
-        return res
-
-    try:
-        good, bad = 0.0, float("inf")
-        n = int(np.floor(spec.max_impulse / spec.step + 1e-9))
-        for k in range(1, n + 1):
-            j = k * spec.step
-            if ok(j):
-                good = j
-            else:
-                bad = j
-                break
-        if np.isfinite(bad):
-            for _ in range(spec.refine):
-                mid = 0.5 * (good + bad)
-                if ok(mid):
-                    good = mid
-                else:
-                    bad = mid
-    finally:
-        env.close()
-    return PushResult(policy=spec.policy, direction=spec.direction, survived=good, failed=bad, trials=trials)
 
 
 def summarize(results: list[PushResult]) -> dict[str, dict[str, float]]:

@@ -1,5 +1,8 @@
 """Run named policies on scenarios: one job -> metrics (:func:`run_spec`), many jobs on a process pool
-(:func:`run_many`); one episode -> a log is the task layer's :func:`odd_gym.tasks.episode.run_episode`.
+(:func:`run_many`), many jobs on the batched plant (:func:`run_jobs`: each worker process runs its share of the
+jobs together on one :class:`odd_gym.vector_env.OddVectorEnv`, the same results as :func:`run_spec`'s); one episode
+-> a log is the task layer's :func:`odd_gym.tasks.episode.run_episode`, many at once its
+:func:`~odd_gym.tasks.episode.run_batched`.
 
 Determinism: a run depends only on (policy, scenario, seed, randomisation, contact). The env is reset with the
 seed and a fixed initial state (the scenario's d and yaw, zero pitch); the randomised robot is drawn from the seed
@@ -12,8 +15,10 @@ is not told the randomised parameters. Ground truth for the metrics comes from t
 
 from __future__ import annotations
 
-import time
-from collections.abc import Iterable
+import multiprocessing as mp
+import queue
+from collections.abc import Callable, Hashable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any
@@ -22,11 +27,24 @@ import numpy as np
 
 from odd_gym.randomization import Randomization, sample
 from odd_gym.tasks import metrics
-from odd_gym.tasks.episode import LOG_KEYS, make_env, nominal_params, parallel_map, run_episode
+from odd_gym.tasks.episode import (
+    LOG_KEYS,
+    Episode,
+    Program,
+    make_env,
+    nominal_params,
+    parallel_map,
+    run_batched,
+    run_episode,
+)
 from odd_gym.tasks.scenarios import Scenario
 
-__all__ = ["LOG_KEYS", "RunResult", "RunSpec", "make_env", "make_policy", "parallel_map", "run_episode", "run_many",
-           "run_spec"]
+__all__ = ["LOG_KEYS", "RunResult", "RunSpec", "make_env", "make_policy", "parallel_map", "run_episode", "run_jobs",
+           "run_many", "run_program", "run_spec"]
+
+#: Robots per worker's vector env in :func:`run_jobs` (more: the per-step overhead shared wider, a longer tail of
+#: idle robots at the end).
+DEFAULT_SLOTS = 16
 
 
 @dataclass(frozen=True)
@@ -58,7 +76,6 @@ class RunResult:
     metrics: dict[str, Any]
     drawn: dict[str, float] = field(default_factory=dict)
     log: dict[str, np.ndarray] | None = None
-    wall_s: float = 0.0
 
 
 def make_policy(name: str, dt: float, params=None):
@@ -68,26 +85,122 @@ def make_policy(name: str, dt: float, params=None):
     return policies.make(name, SimpleNamespace(params=params if params is not None else nominal_params(), dt=dt))
 
 
-def run_spec(spec: RunSpec) -> RunResult:
-    """Build the env and policy for ``spec``, run it, compute its metrics."""
-    t0 = time.perf_counter()
+def _robot_of(spec: RunSpec) -> tuple[Any, Any, dict[str, float]]:
+    """(params, sensor noise or None for the default, drawn randomisation) of ``spec``'s robot."""
     nominal = nominal_params(spec.robot)
     if spec.randomization is None:
-        params, noise, drawn = nominal, None, {}
-    else:
-        params, noise, drawn = sample(spec.seed, spec.randomization, nominal)
+        return nominal, None, {}
+    return sample(spec.seed, spec.randomization, nominal)
+
+
+def _result(spec: RunSpec, params: Any, drawn: dict[str, float], log: dict[str, np.ndarray], dt: float) -> RunResult:
+    m = metrics.evaluate(log, spec.scenario, dt, params.phase_resistance, params.back_emf_constant)
+    return RunResult(policy=spec.policy, scenario=spec.scenario.name, seed=spec.seed,
+                     randomized=spec.randomization is not None, metrics=m, drawn=drawn,
+                     log=log if spec.keep_log else None)
+
+
+def run_spec(spec: RunSpec) -> RunResult:
+    """Build the env and policy for ``spec``, run it, compute its metrics."""
+    params, noise, drawn = _robot_of(spec)
     env = make_env(params, noise, spec.contact, spec.solver)
     try:
         policy = make_policy(spec.policy, env.dt)
         log = run_episode(env, policy, spec.scenario, spec.seed)
     finally:
         env.close()
-    m = metrics.evaluate(log, spec.scenario, env.dt, params.phase_resistance, params.back_emf_constant)
-    return RunResult(policy=spec.policy, scenario=spec.scenario.name, seed=spec.seed,
-                     randomized=spec.randomization is not None, metrics=m, drawn=drawn,
-                     log=log if spec.keep_log else None, wall_s=time.perf_counter() - t0)
+    return _result(spec, params, drawn, log, env.dt)
+
+
+def run_program(spec: RunSpec, dt: float) -> Program:
+    """``spec`` as a :data:`~odd_gym.tasks.episode.Program` for the batched runner (control period ``dt`` s): one
+    episode on the robot :func:`run_spec` builds; its result is :func:`run_spec`'s."""
+    params, noise, drawn = _robot_of(spec)
+    logs = yield [Episode(spec.policy, spec.scenario, spec.seed, params, noise)]
+    return _result(spec, params, drawn, logs[0], dt)
 
 
 def run_many(specs: Iterable[RunSpec], workers: int = 2, progress: Any = None) -> list[RunResult]:
     """Run every spec (see :func:`parallel_map`); results in the order of ``specs``."""
     return parallel_map(run_spec, specs, workers=workers, progress=progress)
+
+
+#: ``to_program(job, dt)``: a job (a picklable description: a :class:`RunSpec`, a push search, ...) as the program
+#: the batched runner runs (control period ``dt`` s); a module-level function, so that workers can receive it.
+ToProgram = Callable[[Any, float], Program]
+
+_progress_queue: Any = None  # a worker's queue for progress (set by _init_batch_worker)
+
+
+class _QueueProgress:
+    """``update(n)`` into the parent's queue: a worker's progress for the parent's bar."""
+
+    def update(self, n: int = 1) -> None:
+        _progress_queue.put(n)
+
+
+def _init_batch_worker(q: Any) -> None:
+    global _progress_queue
+    from odd_gym.tasks.episode import _init_worker
+
+    _init_worker()
+    _progress_queue = q
+
+
+def _run_share(to_program: ToProgram, jobs: Sequence[Any], contact: str, solver: str | None, slots: int,
+               progress: Any) -> list[Any]:
+    """One worker's share: ``jobs`` together on a vector env of ``slots`` robots (one MuJoCo thread)."""
+    from odd_gym.vector_env import OddVectorEnv
+
+    env = OddVectorEnv(slots, contact=contact, solver=solver, max_episode_steps=None, nthread=1)
+    policies: Callable[[Hashable], Any] = lambda name: make_policy(str(name), env.dt)  # noqa: E731
+    try:
+        return run_batched(env, [to_program(j, env.dt) for j in jobs], policies, progress)
+    finally:
+        env.close()
+
+
+def _worker_share(args: tuple) -> list[Any]:
+    return _run_share(*args, progress=_QueueProgress() if _progress_queue is not None else None)
+
+
+def run_jobs(jobs: Sequence[Any], to_program: ToProgram, contact: str = "virtual", solver: str | None = None,
+             workers: int = 2, slots: int = DEFAULT_SLOTS, progress: Any = None) -> list[Any]:
+    """The results of ``jobs`` (in order) run on the batched plant: job ``i`` goes to worker ``i % workers`` (so
+    give the longest first: every worker gets its share of them), each worker runs its jobs together on one vector
+    env of ``slots`` robots (:func:`odd_gym.tasks.episode.run_batched`). ``workers <= 1`` runs inline.
+    ``progress``: a tqdm-like object, ``update(1)`` per finished job. Where a job runs never changes its result."""
+    jobs = list(jobs)
+    workers = max(1, min(int(workers), len(jobs)))
+    if not jobs:
+        return []
+    shares = [jobs[w::workers] for w in range(workers)]
+    if workers == 1:
+        return _run_share(to_program, jobs, contact, solver, max(1, int(slots)), progress)
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    out: list[Any] = [None] * len(jobs)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_batch_worker,
+                             initargs=(q,)) as pool:
+        futures = {pool.submit(_worker_share, (to_program, share, contact, solver, max(1, int(slots)))): w
+                   for w, share in enumerate(shares)}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            _drain(q, progress)
+            for fut in done:
+                w = futures[fut]
+                out[w::workers] = fut.result()
+        _drain(q, progress)
+    return out
+
+
+def _drain(q: Any, progress: Any) -> None:
+    """Pass the workers' progress counts on to ``progress``."""
+    while True:
+        try:
+            n = q.get_nowait()
+        except queue.Empty:
+            return
+        if progress is not None:
+            progress.update(n)

@@ -17,9 +17,12 @@ noise (:meth:`OddVectorEnv.set_robot`), and domain randomisation: with ``randomi
 randomised robot (:func:`odd_gym.randomization.sample`) at a reset once it has run ``resample_steps`` steps on the
 current one (a model change compiles that robot's model, ~17 ms, so robots are kept for many episodes).
 
-``infos`` (arrays over robots): ``body_velocity`` (N, 4), ``d``, ``pitch``, ``wheel_currents`` (N, 4), ``fell``,
-``slide_end_stop``, ``command`` (N, 4), ``reward_terms`` (N, terms; names in ``OddTask.reward_term_names``),
-``diverged`` (the simulation became unstable and MuJoCo reset it: the episode is terminated, reward 0).
+``infos`` (arrays over robots, the single env's info keys): ``time`` (s since the robot's reset),
+``body_velocity`` (N, 4), ``d`` (m), ``pitch`` (rad), ``wheel_currents`` (N, 4, A), ``wheel_speeds`` (N, 4, rad/s),
+``position_B``, ``position_L``, ``position_R`` (N, 3, world m), ``fell``, ``slide_end_stop``, ``command`` (N, 4),
+``reward_terms`` (N, terms; names in ``OddTask.reward_term_names``), ``diverged`` (the simulation became unstable and
+MuJoCo reset it: the episode is terminated, reward 0). :meth:`OddVectorEnv.reset` returns them too, with ``d`` of
+the robots it reset set to their reset spacing (as the single env's reset info).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from odd_gym import layout
 from odd_gym.config import EnvConfig
 from odd_gym.model.solver import SolverSettings, solver_settings
 from odd_gym.params import RobotParams
-from odd_gym.plant import T_D, T_PITCH, T_VEL
+from odd_gym.plant import T_D, T_PITCH, T_VEL, T_WHEEL
 from odd_gym.randomization import Randomization, sample
 from odd_gym.sensors import SensorNoise
 from odd_gym.task import OddTask
@@ -87,6 +90,7 @@ class OddVectorEnv(VectorEnv):
         self._steps = np.zeros(n, dtype=np.int64)
         self._robot_steps = np.zeros(n, dtype=np.int64)
         self._truncated = np.zeros(n, dtype=np.bool_)
+        self._d0 = np.zeros(n)  # m: each robot's spacing at its last reset
         self._reset_options: dict[str, Any] | None = None
         self.drawn: list[dict[str, float]] = [{} for _ in range(n)]
 
@@ -162,7 +166,9 @@ class OddVectorEnv(VectorEnv):
                 self._rngs[r] = seeding.np_random(seeds[r])[0]
             self._reset_robot(r)
         self._pending[mask] = False
-        return self.task.obs.copy(), {}
+        infos = self._infos()
+        infos["d"][mask] = self._d0[mask]
+        return self.task.obs.copy(), infos
 
     def _reset_robot(self, r: int) -> None:
         if self.randomization is not None and (self._robot_steps[r] >= self.resample_steps or not self.drawn[r]):
@@ -172,7 +178,7 @@ class OddVectorEnv(VectorEnv):
             self.task.set_robot(r, params, noise)
             self.drawn[r] = drawn
             self._robot_steps[r] = 0
-        self.task.reset(r, self._rngs[r], self._reset_options)
+        self._d0[r] = self.task.reset(r, self._rngs[r], self._reset_options)
         self._steps[r] = 0
 
     def step(self, actions: Any):
@@ -216,11 +222,17 @@ class OddVectorEnv(VectorEnv):
     def _infos(self) -> dict[str, Any]:
         t = self.task
         truth = t.plant.truth
+        sites, idx = t.plant.backend.site_xpos, t.plant.index
         return {
+            "time": t.time.copy(),
             "body_velocity": truth[:, T_VEL:T_VEL + 4].copy(),
             "d": truth[:, T_D].copy(),
             "pitch": truth[:, T_PITCH].copy(),
             "wheel_currents": t.plant.current.copy(),
+            "wheel_speeds": truth[:, T_WHEEL:T_WHEEL + 4].copy(),
+            "position_B": sites[:, idx.site_B].copy(),
+            "position_L": sites[:, idx.site_L].copy(),
+            "position_R": sites[:, idx.site_R].copy(),
             "fell": t.fell.copy(),
             "slide_end_stop": t.end_stop.copy(),
             "command": t.command.copy(),

@@ -1,4 +1,5 @@
-"""eval.runner / robustness / push / report / benchmark: determinism, pool = inline, a quick end-to-end run."""
+"""eval.runner / robustness / push / report / benchmark: determinism, pool = inline, batched = one episode at a time,
+a quick end-to-end run."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ import numpy as np
 import pytest
 
 from eval import benchmark, report, runner
-from eval.push import PushSpec, run_push, summarize
+from eval.push import DIRECTIONS, PushResult, PushSpec, stand, summarize
 from eval.report import tables
 from eval.runner import RunResult, RunSpec
 from odd_gym.params import RobotParams
 from odd_gym.randomization import Randomization, sample
+from odd_gym.tasks.episode import run_episode
 from odd_gym.tasks.scenarios import Scenario
 
 SHORT = Scenario(name="short", title="short", paper="", segments=((0.5, (0.0, 0.0, 0.0, 0.0)),
@@ -54,11 +56,65 @@ def test_run_is_deterministic_and_pool_matches_inline():
     assert inline[0].metrics["success"] and inline[0].metrics["rmse_xdot"] > 0
 
 
-def test_push_quick():
-    res = run_push(PushSpec("pid", "+x", step=1.0, max_impulse=2.0, refine=0, settle_s=0.5, observe_s=0.5))
-    assert res.survived == 2.0 and res.failed == float("inf") and len(res.trials) == 2
-    s = summarize([res])
+def _search_one_at_a_time(spec: PushSpec) -> PushResult:
+    """The push search as it ran before the batched runner: one trial after the other on a single env."""
+    env = runner.make_env(None, None, spec.contact, spec.solver)
+    policy = runner.make_policy(spec.policy, env.dt)
+    u = np.asarray(DIRECTIONS[spec.direction])
+    trials: list[tuple[float, bool]] = []
+
+    def ok(j: float) -> bool:
+        survived = True
+
+        def on_step(k, _obs, _info, terminated):
+            nonlocal survived
+            if k == int(round(spec.settle_s / env.dt)):
+                env.push(j * u, spec.duration_s)
+            survived = survived and not terminated
+
+        run_episode(env, policy, stand(spec, env.params.d_init), spec.seed, on_step)
+        trials.append((float(j), survived))
+        return survived
+
+    good, bad = 0.0, float("inf")
+    for k in range(1, int(np.floor(spec.max_impulse / spec.step + 1e-9)) + 1):
+        if ok(k * spec.step):
+            good = k * spec.step
+        else:
+            bad = k * spec.step
+            break
+    if np.isfinite(bad):
+        for _ in range(spec.refine):
+            mid = 0.5 * (good + bad)
+            if ok(mid):
+                good = mid
+            else:
+                bad = mid
+    env.close()
+    return PushResult(spec.policy, spec.direction, good, bad, trials)
+
+
+def test_batched_jobs_are_the_single_env_runs_and_searches():
+    """run_jobs (a vector env of 3 robots; the push searches' rising trials in waves across robots) gives what one
+    episode after the other on single envs gives: the same metrics and logs to the last bit, the same push
+    results and trials (the first search fails inside a wave, the second never fails: capped)."""
+    runs = [RunSpec("pid", SHORT, 0, keep_log=True), RunSpec("lqr", SHORT, 5, Randomization(), keep_log=True),
+            RunSpec("pid", SHORT, 6, Randomization())]
+    pushes = [PushSpec("lqr", "+x", step=2.0, max_impulse=12.0, refine=2, settle_s=0.3, observe_s=1.0),
+              PushSpec("pid", "-y", step=1.0, max_impulse=2.0, refine=1, settle_s=0.3, observe_s=0.5)]
+    jobs = [*pushes, *runs]
+    batched = runner.run_jobs(jobs, benchmark._program, workers=1, slots=3)
+    for spec, got in zip(pushes, batched[:2], strict=True):
+        assert got == _search_one_at_a_time(spec)
+    assert np.isfinite(batched[0].failed) and batched[1].failed == float("inf") and len(batched[1].trials) == 2
+    s = summarize(batched[1:2])
     assert s["pid"]["min"] == 2.0 and s["pid"]["capped"] == 1.0
+    for spec, got in zip(runs, batched[2:], strict=True):
+        ref = runner.run_spec(spec)
+        np.testing.assert_equal(got.metrics, ref.metrics)  # NaN == NaN here
+        assert got.drawn == ref.drawn
+        if spec.keep_log:
+            assert set(got.log) == set(ref.log) and all(np.array_equal(got.log[k], ref.log[k]) for k in ref.log)
 
 
 def _fake(policy, scenario, seed, success, path):

@@ -1,8 +1,9 @@
-"""One episode runner: :func:`odd_gym.tasks.episode.run_episode` and its per-step hook.
+"""The episode runners: :func:`odd_gym.tasks.episode.run_episode` and its per-step hook, and the batched
+:func:`~odd_gym.tasks.episode.run_batched` (many episodes on one vector env).
 
 The callers that had loops of their own (the demo, the video, the push trial, the creep study, the headroom probes)
-now run through it; each test here keeps the loop a caller had as the oracle and asks for the same numbers, bit for
-bit.
+now run through them; each test here keeps the loop a caller had as the oracle and asks for the same numbers, bit for
+bit. The batched runner's oracle is :func:`run_episode` on a single env.
 """
 
 from __future__ import annotations
@@ -11,16 +12,18 @@ import numpy as np
 import pytest
 
 import policies
-from eval.push import PushSpec, push_series
+from eval.push import PushSpec, series_program
 from eval.runner import make_env, make_policy
 from eval.studies.creep import rolling_error, schedule_errors
 from odd_gym.env import OddEnv
 from odd_gym.kinematics import body_velocity
 from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_GYRO, T_VEL, T_WHEEL
+from odd_gym.randomization import Randomization, sample
 from odd_gym.sensors import SensorNoise
-from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.episode import Episode, run_batched, run_episode, run_episodes
 from odd_gym.tasks.scenarios import Scenario
+from odd_gym.vector_env import OddVectorEnv
 
 #: A short schedule with a stand-still first (as every benchmark scenario has) and all four commands changing.
 SHORT = Scenario(name="short", title="short", paper="", d0=0.32, segments=(
@@ -107,13 +110,56 @@ def _push_loop(spec: PushSpec, impulse: float) -> tuple[bool, dict[str, np.ndarr
     return survived, {k: np.asarray(v, dtype=float) for k, v in log.items()}
 
 
-@pytest.mark.parametrize("impulse", [6.0, 16.0])
-def test_push_trial_is_the_loop_it_was(impulse):
+def test_push_trial_is_the_loop_it_was():
     spec = PushSpec("pid", "+y", settle_s=0.5, observe_s=1.0)
-    survived, log = _push_loop(spec, impulse)
-    series = push_series(spec, impulse)
-    assert series["survived"] == survived == (impulse < 10)
-    _equal(log, {k: series[k] for k in log})
+    env = OddVectorEnv(2, max_episode_steps=None, nthread=1)
+    series = run_batched(env, [series_program(spec, j, env.dt) for j in (6.0, 16.0)],
+                         lambda name: make_policy(name, env.dt))
+    for impulse, s in zip((6.0, 16.0), series, strict=True):
+        survived, log = _push_loop(spec, impulse)
+        assert s["survived"] == survived == (impulse < 10)
+        _equal(log, {k: s[k] for k in log})
+
+
+#: A second schedule, longer than SHORT, with another start (spacing, heading).
+TURN = Scenario(name="turn", title="turn", paper="", d0=0.36, yaw0=0.7, segments=(
+    (0.15, (0.0, 0.0, 0.0, 0.0)), (0.5, (0.2, -0.1, -0.6, -0.03))))
+
+
+def test_batched_episodes_are_run_episodes():
+    """More episodes than robots (slots reused), of different lengths (two schedules; a push that topples the robot
+    ends one early, its slot takes the next), on the nominal and randomised robots, two policies: every log is
+    :func:`run_episode`'s on a single env, to the last bit."""
+    rand = Randomization()
+    eps = []
+    for seed in range(4):
+        params, noise, _ = sample(seed, rand) if seed else (None, None, {})
+        for policy in ("pid", "lqr"):
+            eps.append(Episode(policy, SHORT if seed % 2 else TURN, seed, params, noise))
+    eps.insert(1, Episode("pid", SHORT, 7, push=(30, (0.0, 18.0), 0.02)))  # a slide hits its end stop: ends early
+    eps.append(Episode("lqr", TURN, 8, push=(0, (3.0, 0.0), 0.02)))  # the push at the reset
+    venv = OddVectorEnv(3, max_episode_steps=None, nthread=1)
+    made: list[str] = []
+
+    def make(name):
+        made.append(name)
+        return make_policy(name, venv.dt)
+
+    logs = run_episodes(venv, eps, make)
+    assert len(made) <= 2 * 3  # one policy object per robot slot and name, reused with reset()
+    assert bool(logs[1]["terminated"]) and len(logs[1]["t"]) < len(SHORT.step_commands(venv.dt)) + 1
+    for ep, log in zip(eps, logs, strict=True):
+        env = make_env(ep.params, ep.noise)
+        hook = None
+        if ep.push is not None:
+            k_push, impulse, duration = ep.push
+
+            def hook(k, _obs, _info, _term, env=env, k_push=k_push, impulse=impulse, duration=duration):
+                if k == k_push:
+                    env.push(np.asarray(impulse), duration)
+        ref = run_episode(env, make_policy(ep.policy, env.dt), ep.scenario, ep.seed, hook)
+        env.close()
+        _equal(ref, log)
 
 
 def _creep_loop(p: RobotParams, cmds: np.ndarray, d0: float, seed: int = 0):

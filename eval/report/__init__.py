@@ -36,7 +36,7 @@ def write_report(out: Path, policies: Sequence[str], scenarios: Sequence[Scenari
                  plots: bool = True, push_series: Sequence[dict] = ()) -> Path:
     """Write report.md, the CSVs and the plots into ``out``; return the path of report.md.
 
-    ``push_series``: :func:`eval.push.push_series` records for the push-recovery figure (``plots/push.png``)."""
+    ``push_series``: :func:`eval.push.series_program` records for the push-recovery figure (``plots/push.png``)."""
     out = Path(out)
     (out / "plots").mkdir(parents=True, exist_ok=True)
     summary = summary_rows(policies, scenarios, nominal, robust)

@@ -206,13 +206,12 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def result_rows(nominal: Sequence[RunResult], robust: Sequence[RunResult]) -> list[dict[str, Any]]:
-    """One row per run (``results.csv``): its kind, seed, metrics, drawn randomisation and wall time."""
+    """One row per run (``results.csv``): its kind, seed, metrics and drawn randomisation."""
     rows = []
     for kind, rs in (("nominal", nominal), ("randomized", robust)):
         for r in rs:
             row: dict[str, Any] = {"policy": r.policy, "scenario": r.scenario, "kind": kind, "seed": r.seed}
             row.update({k: r.metrics.get(k) for k in METRIC_COLUMNS})
             row.update({f"rand_{k}": v for k, v in r.drawn.items()})
-            row["wall_s"] = round(r.wall_s, 3)
             rows.append(row)
     return rows
