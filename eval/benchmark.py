@@ -176,13 +176,17 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
                                           if robust else "none"),
         "runs": f"{len(nominal)} nominal, {len(robust)} randomised, {len(pushes)} push series"
                 + (" (quick)" if cfg.quick else ""),
-        "runtime": f"{elapsed:.0f} s wall clock on {cfg.workers} worker(s) x {cfg.slots} robots; {load0} at the "
-                   f"start, {load1.split(' on ')[0]} at the end",
+        "runtime": "",  # stamped below, once the tables and figures are written too
     }
     path = write_report(out, list(cfg.policies), scen, nom_res, rob_res, push_res, dt, meta,
                         ranges_table=_ranges(cfg.randomization).table(), plots=cfg.plots, push_series=series)
-    print(f"benchmark: {elapsed:.0f} s wall clock ({cfg.workers} worker(s) x {cfg.slots} robots); {load0} at the "
-          f"start, {load1} at the end")
+    total = time.perf_counter() - t0
+    runtime = (f"{total:.0f} s wall clock ({elapsed:.0f} s of episodes on {cfg.workers} worker(s) x {cfg.slots} "
+               f"robots, then the tables{' and figures' if cfg.plots else ''}); {load0} at the start, "
+               f"{load1.split(' on ')[0]} after the episodes, {load_text().split(' on ')[0]} at the end")
+    text = path.read_text().replace("- runtime: \n", f"- runtime: {runtime}\n", 1)
+    path.write_text(text)
+    print(f"benchmark: {runtime}")
     return path
 
 
