@@ -243,8 +243,8 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--policies: {exc}")
     cfg = BenchmarkConfig(policies=tuple(args.policies), scenarios=scen, robust_scenarios=rscen or ("all",),
                           seeds=seeds if rscen else 0, seed=args.seed, contact=args.contact,
-                          workers=max(1, args.workers), slots=max(1, args.slots), push=not args.no_push, quick=args.quick,
-                          plots=not args.no_plots, progress=not args.no_progress, robot=args.robot,
+                          workers=max(1, args.workers), slots=max(1, args.slots), push=not args.no_push,
+                          quick=args.quick, plots=not args.no_plots, progress=not args.no_progress, robot=args.robot,
                           randomization=args.randomization, solver=args.solver)
     path = run_benchmark(cfg, args.out)
     print(f"report: {path}")

@@ -160,7 +160,7 @@ def _run_share(to_program: ToProgram, jobs: Sequence[Any], contact: str, solver:
         env.close()
 
 
-def _worker_share(args: tuple) -> list[Any]:
+def _worker_share(args: tuple[ToProgram, Sequence[Any], str, str | None, int]) -> list[Any]:
     return _run_share(*args, progress=_QueueProgress() if _progress_queue is not None else None)
 
 

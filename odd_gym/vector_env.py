@@ -143,9 +143,9 @@ class OddVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------------------------
     # Gymnasium API
     # ------------------------------------------------------------------------------------------------
-    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset robots (all, or those of ``options["reset_mask"]``). ``seed``: an int seeds robot i with
-        ``seed + i`` (Gymnasium's convention), a list one seed each. Other ``options`` are the single env's
+        ``seed + i`` (Gymnasium's convention), a list one seed each (None: that robot's stream goes on). Other ``options`` are the single env's
         (``command``, ``d``, ``pitch``, ``yaw``), for every robot reset."""
         n = self.num_envs
         options = dict(options or {})

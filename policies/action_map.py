@@ -359,3 +359,26 @@ class NetworkPolicy:
             self._u = np.asarray(self.network(x), dtype=np.float64).reshape(-1)
         self._k += 1
         return self.action_map(self._u, observation)
+
+
+class NetworkBatch:
+    """:class:`NetworkPolicy` (decimation 1) for ``n`` robots at once: ``network_batch`` (network inputs (n,
+    input_size) float32 -> outputs (n, output_size)) and a :class:`BatchMap` of ``n`` rows. Row ``i`` of
+    :meth:`act_batch` is what a one-robot :class:`NetworkPolicy` fed robot ``i``'s observations returns, as far as
+    the network answers a row alike alone and in a batch (the map is row by row; ``tests/test_episode.py`` checks
+    the shipped graph under onnxruntime to the last bit)."""
+
+    def __init__(self, network_batch: Callable[[np.ndarray], np.ndarray], spec: ActionMapSpec,
+                 params: RobotParams, dt: float, n: int) -> None:
+        self.network_batch, self.n = network_batch, int(n)
+        self.map = spec.build_batch(params, dt, self.n)
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Start new episodes of ``rows`` (all robots when None)."""
+        self.map.reset(rows)
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        """Normalised actions (n, 4) for the observations (n, OBS_SIZE) of all robots."""
+        x = self.map.inputs(observations)
+        u = np.asarray(self.network_batch(np.asarray(x, dtype=np.float32)), dtype=np.float64)
+        return self.map(u, observations)

@@ -31,7 +31,7 @@ import numpy as np
 from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
 from policies import onnx_reader
-from policies.action_map import ActionMapSpec, NetworkPolicy
+from policies.action_map import ActionMapSpec, NetworkBatch, NetworkPolicy
 
 #: The policy shipped with the repository (``policies.make("learned", env)``).
 SHIPPED_PATH = Path(__file__).with_name("shipped") / "learned.onnx"
@@ -133,6 +133,7 @@ class _Base:
         self.action_spec = ActionMapSpec.from_metadata(self.meta, str(self.path))
         if self.action_spec.base == "pid" and params is None:
             raise PolicyMismatchError(f"{self.path} has a PID base, which needs the robot parameters")
+        self._params = params
         self._policy = NetworkPolicy(self._network, self.action_spec.build(params, dt), self.decimation, self.dt,
                                      self.action_mode, self.obs_version)
 
@@ -172,6 +173,14 @@ class _Base:
     def act(self, observation: np.ndarray) -> np.ndarray:
         """The normalised action for one observation: the graph's output through the policy's action map."""
         return self._policy.act(observation)
+
+    def batch(self, n: int) -> NetworkBatch | None:
+        """This policy for ``n`` robots at once (:class:`policies.action_map.NetworkBatch`: one network call for
+        all, the map row by row), for the batched episode runner; None where it holds decisions (decimation > 1:
+        the runner then acts robot by robot)."""
+        if self.decimation != 1:
+            return None
+        return NetworkBatch(self.act_batch, self.action_spec, self._params, self.dt, n)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - overridden
         """The network output u (in [-1, 1]) for a batch of raw network inputs, shape [N, output_size]."""

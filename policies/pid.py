@@ -349,6 +349,12 @@ class CascadePid:
         self.state[sel, S_D_REF] = np.nan
         self.state[sel, S_C_FIRST] = 1.0
 
+    def batch(self, n: int) -> CascadePid:
+        """The same PID (gains, robot, rates) for ``n`` robots at once (:meth:`act_batch`, :meth:`reset` of rows):
+        row ``i`` computes what a one-robot PID fed robot ``i``'s observations would, to the last bit (the law is a
+        loop over rows). The batched episode runner (:func:`odd_gym.tasks.episode.run_batched`) uses it."""
+        return CascadePid(self.params, self.dt, self.gains, self.correction_washout_s, n)
+
     def act(self, observation: np.ndarray, correction: np.ndarray | None = None) -> np.ndarray:
         """Normalised wheel-speed targets (4,) for one observation (``n`` = 1).
 

@@ -9,7 +9,6 @@ bit. The batched runner's oracle is :func:`run_episode` on a single env.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 import policies
 from eval.push import PushSpec, series_program
@@ -127,15 +126,17 @@ TURN = Scenario(name="turn", title="turn", paper="", d0=0.36, yaw0=0.7, segments
 
 
 def test_batched_episodes_are_run_episodes():
-    """More episodes than robots (slots reused), of different lengths (two schedules; a push that topples the robot
-    ends one early, its slot takes the next), on the nominal and randomised robots, two policies: every log is
-    :func:`run_episode`'s on a single env, to the last bit."""
+    """More episodes than robots (slots reused), of different lengths (two schedules; a push that sends a slide to
+    its end stop ends one early, its slot takes the next), on the nominal and randomised robots, three policies (the
+    PID and the learned one acting for all robots at once through ``batch(n)``, the LQR robot by robot): every log
+    is :func:`run_episode`'s on a single env, to the last bit."""
     rand = Randomization()
     eps = []
     for seed in range(4):
         params, noise, _ = sample(seed, rand) if seed else (None, None, {})
-        for policy in ("pid", "lqr"):
+        for policy in ("pid", "lqr") if seed < 3 else ("pid", "lqr", "learned"):
             eps.append(Episode(policy, SHORT if seed % 2 else TURN, seed, params, noise))
+    eps.insert(3, Episode("learned", TURN, 0))
     eps.insert(1, Episode("pid", SHORT, 7, push=(30, (0.0, 18.0), 0.02)))  # a slide hits its end stop: ends early
     eps.append(Episode("lqr", TURN, 8, push=(0, (3.0, 0.0), 0.02)))  # the push at the reset
     venv = OddVectorEnv(3, max_episode_steps=None, nthread=1)
@@ -146,7 +147,8 @@ def test_batched_episodes_are_run_episodes():
         return make_policy(name, venv.dt)
 
     logs = run_episodes(venv, eps, make)
-    assert len(made) <= 2 * 3  # one policy object per robot slot and name, reused with reset()
+    # one policy object per robot slot and name, reused with reset(); one for all robots where it batches
+    assert made.count("pid") == made.count("learned") == 1 and 1 <= made.count("lqr") <= 3
     assert bool(logs[1]["terminated"]) and len(logs[1]["t"]) < len(SHORT.step_commands(venv.dt)) + 1
     for ep, log in zip(eps, logs, strict=True):
         env = make_env(ep.params, ep.noise)

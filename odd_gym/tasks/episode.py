@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 import odd_gym
+from odd_gym import layout
 from odd_gym.tasks.scenarios import Scenario
 
 if TYPE_CHECKING:
@@ -52,7 +53,12 @@ _WIDTH = {"t": 1, "command": 4, "velocity": 4, "d": 1, "pitch": 1, "B": 3, "L": 
 
 
 class Acting(Protocol):
-    """What the runners need of a policy (:class:`policies.base.Policy` has it)."""
+    """What the runners need of a policy (:class:`policies.base.Policy` has it).
+
+    :func:`run_batched` also looks for an optional ``batch(n)``: the same policy for ``n`` robots at once, an object
+    with ``reset(rows)`` (new episodes of those rows) and ``act_batch(observations (n, OBS_SIZE)) -> (n, 4)`` whose
+    row ``i`` is what this policy fed robot ``i``'s observations would return (or None where it cannot: the runner
+    then acts robot by robot). The PID and the exported learned policies have it."""
 
     def reset(self) -> None:
         """Clear the policy's state before an episode."""
@@ -194,7 +200,9 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
     state: dict[int, tuple[Program, list[Episode], list[Any], int]] = {}  # program -> (gen, batch, logs, left)
     slot_job: list[tuple[int, int] | None] = [None] * n
     slot_policies: list[dict[Hashable, Acting]] = [{} for _ in range(n)]
-    policy: list[Acting | None] = [None] * n
+    groups: dict[Hashable, Any] = {}  # policy name -> its batch(n) object, or None: one object per slot
+    group_of = np.full(n, -1, dtype=np.int64)  # the index in groups of the slot's policy name (-1: idle)
+    policy: list[Acting | None] = [None] * n  # the slot's own object (None: idle, or acting through a group)
     cmds: list[np.ndarray] = [np.zeros((0, 4))] * n
     changes: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * n  # steps k before which the command changes
     change_i = np.zeros(n, dtype=np.int64)
@@ -206,7 +214,7 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
     active = np.zeros(n, dtype=np.bool_)
     buf: dict[str, np.ndarray] = {}
     actions = np.zeros((n, 4))
-    obs = np.zeros((n, env.single_observation_space.shape[0]), dtype=np.float32)
+    obs = np.zeros((n, layout.OBS_SIZE), dtype=np.float32)
 
     def advance(p: int, gen: Program, logs: list[Any] | None) -> None:
         """Send ``logs`` to program ``p`` (start it when None); queue its next batch, or store its result."""
@@ -254,11 +262,22 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
         o, info = env.reset(seed=seeds, options={"command": c[0], "d": ep.scenario.d0, "yaw": ep.scenario.yaw0,
                                                  "pitch": 0.0, "reset_mask": mask})
         obs[r] = o[r]
-        pol = slot_policies[r].get(ep.policy)
-        if pol is None:
-            pol = slot_policies[r][ep.policy] = make_policy(ep.policy)
-        pol.reset()
-        policy[r] = pol
+        if ep.policy not in groups:
+            first = make_policy(ep.policy)
+            batch = getattr(first, "batch", None)
+            groups[ep.policy] = batch(n) if callable(batch) else None
+            if groups[ep.policy] is None:
+                slot_policies[r][ep.policy] = first
+        group = groups[ep.policy]
+        if group is not None:
+            group.reset(np.array([r]))
+        else:
+            pol = slot_policies[r].get(ep.policy)
+            if pol is None:
+                pol = slot_policies[r][ep.policy] = make_policy(ep.policy)
+            pol.reset()
+            policy[r] = pol
+        group_of[r] = list(groups).index(ep.policy)
         grow(len(c))
         for key, src in _INFO_OF.items():
             buf[key][r, 0] = info[src][r]
@@ -281,7 +300,7 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
         log["fell"], log["end_stop"], log["terminated"] = np.array(fell), np.array(end_stop), np.array(terminated)
         gen, batch, logs, left = state[p]
         logs[i] = log
-        active[r], policy[r], slot_job[r] = False, None, None
+        active[r], policy[r], slot_job[r], group_of[r] = False, None, None, -1
         if left > 1:
             state[p] = (gen, batch, logs, left - 1)
         else:
@@ -300,8 +319,15 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
             ch = changes[r]
             next_change[r] = ch[change_i[r]] if change_i[r] < ch.size else -1
         actions[:] = 0.0
+        for g, group in enumerate(groups.values()):
+            if group is not None:
+                mine = np.flatnonzero(active & (group_of == g))
+                if mine.size:
+                    actions[mine] = group.act_batch(obs)[mine]  # every row computed: rows are independent
         for r in rows.tolist():
-            actions[r] = policy[r].act(obs[r])  # type: ignore[union-attr]
+            pol = policy[r]
+            if pol is not None:
+                actions[r] = pol.act(obs[r])
         obs, reward, terminated, _, infos = env.step(actions)  # a fresh array: the policies may keep their rows
         k[rows] += 1
         kr = k[rows]
