@@ -156,8 +156,9 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
     series = []
     if push_res and cfg.plots:  # each policy on the same push per direction: the largest one all survived
         common = common_impulses(push_res)
+        # one short episode each: one vector env of that many robots, in this process (no workers to start)
         series = run_jobs([(spec, common[spec.direction]) for spec in pushes], _program, cfg.contact, cfg.solver,
-                          workers=cfg.workers, slots=cfg.slots)
+                          workers=1, slots=len(pushes))
     elapsed = time.perf_counter() - t0
     load1 = load_text()
     scen = _scenarios.get(list(cfg.scenarios))

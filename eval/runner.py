@@ -42,9 +42,10 @@ from odd_gym.tasks.scenarios import Scenario
 __all__ = ["LOG_KEYS", "RunResult", "RunSpec", "make_env", "make_policy", "parallel_map", "run_episode", "run_jobs",
            "run_many", "run_program", "run_spec"]
 
-#: Robots per worker's vector env in :func:`run_jobs` (more: the per-step overhead shared wider, a longer tail of
-#: idle robots at the end).
-DEFAULT_SLOTS = 16
+#: Robots per worker's vector env in :func:`run_jobs`: more share the per-step overhead (and a batched policy's
+#: call) wider, at the cost of a longer tail of idle robots at the end; on the benchmark's ``--quick`` share of 24
+#: jobs per worker 32 took 0.76x the CPU time of 8 and 0.93x that of 16 (2026-12-21).
+DEFAULT_SLOTS = 32
 
 
 @dataclass(frozen=True)
