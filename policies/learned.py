@@ -174,14 +174,6 @@ class _Base:
         """The normalised action for one observation: the graph's output through the policy's action map."""
         return self._policy.act(observation)
 
-    def batch(self, n: int) -> NetworkBatch | None:
-        """This policy for ``n`` robots at once (:class:`policies.action_map.NetworkBatch`: one network call for
-        all, the map row by row), for the batched episode runner; None where it holds decisions (decimation > 1:
-        the runner then acts robot by robot)."""
-        if self.decimation != 1:
-            return None
-        return NetworkBatch(self.act_batch, self.action_spec, self._params, self.dt, n)
-
     def act_batch(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - overridden
         """The network output u (in [-1, 1]) for a batch of raw network inputs, shape [N, output_size]."""
         raise NotImplementedError
@@ -213,6 +205,16 @@ class OnnxPolicy(_Base):
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         return self._sess.run(self._out, {self._in: np.asarray(obs, dtype=np.float32)})[0]
+
+    def batch(self, n: int) -> NetworkBatch | None:
+        """This policy for ``n`` robots at once (:class:`policies.action_map.NetworkBatch`: one graph call for all,
+        the map row by row), for the batched episode runner; None where it holds decisions (decimation > 1: the
+        runner then acts robot by robot). onnxruntime answers a row of a batch as it answers the row alone (checked
+        to the last bit on the shipped graph, tests/test_episode.py); the numpy runner's matrix products do not
+        (~4e-7), so :class:`NumpyMlpPolicy` has no ``batch``."""
+        if self.decimation != 1:
+            return None
+        return NetworkBatch(self.act_batch, self.action_spec, self._params, self.dt, n)
 
 
 class NumpyMlpPolicy(_Base):

@@ -149,6 +149,7 @@ def test_batched_episodes_are_run_episodes():
     logs = run_episodes(venv, eps, make)
     # one policy object per robot slot and name, reused with reset(); one for all robots where it batches
     assert made.count("pid") == made.count("learned") == 1 and 1 <= made.count("lqr") <= 3
+    assert make_policy("learned", venv.dt).batch(3) is not None  # onnxruntime's: it acted through batch()
     assert bool(logs[1]["terminated"]) and len(logs[1]["t"]) < len(SHORT.step_commands(venv.dt)) + 1
     for ep, log in zip(eps, logs, strict=True):
         env = make_env(ep.params, ep.noise)
