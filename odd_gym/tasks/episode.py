@@ -12,8 +12,9 @@ of an episode than the log (a push at a given step, a rendered frame, the plant'
 
 :func:`run_batched` gives every episode exactly :func:`run_episode`'s log, to the last bit (robot i of the vector env
 follows the single env's trajectory, ``tests/test_vector_env.py``; the log's numbers are the same float64 reads;
-``tests/test_episode.py`` holds the two runners equal): only the physics is batched, every episode keeps its own
-policy object, schedule, push and robot. It needs no hook (a push is part of the :class:`Episode`), so it cannot
+``tests/test_episode.py`` holds the two runners equal): every episode keeps its own schedule, push and robot, and
+its own policy state (a policy object per robot, or one object's row where the policy acts for many robots at once:
+``batch(n)``, see :class:`Acting`). It needs no hook (a push is part of the :class:`Episode`), so it cannot
 render; rendering and hooked runs stay on :func:`run_episode`.
 """
 
@@ -183,10 +184,12 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
     fall, a slide end stop, an unstable simulation); the episodes of a program that has seen its last batch of logs
     go first, then the next program's (so give the longest first). A slot with nothing to run idles (zero action,
     not logged). Episode ``e`` on slot ``r``: ``env.set_robot(r, e.params, e.noise)``, a reset of robot ``r`` with
-    ``e.seed`` and the scenario's start (command, d0, yaw0, zero pitch), ``policy.reset()`` of the slot's own
-    object for ``e.policy``, then per step the scenario's command (``env.set_command``) and the push
-    (``env.push``) as :func:`run_episode` sets them. ``env`` must not truncate episodes (``max_episode_steps=None``);
-    it is switched to ``SAME_STEP`` autoreset (an idle robot that falls is reset by the env).
+    ``e.seed`` and the scenario's start (command, d0, yaw0, zero pitch), ``reset()`` of the slot's own policy
+    object for ``e.policy`` (``make_policy(e.policy)``, one per slot and name) or, where that policy has
+    ``batch(n)`` (:class:`Acting`), ``reset([r])`` of the one object for all slots, then per step the scenario's
+    command (``env.set_command``) and the push (``env.push``) as :func:`run_episode` sets them. ``env`` must not
+    truncate episodes (``max_episode_steps=None``); it is switched to ``SAME_STEP`` autoreset (an idle robot that
+    falls is reset by the env).
     ``progress``: a tqdm-like object, ``update(1)`` per finished program."""
     if env.max_episode_steps is not None:
         raise ValueError("run_batched needs an env without a time limit (OddVectorEnv(..., max_episode_steps=None))")
