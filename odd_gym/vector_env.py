@@ -145,8 +145,9 @@ class OddVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset robots (all, or those of ``options["reset_mask"]``). ``seed``: an int seeds robot i with
-        ``seed + i`` (Gymnasium's convention), a list one seed each (None: that robot's stream goes on). Other ``options`` are the single env's
-        (``command``, ``d``, ``pitch``, ``yaw``), for every robot reset."""
+        ``seed + i`` (Gymnasium's convention), a list one seed each (None: that robot's stream goes on). Other
+        ``options`` are the single env's (``command``, ``d``, ``pitch``, ``yaw``), for every robot reset. The infos
+        are :meth:`step`'s, with ``d`` of the robots reset set to their reset spacing."""
         n = self.num_envs
         options = dict(options or {})
         mask = np.asarray(options.pop("reset_mask", np.ones(n, dtype=bool)), dtype=bool)
