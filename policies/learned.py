@@ -33,7 +33,7 @@ from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
 from odd_gym.params import RobotParams
 from policies import onnx_reader
-from policies.action_map import ActionMapSpec, NetworkPolicy
+from policies.action_map import ActionMapSpec, NetworkBatch, NetworkPolicy
 
 #: The policy shipped with the repository (``policies.make("learned", env)``).
 SHIPPED_PATH = Path(__file__).with_name("shipped") / "learned.onnx"
@@ -159,6 +159,7 @@ class _Base:
             raise PolicyMismatchError(f"{self.path}: the metadata's action map is out of range: {'; '.join(problems)}")
         if self.action_spec.base == "pid" and params is None:
             raise PolicyMismatchError(f"{self.path} has a PID base, which needs the robot parameters")
+        self._params = params
         self._policy = NetworkPolicy(self._network, self.action_spec.build(params, dt), self.decimation, self.dt,
                                      self.action_mode, self.obs_version)
 
@@ -235,6 +236,16 @@ class OnnxPolicy(_Base):
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         return self._sess.run(self._out, {self._in: np.asarray(obs, dtype=np.float32)})[0]
+
+    def batch(self, n: int) -> NetworkBatch | None:
+        """This policy for ``n`` robots at once (:class:`policies.action_map.NetworkBatch`: one graph call for all,
+        the map row by row), for the batched episode runner; None where it holds decisions (decimation > 1: the
+        runner then acts robot by robot). onnxruntime answers a row of a batch as it answers the row alone (checked
+        to the last bit on the shipped graph, tests/test_episode.py); the numpy runner's matrix products do not
+        (~4e-7), so :class:`NumpyMlpPolicy` has no ``batch``."""
+        if self.decimation != 1:
+            return None
+        return NetworkBatch(self.act_batch, self.action_spec, self._params, self.dt, n)
 
 
 class NumpyMlpPolicy(_Base):
