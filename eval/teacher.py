@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.push import DIRECTIONS, PushSpec, trial
+from eval.push import DIRECTIONS, PushSpec, trial_episode
 from eval.runner import make_env, run_episode
 from odd_gym.tasks import metrics
 from odd_gym.tasks import scenarios as sc
@@ -33,8 +33,17 @@ COMPONENTS = ("xdot", "ydot", "phidot", "ddot")
 def largest_push(env, policy, direction: str, start: float = 10.0, stop: float = 25.0) -> float:
     """N s: the largest impulse survived in 1 N s steps from ``start`` before the first failure (0: none)."""
     good = 0.0
+    spec = PushSpec("teacher", direction)
     for j in np.arange(start, stop + 1e-9, 1.0):
-        if not trial(env, policy, j * np.asarray(DIRECTIONS[direction]), PushSpec("teacher", direction)):
+        ep = trial_episode(spec, float(j), env.unwrapped.dt, env.unwrapped.params)
+        k0, impulse, duration = ep.push  # type: ignore[misc]
+
+        def push_at(k: int, obs, info, terminated, k0=k0, impulse=impulse, duration=duration) -> None:
+            if k == k0:
+                env.unwrapped.push(impulse, duration)
+
+        log = run_episode(env, policy, ep.scenario, ep.seed, on_step=push_at)
+        if bool(log["terminated"]):
             break
         good = float(j)
     return good
