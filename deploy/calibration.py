@@ -13,7 +13,8 @@ motors unpowered or disarmed; see ``docs/deploy.md``):
   current command, so that a positive current and a positive
   reported rpm both roll the robot forward (``odd_gym.conventions``). The simulated robot needs all +1.
 
-Pure stdlib + numpy; the file also records the robot parameters' digest so a calibration of another robot
+Plain: the standard library, numpy and :mod:`odd_gym.loader` (which reads the file with the refusals of every config
+kind); the file also records the robot parameters' digest so a calibration of another robot
 configuration is refused.
 
 **Plausibility bounds** (:meth:`Calibration.check`; ``docs/deploy.md``, "Refusals"): a calibration that passes the
@@ -37,11 +38,12 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from deploy.protocol import ANGLE_MAX_COUNTS
+from odd_gym import loader
 from odd_gym.errors import CalibrationError, PolicyMismatchError
 
 if TYPE_CHECKING:
@@ -51,6 +53,9 @@ CALIBRATION_VERSION = "odd-calib-v1"
 #: rad/s: the largest gyro bias a calibration may hold: 20 deg/s, the largest raw zero-rate offset of the MEMS IMUs
 #: the STM32 board may carry (MPU-6050 +-20 deg/s; docs/hardware.md, "IMU"; see the module docstring).
 MAX_GYRO_BIAS = math.radians(20.0)
+#: The keys a calibration file must name although they have defaults (the defaults are for the simulated robot; a
+#: file without them was not written by ``--calibrate``).
+_REQUIRED = ("tilt_offset", "gyro_bias", "draw_wire_offset", "encoder_offsets", "esc_signs")
 
 
 def max_tilt_offset() -> float:
@@ -121,64 +126,27 @@ class Calibration:
     @classmethod
     def load(cls, path: str | Path, params_digest: str | None = None,
              params: RobotParams | None = None) -> Calibration:
-        """Read a calibration file. Raises ValueError (one line: the file and what is wrong) for a missing or
-        unknown key, a value of the wrong kind, an ESC sign other than +1 / -1, a value out of the plausibility
-        bounds (:class:`CalibrationError`, the draw-wire bound with ``params``); :class:`PolicyMismatchError` for a
-        calibration of another robot configuration."""
-        try:
-            data = json.loads(Path(path).read_bytes().decode("utf-8"))
-        except UnicodeDecodeError as exc:
-            raise ValueError(f"{path}: not a calibration file (not UTF-8 text: byte {exc.object[exc.start]:#04x} "
-                             f"at offset {exc.start})") from None
-        except (json.JSONDecodeError, RecursionError) as exc:
-            raise ValueError(f"{path}: not a calibration file (invalid JSON: {exc})") from None
-        if not isinstance(data, dict):
-            raise ValueError(f"{path}: not a calibration file (a JSON object expected)")
+        """Read a calibration file with the one strict loader (:mod:`odd_gym.loader`). Raises
+        :class:`CalibrationError` (a :class:`~odd_gym.errors.ConfigError`, so a ``ValueError``; one line: the file
+        and what is wrong) for a file that is unreadable or not a JSON object, another calibration version, a missing
+        or unknown key, a value of the wrong kind, an ESC sign other than +1 / -1, a value out of the plausibility
+        bounds (the draw-wire bound with ``params``); :class:`PolicyMismatchError` for a calibration of another robot
+        configuration."""
+        source = f"calibration file {path}"
+        data = loader.read_mapping(path, "calibration file", syntax="json", error=CalibrationError,
+                                   empty=f" (recalibrate: python -m deploy --calibrate {path})")
         if data.get("version") != CALIBRATION_VERSION:
-            raise ValueError(f"{path}: calibration version {data.get('version')!r}, expected {CALIBRATION_VERSION!r}")
-        names = [f.name for f in fields(cls)]
-        required = ("tilt_offset", "gyro_bias", "draw_wire_offset", "encoder_offsets", "esc_signs")
-        missing = [k for k in required if k not in data]
-        unknown = sorted(set(data) - set(names))
-        if missing or unknown:
-            what = "; ".join(([f"missing {', '.join(missing)}"] if missing else [])
-                             + ([f"unknown {', '.join(unknown)}"] if unknown else []))
-            raise ValueError(f"{path}: calibration keys: {what} (recalibrate: python -m deploy --calibrate {path})")
-        try:
-            cal = cls(
-                tilt_offset=_numbers(data["tilt_offset"], 2, "tilt_offset"),
-                gyro_bias=_numbers(data["gyro_bias"], 3, "gyro_bias"),
-                draw_wire_offset=_numbers([data["draw_wire_offset"]], 1, "draw_wire_offset")[0],
-                encoder_offsets=tuple(_whole(c, "encoder_offsets") for c in _numbers(data["encoder_offsets"], 4,
-                                                                                       "encoder_offsets")),
-                esc_signs=tuple(_whole(s, "esc_signs") for s in _numbers(data["esc_signs"], 4, "esc_signs")),
-                params_digest=str(data.get("params_digest", "")),
-                notes=dict(data.get("notes", {})),
-            )
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: {exc}") from None
+            raise CalibrationError(f"{source}: calibration version {data.get('version')!r}, expected "
+                                   f"{CALIBRATION_VERSION!r} (recalibrate: python -m deploy --calibrate {path})")
+        cal = loader.build(cls, data, source=source, required=_REQUIRED,
+                           missing_hint=f" (recalibrate: python -m deploy --calibrate {path})", error=CalibrationError)
         if params_digest is not None and cal.params_digest and cal.params_digest != params_digest:
             raise PolicyMismatchError(
                 f"{path}: calibration was taken on robot configuration {cal.params_digest[:12]}, "
                 f"this runtime runs {params_digest[:12]}: recalibrate (python -m deploy --calibrate {path})"
             )
-        cal.check(params, str(path))
+        cal.check(params, source)
         return cal
-
-
-def _numbers(v, n: int, name: str) -> tuple[float, ...]:
-    """``v`` as ``n`` finite numbers (bools refused)."""
-    if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise ValueError(f"{name} must be a list of {n} numbers, got {v!r}")
-    if any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in v):
-        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
-    return tuple(float(x) for x in v)
-
-
-def _whole(x: float, name: str) -> int:
-    if x != int(x):
-        raise ValueError(f"{name} must be whole numbers, got {x!r}")
-    return int(x)
 
 
 def parse_esc_signs(text: str) -> tuple[int, int, int, int]:

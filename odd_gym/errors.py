@@ -37,5 +37,6 @@ class SafetyStop(OddGymError):
     """Raised inside the robot runtime when the supervisor latches a fault."""
 
 
-class CalibrationError(OddGymError, ValueError):
-    """A sensor calibration outside what the hardware can read or the robot can stand on (``deploy.calibration``)."""
+class CalibrationError(ConfigError):
+    """A sensor calibration file that cannot be read (:mod:`odd_gym.loader`), or a calibration outside what the
+    hardware can read or the robot can stand on (``deploy.calibration``)."""

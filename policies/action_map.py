@@ -47,8 +47,8 @@ from typing import Any
 
 import numpy as np
 
-from odd_gym import layout
-from odd_gym.errors import PolicyMismatchError
+from odd_gym import layout, loader
+from odd_gym.errors import ConfigError, PolicyMismatchError
 from odd_gym.kinematics import wheel_rates
 from odd_gym.params import RobotParams
 from policies.pid import (
@@ -255,7 +255,8 @@ class ActionMapSpec:
     @classmethod
     def from_metadata(cls, meta: dict[str, Any], source: str = "policy") -> ActionMapSpec:
         """The map an exported policy was trained with; :class:`PolicyMismatchError` if it cannot be rebuilt here
-        (unknown base or correction, other PID gains or loop inputs, a malformed scale)."""
+        (unknown base or correction, other PID gains or loop inputs; a malformed scale or input list: the line of
+        :func:`odd_gym.loader.build`, the loader of every config, re-raised)."""
         base, correction = meta.get("base"), meta.get("correction", "full")
         if base not in BASES:
             raise PolicyMismatchError(f"{source}: unknown base policy {base!r}")
@@ -276,23 +277,19 @@ class ActionMapSpec:
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not w > 0:
                 raise PolicyMismatchError(f"{source}: a loops correction needs correction_washout_s > 0 s, "
                                           f"got {w!r}")
+        # the scales a map uses must be given; an absent (or null) residual_scale, ik_cubic (older ik policies) or
+        # inputs takes the field's default
+        kw: dict[str, Any] = {"base": base, "correction": correction}
+        optional = ("residual_scale", "inputs", *(("ik_cubic",) if base == "ik" else ()))
+        kw.update({k: meta[k] for k in optional if meta.get(k) is not None})
+        if correction == "loops":
+            kw.update(loop_scale=meta.get("loop_scale"), washout_s=meta["correction_washout_s"])
+        if base == "ik":
+            kw.update(ik_scale=meta.get("ik_scale"), v_max=meta.get("v_max"))
         try:
-            kw: dict[str, Any] = {"base": base, "correction": correction,
-                                  "residual_scale": _number(meta.get("residual_scale") or 0.0, "residual_scale")}
-            if correction == "loops":
-                kw["loop_scale"] = _numbers(meta.get("loop_scale") or (), "loop_scale")
-                kw["washout_s"] = float(meta["correction_washout_s"])
-            if base == "ik":
-                kw["ik_scale"] = _numbers(meta.get("ik_scale") or (), "ik_scale")
-                kw["v_max"] = _number(meta.get("v_max"), "v_max")
-                kw["ik_cubic"] = _numbers(meta.get("ik_cubic") or (0.0, 0.0, 0.0, 0.0), "ik_cubic")
-            inputs = meta.get("inputs") or ()
-            if not isinstance(inputs, (list, tuple)) or not all(isinstance(n, str) for n in inputs):
-                raise ValueError(f"inputs must be a list of names, got {inputs!r}")
-            kw["inputs"] = tuple(inputs)
-            spec = cls(**kw)
-        except (TypeError, ValueError) as exc:
-            raise PolicyMismatchError(f"{source}: {exc}") from exc
+            spec = loader.build(cls, kw, source=source)
+        except ConfigError as exc:
+            raise PolicyMismatchError(str(exc)) from None
         n = meta.get("output_size", spec.output_size)
         if n != spec.output_size:
             raise PolicyMismatchError(f"{source}: output_size {n} != the {spec.output_size} outputs a "
@@ -302,20 +299,6 @@ class ActionMapSpec:
             raise PolicyMismatchError(f"{source}: input_size {n_in} != the observation plus the inputs "
                                       f"{list(spec.inputs)} ({spec.input_size})")
         return spec
-
-
-def _number(v: Any, name: str) -> float:
-    """A metadata value as a float: a JSON number only (a bool, a string, null refused)."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"{name} must be a number, got {v!r}")
-    return float(v)
-
-
-def _numbers(v: Any, name: str) -> tuple[float, ...]:
-    """A metadata list as floats (numbers only)."""
-    if not isinstance(v, (list, tuple)):
-        raise ValueError(f"{name} must be a list of numbers, got {v!r}")
-    return tuple(_number(x, name) for x in v)
 
 
 class ActionMap:

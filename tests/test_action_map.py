@@ -9,7 +9,7 @@ import pytest
 from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
 from odd_gym.params import RobotParams
-from policies.action_map import ActionMapSpec, NetworkPolicy
+from policies.action_map import IK_SCALE, ActionMapSpec, NetworkPolicy
 from policies.pid import CascadePid
 
 PARAMS = RobotParams.default()
@@ -85,6 +85,19 @@ def test_metadata_round_trip_and_refusals():
         ActionMapSpec.from_metadata(dict(meta, correction_names=["pitch_ref", "xdot", "ddot"]))
     with pytest.raises(PolicyMismatchError, match="output_size"):
         ActionMapSpec.from_metadata(dict(meta, output_size=4))
+    ik = ActionMapSpec(base="ik", ik_scale=IK_SCALE, inputs=("v_cmd",)).to_metadata()
+    assert ActionMapSpec.from_metadata({k: v for k, v in ik.items() if k != "ik_cubic"}).ik_cubic == (0.0,) * 4
+    for change, message in [({"loop_scale": None}, "policy.onnx: loop_scale: expected a list, got null"),
+                            ({"loop_scale": [0.1, "x", 0.1]}, "policy.onnx: loop_scale[1]: expected a number"),
+                            ({"residual_scale": True}, "policy.onnx: residual_scale: expected a number, got bool")]:
+        with pytest.raises(PolicyMismatchError) as exc:  # the loader's line (odd_gym/loader.py), re-raised
+            ActionMapSpec.from_metadata({**meta, **change}, source="policy.onnx")
+        assert str(exc.value).startswith(message), str(exc.value)
+    for change, message in [({"ik_scale": None}, "ik_scale: expected a list, got null"),
+                            ({"v_max": "fast"}, "v_max: expected a number, got str 'fast'"),
+                            ({"inputs": ["v_cmd", 3]}, "inputs[1]: expected a string, got int 3")]:
+        with pytest.raises(PolicyMismatchError, match=message.replace("[", r"\[")):
+            ActionMapSpec.from_metadata({**ik, **change})
 
 
 def test_network_policy_holds_each_decision():

@@ -70,11 +70,12 @@ def test_calibration_file_problems_are_one_line(tmp_path):
     good = tmp_path / "c.json"
     Calibration().save(good)
     data = json.loads(good.read_text())
-    for change, words in [(lambda d: d.pop("gyro_bias"), ["missing gyro_bias"]),
-                          (lambda d: d.update(extra=1), ["unknown extra"]),
-                          (lambda d: d.update(esc_signs=[1, 1.5, 1, 1]), ["esc_signs"]),
-                          (lambda d: d.update(tilt_offset=[0.0]), ["tilt_offset"]),
-                          (lambda d: d.update(esc_signs=[True, 1, 1, 1]), ["esc_signs"])]:
+    for change, words in [(lambda d: d.pop("gyro_bias"), ["missing key gyro_bias", "recalibrate"]),
+                          (lambda d: d.update(extra=1), ["extra: unknown key"]),
+                          (lambda d: d.update(esc_signs=[1, 1.5, 1, 1]), ["esc_signs[1]: expected an integer"]),
+                          (lambda d: d.update(tilt_offset=[0.0]), ["tilt_offset: expected 2 values"]),
+                          (lambda d: d.update(esc_signs=[True, 1, 1, 1]), ["esc_signs[0]", "bool True"]),
+                          (lambda d: d.update(version="odd-calib-v0"), ["calibration version 'odd-calib-v0'"])]:
         bad = dict(data)
         change(bad)
         path = tmp_path / "bad.json"

@@ -15,7 +15,7 @@ import pytest
 
 from odd_gym import loader
 from odd_gym.config import EnvConfig
-from odd_gym.errors import ConfigError, InvalidParamsError, OddGymError
+from odd_gym.errors import CalibrationError, ConfigError, InvalidParamsError, OddGymError
 from odd_gym.params import RobotParams
 from policies.pid import PidGains, load_gains
 
@@ -181,18 +181,29 @@ def test_read_mapping_reads_json_with_the_same_refusals(tmp_path, content, messa
 
 
 def test_a_calibration_file_reads_with_the_loader(tmp_path):
-    """deploy/calibration.py's dataclass as the loader reads it (what its ``load`` can call; docs/parameters.md)."""
+    """deploy/calibration.py's ``Calibration.load`` reads with the loader: its refusals, one CalibrationError line
+    naming the file (docs/parameters.md)."""
     from deploy.calibration import Calibration
 
     cal = Calibration(tilt_offset=(0.01, -0.02), esc_signs=(1, -1, 1, -1), encoder_offsets=(1, 2, 3, 4))
-    cal.save(tmp_path / "c.json")
-    raw = loader.read_mapping(tmp_path / "c.json", "calibration file", empty="", syntax="json")
-    assert loader.build(Calibration, raw) == cal
+    f = tmp_path / "c.json"
+    cal.save(f)
+    assert Calibration.load(f) == cal
+    raw = json.loads(f.read_text())
     for change, message in [({"esc_signs": [1, 1.5, 1, 1]}, "esc_signs[1]: expected an integer, got float 1.5"),
                             ({"esc_signs": [1, 2, 1, 1]}, "esc_signs must be four values, each +1 or -1"),
                             ({"gyro_bias": [0, True, 0]}, "gyro_bias[1]: expected a number, got bool True"),
-                            ({"extr": 1}, "extr: unknown key; known:")]:
-        assert message in _refusal({**raw, **change}, Calibration)
+                            ({"extr": 1}, "extr: unknown key; known:"),
+                            ({"version": "odd-calib-v0"}, "calibration version 'odd-calib-v0', expected"),
+                            ({"encoder_offsets": [0, 0, 0, 9000]}, "implausible: encoder_offsets")]:
+        f.write_text(json.dumps({**raw, **change}))
+        with pytest.raises(CalibrationError) as exc:
+            Calibration.load(f)
+        msg = str(exc.value)
+        assert msg.startswith(f"calibration file {f}") and message in msg and "\n" not in msg, msg
+    f.write_text(json.dumps({k: v for k, v in raw.items() if k != "draw_wire_offset"}))
+    with pytest.raises(CalibrationError, match="missing key draw_wire_offset .recalibrate: python -m deploy"):
+        Calibration.load(f)
 
 
 def _write(tmp_path: Path, name: str, text: str) -> Path:
@@ -204,6 +215,7 @@ def _write(tmp_path: Path, name: str, text: str) -> Path:
 def test_one_error_type_across_every_config_kind(tmp_path):
     """Every config kind refuses with a ConfigError (its own subclass where it has one, so the old ``except``
     clauses still catch), one line naming the file and the key."""
+    from deploy.calibration import Calibration
     from train import config as train_config
 
     cases = [
@@ -217,6 +229,8 @@ def test_one_error_type_across_every_config_kind(tmp_path):
          train_config.TrainConfigError, "--set ppo.n_steps=true", "ppo.n_steps: expected an integer, got bool True"),
         (lambda: load_gains(_write(tmp_path, "gains.yaml", "balance: {kp: 1}\nsteering: {}\ndistance: {}\n")),
          ConfigError, "PID gains file", "balance: missing keys kd, kp_v, ki_v, pos_limit, out_limit, i_limit"),
+        (lambda: Calibration.load(_write(tmp_path, "c.json", '{"version": "odd-calib-v1", "tilt_offset": [0, 0]}')),
+         CalibrationError, "calibration file", "missing keys gyro_bias, draw_wire_offset, encoder_offsets, esc_signs"),
     ]
     for call, error, source, message in cases:
         with pytest.raises(ConfigError) as exc:
@@ -232,6 +246,7 @@ def test_the_old_error_types_are_the_config_error():
 
     assert config.ConfigError is ConfigError
     assert issubclass(InvalidParamsError, ConfigError) and issubclass(TrainConfigError, ConfigError)
+    assert issubclass(CalibrationError, ConfigError)
     assert issubclass(ConfigError, ValueError) and issubclass(ConfigError, OddGymError)
 
 

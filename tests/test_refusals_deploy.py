@@ -184,10 +184,10 @@ def _edit_meta(onnx: Path, **changes) -> None:
     (dict(ik_scale=[1e6, 0.3, 1.0, 0.3]), ["forward acceleration", "more than the action range 50 rad/s"]),
     (dict(ik_cubic=[60.0, 0.0, 0.0, 100.0]), ["ddot (m/s) 100.3"]),
     (dict(v_max=100.0), ["v_max 100.0 m/s asks", "v_max <= 3.82 m/s"]),
-    (dict(ik_scale=[20.0, float("nan"), 1.0, 0.3]), ["ik_scale needs 4 values >= 0"]),
-    (dict(ik_cubic=[float("inf"), 0.0, 0.0, 0.0]), ["ik_cubic must be finite"]),
-    (dict(v_max="fast"), ["v_max must be a number"]),
-    (dict(inputs="v_cmd"), ["inputs must be a list of names"]),
+    (dict(ik_scale=[20.0, float("nan"), 1.0, 0.3]), ["ik_scale[1]: expected a finite number, got float nan"]),
+    (dict(ik_cubic=[float("inf"), 0.0, 0.0, 0.0]), ["ik_cubic[0]: expected a finite number, got float inf"]),
+    (dict(v_max="fast"), ["v_max: expected a number, got str 'fast'"]),
+    (dict(inputs="v_cmd"), ["inputs: expected a list, got str 'v_cmd'"]),
     (dict(input=["obs"]), ["input ['obs'] is no name"]),
 ])
 def test_absurd_policy_metadata_is_refused_at_load(policy_copy, changes, words):
