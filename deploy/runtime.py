@@ -151,7 +151,8 @@ class RuntimeConfig:
     limits: Limits | None = None
     """supervisor limits; None -> ``Limits.for_params(params)``."""
     fallback: str = "pid"
-    """the fallback balancer, a name ``policies.make`` takes (numpy only; "lqr" once it exists)."""
+    """the fallback balancer, a name ``policies.make`` takes (numpy only: ``"pid"``, or ``"lqr"`` with its shipped
+    gains)."""
     fallback_speed_hz: float = 6.0
     """Hz: crossover of the fallback's speed loop (``SpeedLoopGains.design``). The nominal 25 Hz loop (the env's)
     oscillates at the current limit with 2 ms of added feedback delay while driving; at 6 Hz the robot balances
@@ -181,7 +182,6 @@ class RuntimeConfig:
     """[m/s, m/s, rad/s, m/s]: the operator command [xdot_B, ydot_B, phidot_B, ddot] is clamped to +-this before any
     controller sees it (default: the env's command ranges, :class:`odd_gym.config.CommandRanges`: what the policies
     were trained and tuned on); a ``command_clamped`` INFO event (console line) each time clamping starts."""
-    extra: dict = field(default_factory=dict)
 
 
 def command_limits(ranges: CommandRanges | None = None) -> tuple[float, float, float, float]:

@@ -12,12 +12,12 @@ The student's own figures are the benchmark's (``python -m eval.benchmark``); th
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
+import odd_gym
 from eval.push import DIRECTIONS, PushSpec, trial
 from eval.runner import make_env, run_episode
 from odd_gym.tasks import metrics
@@ -41,7 +41,7 @@ def largest_push(env, policy, direction: str, start: float = 10.0, stop: float =
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    odd_gym.use_headless_gl()
     ap = argparse.ArgumentParser(prog="python -m eval.teacher", description=__doc__.splitlines()[0])
     ap.add_argument("--config", type=Path, default=ROOT / "train/configs/e2e.yaml")
     ap.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE",

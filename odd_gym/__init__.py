@@ -43,7 +43,7 @@ __all__ = [
     "PolicyMismatchError",
 ]
 
-__version__ = "0.1.0"
+__version__ = "0.1.0"  # the one version number (pyproject.toml reads it; tests/test_package.py)
 
 #: Registered env ids -> the keyword arguments ``gym.make`` passes to :class:`odd_gym.env.OddEnv` (and
 #: ``gym.make_vec`` to :class:`odd_gym.vector_env.OddVectorEnv`).

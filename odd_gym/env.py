@@ -23,9 +23,10 @@ default, or ``"v0"``); the registered ids pass it.
 
 Version history
 
-* v0 (0.1.0): the first release. 0.2.0 moved the plant into :mod:`odd_gym.plant` (same trajectories to the last
-  bit on the nominal robot), added touch sensors for the fall check, refused non-finite reset options and a
-  reset pitch beyond ``max_pitch``; ``env.data`` became a snapshot of the robot's state (see :attr:`OddEnv.data`).
+* v0 (0.1.0): the first release. Later (unreleased; CHANGELOG): the plant moved into :mod:`odd_gym.plant` (same
+  trajectories to the last bit on the nominal robot), touch sensors for the fall check came, non-finite reset
+  options and a reset pitch beyond ``max_pitch`` are refused; ``env.data`` became a snapshot of the robot's state
+  (see :attr:`OddEnv.data`).
   Since then (issue 19): writes to the snapshot's ``xfrc_applied`` act on the simulation and other writes to it are
   refused; complex actions and a push beyond twice the top speed are refused; a simulation MuJoCo finds unstable
   (and resets) terminates the episode (reward 0, ``info["diverged"]``); the env pickles and deep-copies;

@@ -33,10 +33,6 @@ class ProtocolError(OddGymError, ValueError):
     """A malformed CAN frame: wrong length, unknown id, out-of-range field."""
 
 
-class SafetyStop(OddGymError):
-    """Raised inside the robot runtime when the supervisor latches a fault."""
-
-
 class CalibrationError(ConfigError):
     """A sensor calibration file that cannot be read (:mod:`odd_gym.loader`), or a calibration outside what the
     hardware can read or the robot can stand on (``deploy.calibration``)."""

@@ -48,7 +48,7 @@ heading_velocity = kernel(conventions.heading_velocity)
 
 #: RobotParams fields that the MuJoCo model does not depend on (motor, ESC): changing them changes plant arrays
 #: only (and the actuators' ctrlrange, which follows the wheel torque at the current limit). Tested against
-#: the model builder in tests/test_plant.py.
+#: the model builder in tests/test_vector_env.py (test_plant_only_fields_do_not_change_the_model).
 PLANT_ONLY_FIELDS = frozenset({
     "torque_constant", "max_current", "speed_constant", "phase_resistance", "supply_voltage", "current_loop_tau",
     "motor_coulomb_friction", "motor_viscous_friction",

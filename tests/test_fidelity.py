@@ -4,21 +4,18 @@ per-wheel radius, the noslip option, their randomisation; and that at their defa
 from __future__ import annotations
 
 import math
-import os
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
+import mujoco
+import numpy as np
+import pytest
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from eval.studies.creep import rolling_error  # noqa: E402
-from odd_gym.errors import InvalidParamsError  # noqa: E402
-from odd_gym.model import SOLVERS, ModelIndex, build_model  # noqa: E402
-from odd_gym.model.builder import CENTERING_TENDON, STRIBECK_ACTUATORS, centering_stiffness_limit  # noqa: E402
-from odd_gym.params import ADDED_FIELDS, RobotParams  # noqa: E402
-from odd_gym.plant import Plant  # noqa: E402
-from odd_gym.randomization import Randomization, sample  # noqa: E402
+from eval.studies.creep import rolling_error
+from odd_gym.errors import InvalidParamsError
+from odd_gym.model import SOLVERS, ModelIndex, build_model
+from odd_gym.model.builder import CENTERING_TENDON, STRIBECK_ACTUATORS, centering_stiffness_limit
+from odd_gym.params import ADDED_FIELDS, RobotParams
+from odd_gym.plant import Plant
+from odd_gym.randomization import Randomization, sample
 
 D = RobotParams.default()
 
@@ -182,7 +179,7 @@ def test_default_randomization_is_unchanged_and_extended_draws_batchable_robots(
 
 
 def test_v0_contact_settings_are_odd_v0s():
-    """``solver="v0"`` builds ODD-v0's solver options (written out here from the 0.2.x builder), so ODD-v0 keeps its
+    """``solver="v0"`` builds ODD-v0's solver options (written out here from the builder before v1), so ODD-v0 keeps its
     trajectories; the default (v1) differs from them."""
     for contact, impratio, iters, ls in (("virtual", 1.5 * (D.roller_friction / D.ground_friction) ** 2, 20, 8),
                                          ("rollers", 10.0, 30, 10)):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -87,14 +88,26 @@ def test_policy_files_of_0_1_0_still_load(tmp_path):
         learned.load(tmp_path / "old.onnx", RobotParams.default().replace(payload_mass=3.0), 0.005)
 
 
+def test_one_version_number():
+    """``odd_gym.__version__`` is the version: pyproject derives it (setuptools' ``attr``), CITATION.cff and the
+    CHANGELOG's newest release repeat it."""
+    import odd_gym
+
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "version" not in pyproject["project"] and "version" in pyproject["project"]["dynamic"]
+    assert pyproject["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "odd_gym.__version__"}
+    releases = re.findall(r"^## \[(\d+\.\d+\.\d+)\]", (ROOT / "CHANGELOG.md").read_text(), flags=re.MULTILINE)
+    assert releases and releases[0] == odd_gym.__version__, releases
+    assert yaml.safe_load((ROOT / "CITATION.cff").read_text())["version"] == odd_gym.__version__
+
+
 def test_project_files():
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     lic = (ROOT / "LICENSE").read_text()
     assert meta["license"] == "MIT" and lic.startswith("MIT License") and "ODD Gym developers" in lic
-    changelog = (ROOT / "CHANGELOG.md").read_text()
-    assert "## [Unreleased]" in changelog and f"## [{meta['version']}]" in changelog
+    assert "## [Unreleased]" in (ROOT / "CHANGELOG.md").read_text()
     cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
-    assert cff["cff-version"] == "1.2.0" and cff["version"] == meta["version"] and cff["license"] == "MIT"
+    assert cff["cff-version"] == "1.2.0" and cff["license"] == "MIT"
     for key in ("message", "title", "authors"):
         assert cff[key], key
     paper = cff["preferred-citation"]

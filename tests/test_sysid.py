@@ -4,23 +4,19 @@ marked slow."""
 
 from __future__ import annotations
 
-import os
+import numpy as np
+import pytest
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import policies  # noqa: E402
-from deploy.runtime import RobotLike  # noqa: E402
-from odd_gym import layout  # noqa: E402
-from odd_gym.params import RobotParams  # noqa: E402
-from policies.excitation import RUNS, ExcitationPolicy  # noqa: E402
-from sysid.__main__ import main as sysid_main  # noqa: E402
-from sysid.fit import get_value, set_values  # noqa: E402
-from sysid.logs import LogError, read_log  # noqa: E402
-from sysid.replay import ImuBias  # noqa: E402
-from sysid.roundtrip import TOLERANCE, perturbed, roundtrip  # noqa: E402
+import policies
+from deploy.runtime import RobotLike
+from odd_gym import layout
+from odd_gym.params import RobotParams
+from policies.excitation import RUNS, ExcitationPolicy
+from sysid.__main__ import main as sysid_main
+from sysid.fit import get_value, set_values
+from sysid.logs import LogError, read_log
+from sysid.replay import ImuBias
+from sysid.roundtrip import TOLERANCE, perturbed, roundtrip
 
 D = RobotParams.default()
 

@@ -10,18 +10,16 @@ import os
 import numpy as np
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-
-from odd_gym import layout  # noqa: E402
-from odd_gym.env import OddEnv  # noqa: E402
-from odd_gym.kinematics import wheel_rates  # noqa: E402
-from odd_gym.params import RobotParams  # noqa: E402
-from odd_gym.vector_env import OddVectorEnv  # noqa: E402
-from policies.action_map import INPUT_NAMES, ActionMapSpec  # noqa: E402
-from policies.pid import CascadePid  # noqa: E402
-from train.randomization import Curriculum, EnvSpec, Pushes, TrainRandomization  # noqa: E402
-from train.teacher import PidTeacher, Reflex, invert_cubic  # noqa: E402
-from train.vec_train import TrainVecEnv  # noqa: E402
+from odd_gym import layout
+from odd_gym.env import OddEnv
+from odd_gym.kinematics import wheel_rates
+from odd_gym.params import RobotParams
+from odd_gym.vector_env import OddVectorEnv
+from policies.action_map import INPUT_NAMES, ActionMapSpec
+from policies.pid import CascadePid
+from train.randomization import Curriculum, EnvSpec, Pushes, TrainRandomization
+from train.teacher import PidTeacher, Reflex, invert_cubic
+from train.vec_train import TrainVecEnv
 
 P = RobotParams.default()
 IK = ActionMapSpec(base="ik", inputs=INPUT_NAMES)

@@ -5,9 +5,9 @@
 #   tools/mutation.sh --resume     continue / re-summarise the last run in mutants/
 #   tools/mutation.sh --summary    only print the per-module table of the last run
 #
-# mutmut (the dev extra) copies the project into mutants/, writes one-line mutants of odd_gym/actuators.py,
+# mutmut (no extra holds it: pip install 'mutmut==3.8.1' into .venv) copies the project into mutants/, writes one-line mutants of odd_gym/actuators.py,
 # odd_gym/drive.py, odd_gym/kinematics.py, odd_gym/sensors.py, odd_gym/measurement.py, policies/pid.py and
-# eval/metrics.py (pyproject's only_mutate), and runs, for each, the tests
+# odd_gym/tasks/metrics.py (pyproject's only_mutate), and runs, for each, the tests
 # of [tool.mutmut] pytest_add_cli_args_test_selection that reach the mutated function. A mutant is killed when a
 # test fails. The table (module, mutants, killed, survived, timeouts, kill rate) goes into docs/testing.md.
 # `.venv/bin/mutmut show NAME` prints one mutant's diff; `.venv/bin/mutmut results` lists the survivors.
@@ -18,7 +18,7 @@ cd "$root"
 py="$root/.venv/bin/python"
 mutmut="$root/.venv/bin/mutmut"
 if [ ! -x "$mutmut" ]; then
-  echo "mutation.sh: mutmut is not installed in .venv (it is in the dev extra: pip install 'mutmut==3.8.1')" >&2
+  echo "mutation.sh: mutmut is not installed in .venv (no extra holds it: .venv/bin/pip install 'mutmut==3.8.1')" >&2
   exit 2
 fi
 mode="${1:-run}"

@@ -82,15 +82,6 @@ def roller_layout(params: RobotParams, alpha: float, n_rollers: int = N_ROLLERS,
     return RollerLayout(np.array(centres), np.array(axes), (a_len, b))
 
 
-def envelope_radius(params: RobotParams, alpha: float, n_rollers: int = N_ROLLERS, samples: int = 721,
-                    radius: float | None = None) -> np.ndarray:
-    """Rolling radius (lowest roller point below the axle, m) over one roller pitch of wheel rotation."""
-    lay = roller_layout(params, alpha, n_rollers, radius)
-    a_len, b = lay.semi_axes
-    c = float(np.linalg.norm(lay.centres[0]))
-    return _lowest_point(c, a_len, b, alpha, n_rollers, samples)
-
-
 def add_wheel_contact(spec: mujoco.MjSpec, carrier: mujoco.MjsBody, hub: mujoco.MjsBody, params: RobotParams,
                       k: int) -> tuple[float, float]:
     """Add wheel ``k``'s (0-based) rollers to its hub; return (their mass, their share of the axle inertia)."""

@@ -1,12 +1,13 @@
 """Contact-solver settings of the two contact models, by physics version (``"v1"`` the default, ``"v0"`` the first
 release's): what MuJoCo's constraint solver is told, not a property of the robot.
 
-* ``v0`` -- the settings of ODD-v0 (0.1.0 - 0.2.x): pyramidal friction cones, ``impratio = 1.5 (mu_f / mu)^2``,
-  no noslip pass. Its virtual wheels creep along their driven direction under a steady load (-8.5 % of ddot at
-  10 mm/s: the soft contacts' regularisation) and, while they slide along their free direction, by up to
-  ``mu_f / mu`` (1.7 %) of that sliding speed (a pyramidal cone makes the free direction's friction and the driven
-  direction's traction share one budget ``|f1| / mu_f + |f2| / mu <= N``: docs/model.md, "Creep").
-* ``v1`` -- ODD-v1's (the default from 0.3.0): v0 plus MuJoCo's noslip post-pass (2 iterations) on the virtual
+* ``v0`` -- the settings of ODD-v0 (0.1.0, and every version before v1): pyramidal friction cones,
+  ``impratio = 1.5 (mu_f / mu)^2``, no noslip pass. Its virtual wheels creep along their driven direction under a
+  steady load (-8.5 % of ddot at 10 mm/s: the soft contacts' regularisation) and, while they slide along their free
+  direction, by up to ``mu_f / mu`` (1.7 %) of that sliding speed (a pyramidal cone makes the free direction's
+  friction and the driven direction's traction share one budget ``|f1| / mu_f + |f2| / mu <= N``: docs/model.md,
+  "Creep").
+* ``v1`` -- ODD-v1's (the default since v1, unreleased): v0 plus MuJoCo's noslip post-pass (2 iterations) on the virtual
   model, which removes the steady creep (-0.02 % of ddot at 10 mm/s) at 1.18-1.25x the vector env's step cost.
   No cheaper setting measured removes it (elliptic cones with a 20x impratio: -0.8 % at 1.16x, but a larger error
   in combined motion; tolerances, line-search caps and noslip_tolerance buy nothing): docs/model.md, "Contact
