@@ -62,7 +62,7 @@ def max_tilt_offset() -> float:
     """rad: the largest IMU tilt offset a calibration may hold: the arming tilt ``Limits.arm_max_pitch``."""
     from deploy.supervisor import Limits  # deploy.supervisor imports deploy.state, which imports this module
 
-    return float(Limits.__dataclass_fields__["arm_max_pitch"].default)
+    return float(Limits().arm_max_pitch)
 
 
 @dataclass
@@ -87,7 +87,8 @@ class Calibration:
     def __post_init__(self) -> None:
         if len(self.esc_signs) != 4 or any(isinstance(s, bool) or s not in (1, -1) for s in self.esc_signs):
             raise ValueError(f"esc_signs must be four values, each +1 or -1, got {self.esc_signs}")
-        self.esc_signs = tuple(int(s) for s in self.esc_signs)
+        s1, s2, s3, s4 = (int(s) for s in self.esc_signs)
+        self.esc_signs = (s1, s2, s3, s4)
 
     def problems(self, params: RobotParams | None = None) -> list[str]:
         """What is implausible about this calibration (the module docstring's bounds; the draw-wire bound needs
@@ -158,7 +159,8 @@ def parse_esc_signs(text: str) -> tuple[int, int, int, int]:
         raise ValueError(f"need four values +1 / -1, got {text!r}") from None
     if len(vals) != 4 or any(v not in (1.0, -1.0) for v in vals):
         raise ValueError(f"need four values, each +1 or -1, got {text!r}")
-    return tuple(int(v) for v in vals)
+    s1, s2, s3, s4 = (int(v) for v in vals)
+    return (s1, s2, s3, s4)
 
 
 def compute_calibration(samples: dict, d_ref: float | None, params_digest: str,
@@ -185,13 +187,13 @@ def compute_calibration(samples: dict, d_ref: float | None, params_digest: str,
     if d_ref is not None:
         d_off = float(d_ref - mean("d", 1)[0])
     angles = np.asarray(samples.get("angles", []), dtype=int)
-    enc = tuple(int(c) for c in angles[-1]) if angles.size else (0, 0, 0, 0)
+    c1, c2, c3, c4 = (int(c) for c in angles[-1]) if angles.size else (0, 0, 0, 0)
     cal = Calibration(
         tilt_offset=(float(tilt[0]), float(tilt[1])),
         gyro_bias=(float(gyro[0]), float(gyro[1]), float(gyro[2])),
         draw_wire_offset=d_off,
-        encoder_offsets=enc,
-        esc_signs=tuple(esc_signs),
+        encoder_offsets=(c1, c2, c3, c4),
+        esc_signs=esc_signs,
         params_digest=params_digest,
         notes={"n_imu": int(len(samples.get("tilt", []))), "n_d": int(len(samples.get("d", []))),
                "gyro_std": [float(x) for x in np.asarray(samples["gyro"], float).std(axis=0)]},

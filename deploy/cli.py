@@ -206,7 +206,7 @@ def load_params(path: str | None) -> RobotParams:
 
 
 def _open_bus(interface: str, channel: str | None):
-    kw = {"interface": interface, "receive_own_messages": False}
+    kw: dict[str, Any] = {"interface": interface, "receive_own_messages": False}
     if channel:
         kw["channel"] = channel
     try:

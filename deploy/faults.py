@@ -135,11 +135,11 @@ class FaultSpec:
                     spec.busoff = _time(value)
                 elif name in ("hot", "current"):
                     src, rest = value.split("@")
-                    t, v = rest.split(":")
+                    t, level = rest.split(":")
                     ids = _ids(src)
                     if not ids <= SOURCE_IDS["esc"]:
                         raise ValueError
-                    val = _finite(v)
+                    val = _finite(level)
                     if name == "hot" and not 0 <= val <= 255:  # the temperature byte: a negative one is no reading
                         raise ValueError
                     if name == "current" and not abs(val) <= C620_MAX_CURRENT_A:

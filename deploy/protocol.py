@@ -440,6 +440,21 @@ class FrameSpec:
     def rate_hz(self) -> float:
         return 0.0 if self.period_ms is None else 1000.0 / self.period_ms
 
+    @property
+    def sent_every_ms(self) -> int:
+        """ms: the period of a periodic frame (ValueError for one sent on demand)."""
+        if self.period_ms is None:
+            raise ValueError(f"{self.name} is not sent periodically")
+        return self.period_ms
+
+    @property
+    def stale_after_s(self) -> float:
+        """s: how long the runtime waits for a new frame before the source is lost (ValueError if it is not
+        watched)."""
+        if self.stale_after_ms is None:
+            raise ValueError(f"{self.name} is not watched for staleness")
+        return self.stale_after_ms * 1e-3
+
 
 def _le(name: str, byte: int, length: int, signed: bool, scale: float, unit: str, field: str,
         bit: int = 0) -> SignalSpec:
@@ -623,14 +638,14 @@ def peak_window_load(frames: Iterable[FrameSpec] = FRAME_SPEC, bitrate: int = BI
 
     Below 1.0 means every frame of a slot fits in its millisecond, so no 1 kHz ESC frame slips a period.
     """
-    periodic = [f for f in frames if f.period_ms is not None]
+    periodic = [(f, f.period_ms) for f in frames if f.period_ms is not None]
     hyper = 1
-    for f in periodic:
-        hyper = math.lcm(hyper, f.period_ms)
+    for _, period in periodic:
+        hyper = math.lcm(hyper, period)
     slots = [0] * hyper
-    for f in periodic:
+    for f, period in periodic:
         bits = frame_bits(f.dlc, worst_case_stuffing=worst_case_stuffing)
-        for t in range(f.slot_ms % f.period_ms, hyper, f.period_ms):
+        for t in range(f.slot_ms % period, hyper, period):
             slots[t] += bits
     return max(slots) / (bitrate * 1e-3)
 

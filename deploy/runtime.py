@@ -84,7 +84,7 @@ _PKG_ROOT = str(Path(__file__).resolve().parents[1])
 try:  # python-can is the robot extra; the runtime only needs its Message class
     import can
 except ImportError:  # pragma: no cover
-    can = None
+    can = None  # type: ignore[assignment]  # (an optional extra: the runtime refuses to send without it)
 
 
 # =============================================================================================
@@ -211,7 +211,7 @@ def check_policy(policy: Any, cfg: RuntimeConfig, params: RobotParams, action_mo
     am = getattr(policy, "action_mode", None)
     if am != mode:
         problems.append(f"action mode {am!r} != runtime's {mode!r}")
-    dt = getattr(policy, "dt", None)
+    dt: Any = getattr(policy, "dt", None)
     try:
         dt_ok = abs(float(dt) - cfg.policy_dt) < 1e-9
     except (TypeError, ValueError):
@@ -355,7 +355,10 @@ class CsvLog:
         env["PYTHONPATH"] = _PKG_ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self._proc = subprocess.Popen([sys.executable, "-m", "deploy.log_writer", str(path), str(self.n)],
                                       stdin=subprocess.PIPE, env=env)
-        self._fd = self._proc.stdin.fileno()
+        if self._proc.stdin is None:  # stdin=PIPE always gives one (the check narrows its type)
+            raise RuntimeError("log writer: no pipe to its stdin")
+        self._stdin = self._proc.stdin
+        self._fd = self._stdin.fileno()
         self._ev = open(events_path(path), "w", newline="")  # noqa: SIM115 (closed in close())
         self._evw = csv.writer(self._ev)
         self._evw.writerow(EVENT_COLUMNS)
@@ -370,7 +373,7 @@ class CsvLog:
         self.events = 0
 
     def _write(self, arr: np.ndarray) -> None:
-        view = memoryview(np.ascontiguousarray(arr, dtype="<f8")).cast("B")
+        view = np.ascontiguousarray(arr, dtype="<f8").data.cast("B")
         while view:
             n = os.write(self._fd, view)
             view = view[n:]
@@ -413,7 +416,7 @@ class CsvLog:
             self._k = 0
         self._q.put(None)
         self._thread.join()
-        self._proc.stdin.close()
+        self._stdin.close()
         self._proc.wait(timeout=60)
         self._ev.close()
 
@@ -789,7 +792,7 @@ class Runtime:
         if len(sup.log) != self._n_events:
             self._report_events()
         if self.log is not None:
-            self._log(t, n_frames)
+            self._log(self.log, t, n_frames)
         self.cycle += 1
 
     # ------------------------------------------------------------------------------------------
@@ -813,11 +816,11 @@ class Runtime:
                 lines.append(ev.t)
             print(f"[{ev.t - self.t_start:9.3f} s] {STATE_NAMES[sup.state]:8s} {ev.text()}", flush=True)
 
-    def _log(self, t: float, n_frames: int) -> None:
+    def _log(self, log: CsvLog, t: float, n_frames: int) -> None:
         st, sup = self.state, self.supervisor
         late = (t - self._deadline) * 1e6 if self._deadline is not None else 0.0
         comp = (time.perf_counter() - self._wall0) * 1e6 if self._wall0 is not None else 0.0
-        self.log.row([t - self.t_start, self.cycle, sup.state, sup.fault, sup.degraded, float(self.using_fallback),
+        log.row([t - self.t_start, self.cycle, sup.state, sup.fault, sup.degraded, float(self.using_fallback),
                       st.tilt[0], st.tilt[1], *self.i_cmd, late, comp, self.overruns, n_frames, *st.wheel_angle,
                       *self.obs.tolist(), *self.prev_action])
 

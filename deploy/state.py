@@ -46,7 +46,7 @@ SOURCE_OF_ID = {
     P.DRAW_WIRE_ID: "draw_wire", P.COMMAND_INPUT_ID: "cmd_input", P.HEARTBEAT_ID: "heartbeat",
 }
 #: s: a source is stale after this long without a new (counter-advancing) frame; from protocol.FRAME_SPEC.
-STALE_AFTER = {src: P.FRAMES[fid].stale_after_ms * 1e-3 for fid, src in SOURCE_OF_ID.items()}
+STALE_AFTER = {src: P.FRAMES[fid].stale_after_s for fid, src in SOURCE_OF_ID.items()}
 
 _NEVER = -math.inf
 
@@ -163,7 +163,7 @@ class RobotState:
                 steps = 1 if prev is None else P.counter_steps(prev, dec.counter)
                 d = dec.d + self.cal.draw_wire_offset
                 self.spacing = d
-                self.spacing_rate = float(self.rate.update(d, steps * P.FRAMES[P.DRAW_WIRE_ID].period_ms * 1e-3))
+                self.spacing_rate = float(self.rate.update(d, steps * P.FRAMES[P.DRAW_WIRE_ID].sent_every_ms * 1e-3))
                 self.last_rx[src] = t
         elif frame_id == P.COMMAND_INPUT_ID:
             if self._fresh_counter(src, dec.counter, 16):

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from deploy import protocol as P
 from deploy.budgets import gap_budget
@@ -202,8 +202,8 @@ class Limits:
     def for_params(cls, params: RobotParams, **changes) -> Limits:
         """The limits of ``params``'s robot: current limit, wheel-speed limit and the gap budget from it."""
         lim = min(float(params.max_current), C620_MAX_CURRENT_A)
-        kw = {"current_limit": lim, "max_wheel_speed": 0.9 * float(params.no_load_wheel_speed),
-              "gap_budget_s": gap_budget(params)}
+        kw: dict[str, Any] = {"current_limit": lim, "max_wheel_speed": 0.9 * float(params.no_load_wheel_speed),
+                              "gap_budget_s": gap_budget(params)}
         kw.update(changes)
         return cls(**kw)
 

@@ -10,6 +10,7 @@ Units: rad, rad/s, m/s^2, m, m/s; the previous action in its normalised form ([-
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,17 +91,18 @@ def check_action(action: np.ndarray) -> np.ndarray:
 
 
 def build_observation(
-    command: np.ndarray,
-    tilt: np.ndarray,
-    gyro: np.ndarray,
-    accel: np.ndarray,
-    wheel_speed: np.ndarray,
+    command: Sequence[float] | np.ndarray,
+    tilt: Sequence[float] | np.ndarray,
+    gyro: Sequence[float] | np.ndarray,
+    accel: Sequence[float] | np.ndarray,
+    wheel_speed: Sequence[float] | np.ndarray,
     spacing: float,
     spacing_rate: float,
-    prev_action: np.ndarray,
+    prev_action: Sequence[float] | np.ndarray,
     out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Assemble the observation vector (float32, shape ``(OBS_SIZE,)``) from its named parts."""
+    """Assemble the observation vector (float32, shape ``(OBS_SIZE,)``) from its named parts (lists or 1-D arrays:
+    the robot runtime keeps its values in lists)."""
     obs = np.empty(OBS_SIZE, dtype=np.float32) if out is None else out
     obs[:] = [*command, *tilt, *gyro, *accel, *wheel_speed, spacing, spacing_rate, *prev_action]
     return obs

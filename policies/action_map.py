@@ -420,7 +420,8 @@ class NetworkPolicy:
             raise ValueError(f"decimation must be >= 1, got {decimation!r}")
         self.network, self.action_map, self.decimation = network, action_map, int(decimation)
         self.dt, self.action_mode, self.obs_version = float(dt), action_mode, obs_version
-        self._k, self._u = 0, None
+        self._k: int = 0
+        self._u: np.ndarray | None = None
 
     def reset(self) -> None:
         """A new decision count and a reset map (the network itself is stateless)."""
@@ -429,7 +430,8 @@ class NetworkPolicy:
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         x = self.action_map.inputs(observation)  # every period: the map's integrals follow every observation
-        if self._k % self.decimation == 0 or self._u is None:
-            self._u = np.asarray(self.network(x), dtype=np.float64).reshape(-1)
+        u = self._u
+        if self._k % self.decimation == 0 or u is None:
+            u = self._u = np.asarray(self.network(x), dtype=np.float64).reshape(-1)
         self._k += 1
-        return self.action_map(self._u, observation)
+        return self.action_map(u, observation)

@@ -542,10 +542,12 @@ def design_point(params: RobotParams, d: float, settings: DesignSettings | None 
     full = full if full is not None else linearise(params, d, policy_dt)
     sw = s.process_noise(params)
     red = reduce(full, s, policy_dt, sw)
-    K = _lqr(red, s, policy_dt, s.current)
+    current, encoder, delay = s.current, s.encoder_noise, s.imu_delay_samples
+    if current is None or encoder is None or delay is None:  # resolved() fills them in
+        raise ValueError(f"design settings not resolved: {s}")
+    K = _lqr(red, s, policy_dt, current)
     Nz, Nu = _feedforward(red)
-    delay = s.imu_delay_samples
-    Ae, Be, Ce, L = _kalman(red, noise, sw, s.encoder_noise, delay, s.bias_time, policy_dt)
+    Ae, Be, Ce, L = _kalman(red, noise, sw, encoder, delay, s.bias_time, policy_dt)
     return PointDesign(d=float(d), K=K, Nz=Nz, Nu=Nu, Ae=Ae, Be=Be, Ce=Ce, L=L, imu_delay_steps=delay, full=full,
                        reduced=red)
 

@@ -18,8 +18,10 @@ other than the default) raises :class:`OnnxReadError` with one line. Pure Python
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -68,12 +70,14 @@ def _varint(buf: bytes, pos: int) -> tuple[int, int]:
             raise OnnxReadError("varint longer than 64 bits")
 
 
-def _fields(buf: bytes):
-    """Yield (field number, wire type, value) of one message: an int for varints, bytes otherwise."""
+def _fields(buf: bytes) -> Iterator[tuple[int, int, Any]]:
+    """Yield (field number, wire type, value) of one message: an int for varints (wire type 0), bytes otherwise
+    (typed ``Any``: each caller knows its field's wire type)."""
     pos, n = 0, len(buf)
     while pos < n:
         key, pos = _varint(buf, pos)
         num, wt = key >> 3, key & 7
+        v: int | bytes
         if wt == 0:
             v, pos = _varint(buf, pos)
         elif wt == 1:
