@@ -42,6 +42,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from deploy.protocol import ANGLE_MAX_COUNTS
 from odd_gym import loader
 from odd_gym.errors import CalibrationError, PolicyMismatchError
@@ -60,7 +62,7 @@ _REQUIRED = ("tilt_offset", "gyro_bias", "draw_wire_offset", "encoder_offsets", 
 
 def max_tilt_offset() -> float:
     """rad: the largest IMU tilt offset a calibration may hold: the arming tilt ``Limits.arm_max_pitch``."""
-    from deploy.supervisor import Limits  # deploy.supervisor imports deploy.state, which imports this module
+    from deploy.supervisor import Limits  # noqa: PLC0415 (a cycle: deploy.supervisor -> deploy.state -> here)
 
     return float(Limits().arm_max_pitch)
 
@@ -173,8 +175,6 @@ def compute_calibration(samples: dict, d_ref: float | None, params_digest: str,
     leave the draw-wire uncorrected. Raises :class:`CalibrationError` for readings out of the plausibility bounds
     (the module docstring; the draw-wire bound with ``params``): nothing implausible is ever saved.
     """
-    import numpy as np
-
     def mean(key: str, n: int):
         a = np.asarray(samples.get(key, []), dtype=float)
         if a.size == 0:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import struct
+import timeit
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -653,8 +654,6 @@ def peak_window_load(frames: Iterable[FrameSpec] = FRAME_SPEC, bitrate: int = BI
 # ---------------------------------------------------------------------------------------------
 def _benchmark(n: int = 200_000) -> dict[str, float]:
     """µs per call of the hot-path codecs (``python -m deploy.protocol``)."""
-    import timeit
-
     fb = encode_feedback(4095, -1234, 3.5, 41)
     rates = encode_imu_rates(0.1, -0.2, 0.3, 7)
     cases = {

@@ -23,13 +23,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 import odd_gym
 from eval.push import DIRECTIONS, PushSpec, common_impulses, push_series, run_push
-from eval.runner import RunSpec, parallel_map, run_spec
+from eval.report import write_report
+from eval.runner import RunSpec, make_policy, nominal_params, parallel_map, run_spec
 from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS
 from odd_gym.model.solver import describe as solver_label
 from odd_gym.randomization import Randomization
 from odd_gym.tasks import scenarios as _scenarios
+from policies.learned import SHIPPED_PATH
 
 DEFAULT_SEEDS = 20
 QUICK_SEEDS = 3
@@ -57,8 +61,6 @@ class BenchmarkConfig:
 
 
 def _default_policies() -> tuple[str, ...]:
-    from policies.learned import SHIPPED_PATH
-
     return ("pid", "lqr", "learned") if SHIPPED_PATH.is_file() else ("pid", "lqr")
 
 
@@ -113,16 +115,12 @@ def _ranges(name: str) -> Randomization:
 
 def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
     """Run the benchmark described by ``cfg``; write the report into ``out``; return the path of report.md."""
-    from eval.report import write_report
-
     odd_gym.use_headless_gl()
     t0 = time.perf_counter()
     nominal, robust, pushes = build_tasks(cfg)
     tasks = pushes + robust + nominal  # longest first: better packing on the pool
     bar = None
     if cfg.progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(tasks), desc="benchmark", unit="run", file=sys.stderr)
     try:
         results = parallel_map(_dispatch, tasks, workers=cfg.workers, progress=bar)
@@ -197,7 +195,6 @@ def main(argv: list[str] | None = None) -> int:
         rscen = () if args.robust_scenarios == "none" else tuple(s.name for s in _scenarios.get(args.robust_scenarios))
     except ValueError as exc:
         ap.error(str(exc))
-    from eval.runner import make_policy, nominal_params
 
     if args.robot is not None:
         try:

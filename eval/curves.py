@@ -28,10 +28,10 @@ def plot_curve(run: Path, png: Path, pid_lin_rmse: float | None = None) -> None:
     """One run's curve (``run/curve.csv``; the algorithm from ``run/config.yaml``): return and episode length, and
     the linear-velocity RMSE against the tuned PID's (``pid_lin_rmse``, a dotted line) over wall-clock; PNG at
     ``png``."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     rows = _rows(run / "curve.csv")
     t = [float(r["wall_s"]) / 60 for r in rows]
@@ -59,10 +59,10 @@ def plot_curve(run: Path, png: Path, pid_lin_rmse: float | None = None) -> None:
 def plot_curves(curves: dict[str, Path], out: Path) -> Path:
     """Training curves (``curve.csv`` of runs: the mean episode return and the benchmark metric, the linear-velocity
     RMSE on the config's eval scenarios, against wall time) side by side, one line per run; PNG at ``out``."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
     for name, path in curves.items():

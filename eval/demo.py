@@ -14,6 +14,9 @@ from typing import Any
 import numpy as np
 
 import odd_gym
+import policies
+from odd_gym.tasks.episode import run_episode
+from odd_gym.tasks.scenarios import get
 
 #: The fields of the episode's log (:mod:`odd_gym.tasks.metrics`) the demo plots and returns.
 SIGNALS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current")
@@ -24,10 +27,7 @@ def run(out: Path, scenario: str = "g_d_change_turn", policy_name: str = "pid", 
     """Run one scenario with one policy; plot and return the logged :data:`SIGNALS` (one row per policy step, the
     reset left out), ``fell`` (the episode ended early) and ``title``."""
     odd_gym.use_headless_gl()
-    import policies
-    from odd_gym.env import OddEnv
-    from odd_gym.tasks.episode import run_episode
-    from odd_gym.tasks.scenarios import get
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo loads after use_headless_gl(): it reads MUJOCO_GL once)
 
     sc = get(scenario)[0]
     env = OddEnv(contact=contact, render_mode="rgb_array", width=640, height=480)
@@ -46,10 +46,10 @@ def run(out: Path, scenario: str = "g_d_change_turn", policy_name: str = "pid", 
 
 
 def _plot(data: dict[str, np.ndarray], frame: np.ndarray | None, out: Path) -> None:
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     out.mkdir(parents=True, exist_ok=True)
     t = data["t"]

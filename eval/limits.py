@@ -34,6 +34,9 @@ from pathlib import Path
 import numpy as np
 
 import odd_gym
+from eval.runner import make_env, make_policy, run_episode
+from odd_gym.params import RobotParams
+from odd_gym.tasks import scenarios as sc
 
 G = 9.81
 
@@ -78,10 +81,9 @@ def _split_bodies(model) -> tuple[list[int], list[int], list[int]]:
 
 def pitch_plant(params=None) -> PitchPlant:
     """The constants from the compiled MuJoCo model at its initial (upright) pose."""
-    import mujoco
+    import mujoco  # noqa: PLC0415 (MuJoCo on use: importers choose MUJOCO_GL first)
 
-    from odd_gym.model import build_model
-    from odd_gym.params import RobotParams
+    from odd_gym.model import build_model  # noqa: PLC0415 (MuJoCo on use: importers choose MUJOCO_GL first)
 
     params = params if params is not None else RobotParams.default()
     m = build_model(params)
@@ -117,10 +119,9 @@ def check_identity(plant: PitchPlant, seconds: float = 1.0, seed: int = 0) -> fl
     """Relative RMS error of ``xdot = (m_b g l Theta - C thetadot) / A`` against the MuJoCo model (virtual
     contacts) started at rest, upright, under smooth random common-mode wheel torques (open loop, so it tips
     over: the comparison stops at |pitch| > 0.1 rad)."""
-    import mujoco
+    import mujoco  # noqa: PLC0415 (MuJoCo on use: importers choose MUJOCO_GL first)
 
-    from odd_gym.model import build_model
-    from odd_gym.params import RobotParams
+    from odd_gym.model import build_model  # noqa: PLC0415 (MuJoCo on use: importers choose MUJOCO_GL first)
 
     params = RobotParams.default()
     m = build_model(params)
@@ -165,9 +166,6 @@ def check_identity(plant: PitchPlant, seconds: float = 1.0, seed: int = 0) -> fl
 def transient_share(policy_name: str = "pid", scenario: str = "a_square", window_s: float = 1.0) -> float:
     """Share of ``policy_name``'s squared xdot error (nominal robot, seed 0) that falls in the ``window_s`` after
     each step of the scenario's xdot command."""
-    from eval.runner import make_env, make_policy, run_episode
-    from odd_gym.tasks import scenarios as sc
-
     env = make_env()
     s = sc.get(scenario)[0]
     log = run_episode(env, make_policy(policy_name, env.dt), s, 0)
@@ -182,7 +180,6 @@ def transient_share(policy_name: str = "pid", scenario: str = "a_square", window
 
 def main(argv: list[str] | None = None) -> int:
     odd_gym.use_headless_gl()
-    from odd_gym.tasks import scenarios as sc
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--summary", type=Path, default=Path("reports/benchmark/summary.csv"),

@@ -30,9 +30,10 @@ from typing import Any
 import numpy as np
 
 import odd_gym
+import policies
 from eval import gamepad as gamepad_mod
 from odd_gym.tasks.episode import run_episode
-from odd_gym.tasks.scenarios import Scenario
+from odd_gym.tasks.scenarios import SCENARIOS, Scenario, get
 
 #: GLFW key codes (glfw.KEY_*) -> (action, argument). Commands change by the step given here per key press.
 KEYS: dict[int, tuple[str, Any]] = {
@@ -147,8 +148,8 @@ def _open_viewer(model: Any, data: Any, key_callback: Any) -> Any:
     if not has_display():
         raise NoDisplayError(_no_display_message())
     try:
-        import glfw
-        import mujoco.viewer
+        import glfw  # noqa: PLC0415 (a display's window system: only for the live view)
+        import mujoco.viewer  # noqa: PLC0415 (a display's window system: only for the live view)
     except (ImportError, RuntimeError) as exc:
         raise NoDisplayError(f"MuJoCo's viewer cannot start: {exc}") from exc
     # launch_passive initialises GLFW in a thread and would wait forever if that failed: try it here first.
@@ -158,8 +159,7 @@ def _open_viewer(model: Any, data: Any, key_callback: Any) -> Any:
 
 
 def _make(policy: str, contact: str, render: bool = False, width: int = 640, height: int = 480):
-    import policies
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo after MUJOCO_GL is set: glfw or osmesa)
 
     env = OddEnv(contact=contact, render_mode="rgb_array" if render else None, width=width, height=height)
     try:
@@ -176,7 +176,6 @@ def play(policy: str = "pid", scenario: str | None = None, contact: str = "virtu
     a joystick device (``/dev/input/jsN``), ``"auto"`` (the first one present, if any) or None (keyboard only)."""
     os.environ["MUJOCO_GL"] = "glfw"  # a window, not an offscreen context; before MuJoCo is imported
     os.environ.pop("PYOPENGL_PLATFORM", None)
-    from odd_gym.tasks.scenarios import get
 
     sc = get(scenario)[0] if scenario else None
     env, pol = _make(policy, contact)
@@ -254,9 +253,7 @@ def record(out: str | Path, scenario: str, policy: str = "pid", contact: str = "
     return a summary (path, frames, fps, seconds simulated, fell, end_stop). A frame every round(1 / (fps dt))
     policy steps: 25 fps is every 8th step at 200 Hz."""
     odd_gym.use_headless_gl()
-    import imageio.v2 as imageio
-
-    from odd_gym.tasks.scenarios import get
+    import imageio.v2 as imageio  # noqa: PLC0415 (imageio: only for a video)
 
     sc = get(scenario)[0]
     env, pol = _make(policy, contact, render=True, width=width, height=height)
@@ -300,8 +297,6 @@ def first_steps(sc: Scenario, n: int, dt: float) -> Scenario:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from odd_gym.tasks.scenarios import SCENARIOS
-
     ap = argparse.ArgumentParser(prog="odd play", description=__doc__.splitlines()[0],
                                  epilog="keys: " + KEY_HELP + ". scenarios: " + ", ".join(SCENARIOS))
     ap.add_argument("--policy", default="pid",

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from eval.runner import make_env, make_policy, nominal_params
 from odd_gym.tasks.episode import run_episode
 from odd_gym.tasks.scenarios import Scenario
 
@@ -93,8 +94,6 @@ def push_series(spec: PushSpec, impulse: float) -> dict[str, np.ndarray]:
     """One trial of ``spec.policy`` pushed with ``impulse`` (N s) along ``spec.direction``, as arrays of
     :data:`SERIES_KEYS` (t in s from the push, pitch rad, velocity (n, 4) in B, current (n, 4) A; one row per policy
     step) plus ``survived``, ``impulse``, ``policy`` and ``direction``."""
-    from eval.runner import make_env, make_policy
-
     env = make_env(None, None, spec.contact, spec.solver)
     try:
         policy = make_policy(spec.policy, env.dt)
@@ -117,8 +116,6 @@ def common_impulses(results: list[PushResult]) -> dict[str, float]:
 
 def run_push(spec: PushSpec) -> PushResult:
     """Rising impulses then bisection in one direction (see the module docstring)."""
-    from eval.runner import make_env, make_policy, nominal_params
-
     env = make_env(None if spec.robot is None else nominal_params(spec.robot), None, spec.contact, spec.solver)
     policy = make_policy(spec.policy, env.dt)
     u = np.asarray(DIRECTIONS[spec.direction])

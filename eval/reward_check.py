@@ -37,15 +37,19 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from scipy import stats
 
 import odd_gym
+import policies
 from eval.varied import varied_scenario
 from odd_gym.params import RobotParams
 from odd_gym.randomization import Randomization, sample
 from odd_gym.tasks import metrics
 from odd_gym.tasks.episode import parallel_map, run_episode
+from policies.pid import CascadePid, PidGains, load_gains
+from train import config as train_config
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPONENTS = metrics.COMPONENTS
@@ -65,8 +69,6 @@ def _pid(scale: dict[str, dict[str, float]] | None = None, handset: bool = False
     """A cascade PID from the tuned gains (or the hand-set start) with some gains scaled: {loop: {gain: factor}}."""
 
     def build(params: RobotParams, dt: float) -> Any:
-        from policies.pid import CascadePid, PidGains, load_gains
-
         g = PidGains() if handset else load_gains()
         for loop, factors in (scale or {}).items():
             lg = getattr(g, loop)
@@ -79,16 +81,13 @@ def _pid(scale: dict[str, dict[str, float]] | None = None, handset: bool = False
 
 def _named(name: str) -> Builder:
     def build(params: RobotParams, dt: float) -> Any:
-        import policies
-
         return policies.make(name, SimpleNamespace(params=params, dt=dt))
 
     return build
 
 
 def _teacher(params: RobotParams, dt: float) -> Any:
-    from train import config as train_config
-    from train.imitate import teacher_policy
+    from train.imitate import teacher_policy  # noqa: PLC0415 (torch and SB3: the train extra, only for the teacher)
 
     return teacher_policy(train_config.load(ROOT / "train/configs/e2e.yaml", []), params, dt)
 
@@ -131,8 +130,6 @@ class Job:
 
 def run_job(job: Job) -> dict[str, Any]:
     """One controller on one schedule and robot: the env's return and the benchmark's per-run figures."""
-    import gymnasium as gym
-
     odd_gym.use_headless_gl()
     nominal = RobotParams.default()
     seed = 1000 * job.schedule + job.robot
@@ -252,7 +249,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("out/reward_check"))
     args = ap.parse_args(argv)
-    import gymnasium as gym
 
     if args.env not in gym.registry:
         ap.error(f"--env {args.env!r} is not registered (known: {', '.join(odd_gym.ENV_IDS)})")

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+import policies
 from odd_gym.randomization import Randomization, sample
 from odd_gym.tasks import metrics
 from odd_gym.tasks.episode import LOG_KEYS, make_env, nominal_params, parallel_map, run_episode
@@ -63,8 +64,6 @@ class RunResult:
 
 def make_policy(name: str, dt: float, params=None):
     """``policies.make(name)`` for the nominal robot (or ``params``) at control period ``dt``."""
-    import policies
-
     return policies.make(name, SimpleNamespace(params=params if params is not None else nominal_params(), dt=dt))
 
 

@@ -26,6 +26,7 @@ This is a benchmark that prints figures, not a test: nothing here asserts a spee
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import statistics
@@ -36,9 +37,11 @@ from pathlib import Path
 import gymnasium as gym
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 import odd_gym  # noqa: F401  (registers ODD-v1)
 import policies
+from odd_gym.backend import MujocoBatchBackend
 from odd_gym.env import OddEnv
 from odd_gym.model import build_model
 from odd_gym.params import RobotParams
@@ -48,9 +51,11 @@ from odd_gym.tasks.episode import run_episode
 from odd_gym.tasks.scenarios import Scenario
 from odd_gym.vector_env import OddVectorEnv
 from policies.base import Policy
+from policies.learned import SHIPPED_PATH
 from policies.lqr import SHIPPED_PATH as LQR_PATH
 from policies.lqr import LqrGains, LqrPolicy
 from policies.pid import CascadePid
+from train import config as train_config
 
 
 def random_steps_per_second(env: gym.Env, n_steps: int, seed: int = 0) -> float:
@@ -191,15 +196,11 @@ def ppo_samples_per_second(n_envs: int, updates: int, collect_threads: int,
     """``PPO.learn`` samples/s on the native vector env with the shipped network's size and train/configs/ppo.yaml's
     update settings; torch runs ``collect_threads`` while the envs collect and ``update_threads`` in the updates
     (as ``train.ppo``'s ``torch_threads``/``update_threads`` do). Returns (samples/s, share of the time collecting)."""
-    import json
+    import torch  # noqa: PLC0415 (the train extra)
+    from stable_baselines3 import PPO  # noqa: PLC0415 (the train extra)
+    from stable_baselines3.common.callbacks import BaseCallback  # noqa: PLC0415 (the train extra)
 
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from policies.learned import SHIPPED_PATH
-    from train import config as train_config
-    from train.vec_adapter import Sb3VecEnv
+    from train.vec_adapter import Sb3VecEnv  # noqa: PLC0415 (the train extra)
 
     hidden = list(json.loads(SHIPPED_PATH.with_suffix(".json").read_text())["hidden"])
     ppo = train_config.load(Path(train_config.__file__).parent / "configs" / "ppo.yaml").ppo
@@ -239,10 +240,6 @@ def backend_rates(n_robots: int, n_steps: int, threads: int) -> dict[str, float]
     motor loop reads the state between substeps, so a call cannot hold several steps): ``mujoco.batch`` (the
     plant's backend, ``threads`` threads), ``mujoco.rollout`` with a persistent pool (``nstep=1``, the state in and
     out each call), and a Python loop over one ``MjData`` per robot (one thread)."""
-    from mujoco import rollout
-
-    from odd_gym.backend import MujocoBatchBackend
-
     m = build_model(RobotParams.default())
     out: dict[str, float] = {}
     be = MujocoBatchBackend(m, n_robots, nthread=threads)

@@ -50,6 +50,8 @@ os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
 import ray  # noqa: E402  (after the environment that keeps it quiet)
 from ray import tune  # noqa: E402
 
+from train import config as train_config
+
 ROOT = Path(__file__).resolve().parent.parent
 #: The figures :func:`figures` reports, in table order (learned policy L, PID P, over the benchmark's scenarios
 #: other than ``stand``; ``_ratio``: L / P of the scenario means; ``_worst_ratio``: the largest per-scenario L / P).
@@ -296,7 +298,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs Ray reserves per trial (default 1)")
     ap.add_argument("--trial-timeout", type=float, default=None, help="s per subprocess of a trial (default none)")
     args = ap.parse_args(argv)
-    from train import config as train_config  # check the config and overrides here, not in every trial
 
     try:
         for g in make_trials(str(args.config), args.seeds[:1], args.grid, args.set, [], args.out):

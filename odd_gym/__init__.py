@@ -60,11 +60,11 @@ ENV_IDS: dict[str, dict[str, Any]] = {
 def __getattr__(name: str) -> Any:
     # MuJoCo loads here, on first use, never on ``import odd_gym`` (the robot runtime has no MuJoCo).
     if name == "build_model":
-        from odd_gym.model import build_model
+        from odd_gym.model import build_model  # noqa: PLC0415 (MuJoCo on first use: import odd_gym stays numpy-only)
 
         return build_model
     if name == "OddEnv":
-        from odd_gym.env import OddEnv
+        from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo on first use: import odd_gym stays numpy-only)
 
         return OddEnv
     raise AttributeError(f"module 'odd_gym' has no attribute {name!r}")
@@ -79,7 +79,7 @@ def use_headless_gl() -> None:
 
 
 def _register() -> None:
-    from gymnasium.envs.registration import register, registry
+    from gymnasium.envs.registration import register, registry  # noqa: PLC0415 (the sim extra)
 
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in registry:

@@ -28,7 +28,7 @@ def _numba() -> Any:
         _LOADED = True
         if os.environ.get("ODD_GYM_NO_JIT", "") not in ("1", "true", "yes"):
             try:  # numba is part of the sim extra; the robot install may lack it
-                import numba
+                import numba  # noqa: PLC0415 (numba is optional: without it the kernels run interpreted)
             except ImportError:  # pragma: no cover - exercised by the robot install
                 numba = None
             _NUMBA = numba

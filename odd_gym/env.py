@@ -245,7 +245,7 @@ class OddEnv(gym.Env):
         if self._handed is not None:
             self._handed = {k: getattr(data, k).copy() for k in SNAPSHOT_INPUTS}
         if self._renderer is None:
-            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer  # noqa: PLC0415 (GL: on render)
 
             self._renderer = MujocoRenderer(
                 self.model, data, DEFAULT_CAMERA, width=self._width, height=self._height,

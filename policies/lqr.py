@@ -358,7 +358,7 @@ def make(params: RobotParams, dt: float) -> LqrPolicy:
         if gains.params_digest == params.digest() and abs(gains.dt - dt) < 1e-9:
             return LqrPolicy(gains, params)
     try:
-        from policies import lqr_design  # MuJoCo and SciPy: only when no shipped gains fit
+        from policies import lqr_design  # noqa: PLC0415 (MuJoCo and SciPy: only when no shipped gains fit)
     except ImportError as exc:
         raise PolicyMismatchError(f"no LQR gains for robot {params.digest()} at dt {dt} s, and the design needs "
                                   f"MuJoCo and SciPy ({exc}); design them off the robot and load the file") from exc

@@ -24,8 +24,12 @@ arrives -- the arming sequence on the real robot -- then lets go.
 
 from __future__ import annotations
 
+import gc
 import heapq
+import json
 import os
+import stat
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -36,9 +40,23 @@ import mujoco
 import numpy as np
 
 from deploy import protocol as P
-from odd_gym.params import RobotParams
+from deploy.cli import (
+    MAX_SECONDS,
+    MAX_SEED,
+    OneLineParser,
+    Refused,
+    _open_bus,
+    check_files,
+    finite_float,
+    load_params,
+    whole_number,
+)
+from deploy.rt import fifo_granted, pin_cpu, realtime_setup
+from odd_gym.params import C620_MAX_CURRENT_A, RobotParams
 from odd_gym.plant import T_D, T_IMU, T_PITCH, T_VEL, T_YAW, Plant
 from odd_gym.sensors import SensorNoise
+from odd_gym.tasks.scenarios import SCENARIOS
+from simrobot.pipe_bus import PipeBus
 from simrobot.process import parse_command
 
 CommandScript = Callable[[float], tuple[float, float, float, float]]
@@ -354,8 +372,6 @@ def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript
     """A named :mod:`odd_gym.tasks.scenarios` scenario, or a constant command "xdot,ydot,phidot,ddot" (ValueError
     otherwise)."""
     if scenario:
-        from odd_gym.tasks.scenarios import SCENARIOS
-
         if scenario not in SCENARIOS:
             raise ValueError(f"--scenario {scenario!r} is not one of {', '.join(SCENARIOS)}")
         return scenario_command(SCENARIOS[scenario])
@@ -364,9 +380,6 @@ def make_script(scenario: str | None, command: str = "0,0,0,0") -> CommandScript
 
 def build_parser():
     """``python -m simrobot``'s options (errors as one line, exit 2: :class:`deploy.cli.OneLineParser`)."""
-    from deploy.cli import MAX_SECONDS, MAX_SEED, OneLineParser, finite_float, whole_number
-    from odd_gym.params import C620_MAX_CURRENT_A
-
     ap = OneLineParser(prog="python -m simrobot", description="simulated ODD robot on a CAN bus")
     ap.add_argument("--fd", type=whole_number("--fd", 0, 2**31 - 1), default=None,
                     help="file descriptor of a PipeBus socket (from the runtime)")
@@ -388,11 +401,6 @@ def build_parser():
 
 def _pipe_bus(fd: int):
     """The :class:`~simrobot.pipe_bus.PipeBus` on ``fd``; :class:`deploy.cli.Refused` unless it is an open socket."""
-    import stat
-
-    from deploy.cli import Refused
-    from simrobot.pipe_bus import PipeBus
-
     try:
         mode = os.fstat(fd).st_mode
     except OSError as exc:
@@ -407,10 +415,6 @@ def main(argv: list[str] | None = None) -> int:
     descriptor of a :class:`simrobot.pipe_bus.PipeBus` pair (``--fd``, what ``python -m simrobot.run`` uses) or a
     python-can interface (``--interface udp_multicast --channel GROUP``). A refused start is one line on stderr,
     exit 2 (what :class:`simrobot.process.SimProcess` reports as the reason its child did not start)."""
-    import sys
-
-    from deploy.cli import Refused
-
     try:
         return _main(build_parser().parse_args(argv))
     except Refused as exc:
@@ -419,10 +423,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(a) -> int:
-    import json
-
-    from deploy.cli import Refused, _open_bus, check_files, load_params
-
     try:
         script = make_script(a.scenario, a.command)
     except ValueError as exc:
@@ -439,12 +439,10 @@ def _main(a) -> int:
         finally:
             warm.shutdown()
         robot = SimRobot(bus, params, seed=a.seed, script=script, init_pitch=a.init_pitch)
-        from deploy.rt import fifo_granted, pin_cpu, realtime_setup
 
         notes = realtime_setup(70) if a.realtime else []
         if a.cpu is not None and (fifo_granted() or not a.realtime):  # pinned without FIFO only on request
             notes += pin_cpu(a.cpu)
-        import gc
 
         gc.collect()
         gc.freeze()

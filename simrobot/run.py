@@ -23,6 +23,7 @@ import can
 from deploy.cli import Refused, Target, build_parser, finite_float, run
 from deploy.rt import two_cpus
 from deploy.runtime import RealClock, VirtualClock
+from odd_gym.tasks.scenarios import SCENARIOS
 from simrobot.process import SimProcess, parse_command
 
 SIM_CHANNEL = "odd-sim"
@@ -75,7 +76,7 @@ class SimTarget(Target):
                                       current_limit=limits.current_limit)  # launched once the runtime is built
             self.runtime_cpu = cpus[0] if cpus else None
             return self.simproc.bus, RealClock()
-        from simrobot.robot import SimRobot, make_script
+        from simrobot.robot import SimRobot, make_script  # noqa: PLC0415 (MuJoCo: refused in one line without it)
 
         channel = f"{SIM_CHANNEL}-{os.getpid()}"
         self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
@@ -133,8 +134,6 @@ def main(argv: list[str] | None = None) -> int:
         try:
             parse_command(a.command)
             if a.scenario:
-                from odd_gym.tasks.scenarios import SCENARIOS
-
                 if a.scenario not in SCENARIOS:
                     raise ValueError(f"--scenario {a.scenario!r} is not one of {', '.join(SCENARIOS)}")
         except ValueError as exc:

@@ -17,6 +17,7 @@ the wrong role), or is given twice; a cut last line is dropped with a warning.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ from pathlib import Path
 from odd_gym.errors import InvalidParamsError
 from odd_gym.params import RobotParams
 from policies.excitation import RUNS
+from sysid.logs import LogError, read_log
 
 
 def _runs() -> str:
@@ -39,8 +41,6 @@ def _runs() -> str:
 
 def _digest(path: Path) -> str:
     """sha256 of a log's content (the same log twice, under two names, is refused); OSError if unreadable."""
-    import hashlib
-
     try:
         return hashlib.sha256(path.read_bytes()).hexdigest()
     except OSError as exc:
@@ -70,12 +70,12 @@ def main(argv: list[str] | None = None) -> int:
         print(_runs())
         return 0
     if a.cmd == "roundtrip":
-        from sysid.roundtrip import TOLERANCE, roundtrip
+        from sysid.roundtrip import TOLERANCE, roundtrip  # noqa: PLC0415 (SciPy, MuJoCo: not for `runs`)
 
         t0 = time.perf_counter()
         rt = roundtrip(a.out, quick=a.quick, plots=not a.no_plots, max_nfev=a.max_iter)
         print(f"round trip in {time.perf_counter() - t0:.0f} s; report: {rt.result.report}")
-        from sysid.fit import get_value
+        from sysid.fit import get_value  # noqa: PLC0415 (SciPy, MuJoCo: not for `runs`)
 
         est = {n: v for s in rt.result.stages.values() for n, v in zip(s.names, s.value, strict=True)}
         for n, e in rt.errors.items():
@@ -84,8 +84,7 @@ def main(argv: list[str] | None = None) -> int:
             flag = "ok" if e <= TOLERANCE else ("ok on the value" if rel <= TOLERANCE else "missed")
             print(f"  {n:28s} error {100 * e:7.2f} % of the perturbation, {100 * rel:6.2f} % of the value  {flag}")
         return 0
-    from sysid.identify import identify
-    from sysid.logs import LogError, read_log
+    from sysid.identify import identify  # noqa: PLC0415 (SciPy, MuJoCo: not for `runs`)
 
     try:
         start = RobotParams.load(a.params) if a.params else None

@@ -23,7 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from odd_gym import layout
+from deploy.supervisor import FAULT_NAMES
+from odd_gym import kinematics, layout
+from odd_gym.params import RobotParams
+from policies.excitation import RUNS
 
 #: The supervisor's ARMED state code (``deploy.supervisor.ARMED``; the log's ``state`` column).
 ARMED = 2
@@ -81,10 +84,6 @@ FAULT, DEGRADED = 3, 4
 
 
 def _fault_name(code: float) -> str:
-    try:
-        from deploy.supervisor import FAULT_NAMES
-    except ImportError:  # pragma: no cover - sysid installs with deploy
-        return f"code {code:g}"
     return f"{FAULT_NAMES.get(int(code), 'unknown')}, code {code:g}"
 
 
@@ -189,10 +188,6 @@ def role_fit(log: RunLog, run: str) -> float:
     targets) or the body velocity the forward kinematics give from them and the spacing (ground runs: against the
     commanded ``[xdot, ydot, phidot, ddot]``), each component over its typical size. For a schedule that is zero
     (``stand``): minus the rms of the motion."""
-    from odd_gym import kinematics
-    from odd_gym.params import RobotParams
-    from policies.excitation import RUNS
-
     r = RUNS[run]
     t = np.arange(len(log.obs)) * log.dt
     span = t <= r.duration
@@ -217,8 +212,6 @@ def role_fit(log: RunLog, run: str) -> float:
 def check_role(log: RunLog) -> None:
     """Refuse (:class:`LogError`) a log whose motion does not follow its run's schedule (:func:`role_fit`), naming
     the prescribed run it follows best."""
-    from policies.excitation import RUNS
-
     fit = role_fit(log, log.run)
     still = RUNS[log.run].kind == "ground" and not any(np.any(v) for _, v, _ in RUNS[log.run].segments)
     if (still and fit >= -MAX_STILL) or (not still and fit >= MIN_EXPLAINED):

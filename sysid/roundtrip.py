@@ -22,7 +22,8 @@ from pathlib import Path
 
 from odd_gym.params import RobotParams
 from policies.excitation import RUNS
-from sysid.fit import GROUND_PARAMS, MOTOR_PARAMS
+from simrobot.harness import run_stand, run_virtual
+from sysid.fit import GROUND_PARAMS, MOTOR_PARAMS, get_value
 from sysid.identify import Identified, identify
 from sysid.logs import RunLog, read_log
 from sysid.replay import ImuBias
@@ -46,8 +47,6 @@ def perturbed(base: RobotParams | None = None) -> RobotParams:
 
 
 def truth_values(p: RobotParams, bias: ImuBias, names: Sequence[str]) -> dict[str, float]:
-    from sysid.fit import get_value
-
     return {n: get_value(p, bias, n) for n in names}
 
 
@@ -65,8 +64,6 @@ def make_logs(truth: RobotParams, out: Path, runs: Sequence[str], seed: int = 7,
               seconds: dict[str, float] | None = None) -> tuple[list[RunLog], ImuBias]:
     """Runtime logs of ``runs`` on the simulated robot ``truth`` (wheels-off on the stand), into ``out``; and the
     IMU offsets the simulated robot drew (the same for every run)."""
-    from simrobot.harness import run_stand, run_virtual
-
     out.mkdir(parents=True, exist_ok=True)
     logs, bias = [], None
     for name in runs:

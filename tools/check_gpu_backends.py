@@ -93,8 +93,8 @@ SCENARIOS = (Scenario("stand", 0.0, 0.2, SPAWN_SINK), Scenario("fall", 0.2, 0.2,
 def build_models() -> dict[str, mujoco.MjModel]:
     """Both contact models from the project's default parameters (needs odd_gym importable)."""
     sys.path.insert(0, str(REPO))
-    from odd_gym.model import build_model  # the repo is put on sys.path just above
-    from odd_gym.params import RobotParams
+    from odd_gym.model import build_model  # noqa: PLC0415 (the repo is put on sys.path just above)
+    from odd_gym.params import RobotParams  # noqa: PLC0415 (the repo is put on sys.path just above)
 
     return {c: build_model(RobotParams.default(), contact=c) for c in CONTACT_MODELS}
 
@@ -102,8 +102,8 @@ def build_models() -> dict[str, mujoco.MjModel]:
 def export(directory: Path) -> None:
     """Write ``odd_<contact>.xml`` for both contact models into ``directory``."""
     sys.path.insert(0, str(REPO))
-    from odd_gym.model import build_spec  # the repo is put on sys.path just above
-    from odd_gym.params import RobotParams
+    from odd_gym.model import build_spec  # noqa: PLC0415 (the repo is put on sys.path just above)
+    from odd_gym.params import RobotParams  # noqa: PLC0415 (the repo is put on sys.path just above)
 
     directory.mkdir(parents=True, exist_ok=True)
     for c in CONTACT_MODELS:

@@ -42,8 +42,9 @@ from stable_baselines3 import PPO, SAC
 
 from odd_gym import layout
 from odd_gym.params import RobotParams
+from policies import onnx_reader
 from policies.action_map import ActionMapSpec
-from policies.learned import FORMAT, metadata_path
+from policies.learned import FORMAT, NumpyMlpPolicy, metadata_path
 from train import config as train_config
 
 ACTIVATIONS = {"Tanh": "Tanh", "ReLU": "Relu", "ELU": "Elu"}
@@ -133,9 +134,6 @@ def _write(proto: onnx.ModelProto, meta: dict[str, Any], out: Path, name: str) -
 
 def _check_numpy_readable(blob: bytes) -> None:
     """The written graph must be one the robot's numpy fallback reads and runs (no ``onnx`` package there)."""
-    from policies import onnx_reader
-    from policies.learned import NumpyMlpPolicy
-
     ops = {n.op_type for n in onnx_reader.parse(blob).nodes}
     if not ops <= set(NumpyMlpPolicy.OPS):
         raise ValueError(f"the exported graph uses ops {sorted(ops - set(NumpyMlpPolicy.OPS))} that the numpy "

@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
+from odd_gym.env import OddEnv
 from policies.pid import CascadePid, PidGains
 
 #: (loop, field) pairs the search tunes; limits stay as designed.
@@ -81,8 +82,6 @@ def _score(args: tuple[np.ndarray, int]) -> float:
     global _ENV
     x, episodes = args
     if _ENV is None:
-        from odd_gym.env import OddEnv
-
         _ENV = OddEnv()
     gains = vector_to_gains(x, PidGains())
     return float(np.mean([episode_cost(_ENV, gains, SEED_BASE + k) for k in range(episodes)]))
@@ -145,10 +144,10 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _plot(history: list[tuple], path: Path) -> None:
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     h = np.array(history, dtype=float)
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)

@@ -35,8 +35,8 @@ def _controller_color(j: int) -> str:
 
 def _save(fig: Any, path: Path) -> None:
     """``path`` (PNG, :data:`DPI`) and the same figure as SVG beside it (text kept as text: smaller, searchable)."""
-    import matplotlib
-    import matplotlib.pyplot as plt
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     fig.savefig(path, dpi=DPI)
     with matplotlib.rc_context({"svg.fonttype": "none"}):
@@ -78,11 +78,11 @@ def plot_scenario(scenario: Scenario, runs: Sequence[RunResult], dt: float, path
     """Fig. 7/8-style figure of one scenario: per policy the xy paths of B, L, R against their references (with
     the scenario's gates) and the four wheel currents; d, the four body velocities and the pitch over time against
     their commands (all policies overlaid). Writes ``path`` (PNG) and an SVG beside it."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.gridspec import GridSpec
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
+    from matplotlib.gridspec import GridSpec  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     runs = [r for r in runs if r.log is not None]
     npol = max(1, len(runs))
@@ -163,10 +163,10 @@ def plot_scenario(scenario: Scenario, runs: Sequence[RunResult], dt: float, path
 def plot_summary(policies: Sequence[str], scenarios: Sequence[Scenario], summary: Sequence[dict],
                  push: dict[str, dict[str, float]], path: Path) -> None:
     """Bar charts: nominal path error, success under randomisation (Wilson 95 % CI), push recovery."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     by = {(r["policy"], r["scenario"]): r for r in summary}
     names = [s.name for s in scenarios]
@@ -203,10 +203,10 @@ def plot_push(policies: Sequence[str], series: Sequence[dict], path: Path, befor
     """Push recovery over time: per world direction (columns) the pitch, the body velocity along the push and the
     largest |wheel current| of every policy after the same push (the largest impulse all policies survived in that
     direction, :func:`eval.push.common_impulses`); t = 0 at the push."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     dirs = [d for d in DIRECTIONS if any(s["direction"] == d for s in series)]
     if not dirs:

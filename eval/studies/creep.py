@@ -24,22 +24,27 @@ docs/model.md ("Creep", "Contact settings").
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
 import os
+import platform
 import time
 
 import mujoco
 import numpy as np
 
 import policies
+from eval.varied import varied_scenario
 from odd_gym.config import CommandRanges
 from odd_gym.env import OddEnv
 from odd_gym.kinematics import body_velocity
+from odd_gym.model import build_model
 from odd_gym.model.solver import SOLVERS, SolverSettings
 from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_GYRO, T_VEL, T_WHEEL
 from odd_gym.sensors import SensorNoise
 from odd_gym.tasks.episode import run_episode
 from odd_gym.tasks.scenarios import Scenario
+from odd_gym.vector_env import OddVectorEnv
 
 SPEEDS = (0.010, 0.020, 0.040)
 """m/s: spacing rates of the pure-d cases."""
@@ -119,8 +124,6 @@ TRANSIENT_S = 0.4
 def schedule_12s(seed: int):
     """Varied schedule ``seed`` (:func:`eval.varied.varied_scenario`: all four commands drawn anew every 1-2.5 s)
     with the number of segments that makes it last closest to 12 s (11.5-12.5 s for seeds 0-3)."""
-    from eval.varied import varied_scenario
-
     return min((varied_scenario(seed, k) for k in range(3, 10)), key=lambda sc: abs(sc.duration - 12.0))
 
 
@@ -172,8 +175,6 @@ def vector_step_cost(solvers: dict[str, object], rounds: int = 7, n: int = 16, s
     """Robot-steps/s of the vector env (``n`` robots, one thread) per setting: the PID closes every robot's loop
     on the env's own random commands (all four channels), only ``venv.step`` is timed (thread CPU time), every
     setting runs in every round (alternating), the first round is a warm-up and is dropped."""
-    from odd_gym.vector_env import OddVectorEnv
-
     envs = {k: OddVectorEnv(n, contact=contact, nthread=1, solver=s) for k, s in solvers.items()}
     rates: dict[str, list[float]] = {k: [] for k in solvers}
     for rnd in range(rounds + 1):
@@ -265,9 +266,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=7, help="timing rounds of --settings (after one warm-up)")
     a = ap.parse_args(argv)
     if a.settings:
-        import datetime as _dt
-        import platform
-
         print(f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()} "
               f"({len(os.sched_getaffinity(0))} CPUs), mujoco {mujoco.__version__}; PID, noiseless sensors, "
               f"virtual model; schedules: seeds {list(SCHEDULE_SEEDS)} of eval.varied, "
@@ -279,7 +277,6 @@ def main(argv: list[str] | None = None) -> int:
               + ", ".join(f"{v:+.2f}" for v in res[:, 3]) + " %; xdot, ydot, phidot worst: "
               + ", ".join(f"{v:.2f}" for v in np.abs(res[:, :3]).max(axis=0)) + " %")
         return 0
-    from odd_gym.model import build_model
 
     base = RobotParams.load(a.robot)
     cases = {"v0 (ODD-v0)": (base.replace(noslip_iterations=0), "v0"),

@@ -25,13 +25,18 @@ import time
 
 import numpy as np
 
+from eval.push import PushSpec, trial
+from eval.runner import make_env, run_episode
+from odd_gym import layout
+from odd_gym.tasks import metrics
+from odd_gym.tasks import scenarios as sc
+from odd_gym.tasks.scenarios import Scenario
+from policies.pid import CascadePid, load_gains
+
 SCENARIOS = ("a_square", "e_d_change_x")
 
 
 def _tracking(env, make_policy, scenarios) -> float:
-    from eval.runner import run_episode
-    from odd_gym.tasks import metrics
-
     p = env.params
     errs = []
     for s in scenarios:
@@ -47,8 +52,6 @@ class _Corrected:
     """The tuned PID with a hand-made ``correction`` (no washout) from ``fn(obs, state) -> [rad, m/s, m/s]``."""
 
     def __init__(self, params, dt, fn) -> None:
-        from policies.pid import CascadePid
-
         self.pid = CascadePid(params, dt, correction_washout_s=np.inf)
         self.fn, self.dt = fn, dt
 
@@ -68,8 +71,6 @@ class _Corrected:
 
 
 def probe_gains(env, scenarios) -> list[tuple[float, float, float, float]]:
-    from policies.pid import CascadePid, load_gains
-
     g0 = load_gains()
     out = []
     for a, b, c in itertools.product((1.0, 1.5, 2.5), repeat=3):
@@ -80,8 +81,6 @@ def probe_gains(env, scenarios) -> list[tuple[float, float, float, float]]:
 
 
 def probe_feedback(env, scenarios, iters: int, seed: int = 0) -> tuple[float, np.ndarray]:
-    from odd_gym import layout
-
     r = env.params.wheel_radius
 
     def make(k):
@@ -116,11 +115,6 @@ def probe_push(env, impulses=(11.0, 11.5, 12.5, 14.0, 16.0, 18.0)) -> list[tuple
     """(K, lim, largest +y survived, largest -y survived, mean |current| A standing 3 s without a push) of the
     listed impulses, rising until the first fall. The last figure shows what the reflex costs at rest: it feeds
     back the noisy draw-wire rate."""
-    from eval.push import PushSpec, trial
-    from eval.runner import run_episode
-    from odd_gym import layout
-    from odd_gym.tasks.scenarios import Scenario
-
     still = Scenario(name="stand", title="stand 3 s", paper="", d0=env.params.d_init,
                      segments=((3.0, (0.0, 0.0, 0.0, 0.0)),))
     out = []
@@ -146,8 +140,6 @@ def probe_push(env, impulses=(11.0, 11.5, 12.5, 14.0, 16.0, 18.0)) -> list[tuple
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "osmesa")
-    from eval.runner import make_env
-    from odd_gym.tasks import scenarios as sc
 
     ap = argparse.ArgumentParser(prog="python -m eval.studies.headroom", description=__doc__.splitlines()[0])
     ap.add_argument("--iters", type=int, default=60, help="random-search steps of the feedback probe")
@@ -167,8 +159,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _tracking_probes(env, scen, iters: int) -> None:
-    from policies.pid import CascadePid
-
     base = _tracking(env, lambda: CascadePid(env.params, env.dt), scen)
     print(f"tuned PID: tracking {base:.4f} m/s over {', '.join(SCENARIOS)} (nominal robot, virtual contacts)")
     g = probe_gains(env, scen)

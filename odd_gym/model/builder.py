@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 
 from odd_gym.conventions import MOTOR_NAMES, N_WHEELS, WHEEL_NAMES, wheel_lateral_offsets
+from odd_gym.model import contact_rollers, contact_virtual
 from odd_gym.model._geometry import (
     CARRIER_MASS_FRACTION,
     look_at_quat,
@@ -41,6 +42,7 @@ from odd_gym.model._geometry import (
     quat_z_to,
     suspension_springref,
 )
+from odd_gym.model.contact_rollers import roller_layout
 from odd_gym.model.solver import SolverSettings, solver_settings
 from odd_gym.params import RobotParams
 
@@ -193,8 +195,6 @@ def _roller_ring_mesh(spec: mujoco.MjSpec, params: RobotParams, alpha: float, ra
 def _roller_ring_geometry(alpha: float, radius: float) -> tuple[tuple[float, ...], tuple[int, ...]]:
     """Flat vertex and face lists of :func:`_roller_ring_mesh` (pure geometry of (alpha, radius): cached, since the
     identification and the randomised robots rebuild models with the same wheels many times)."""
-    from odd_gym.model.contact_rollers import roller_layout
-
     lay = roller_layout(RobotParams(), alpha, n_rollers=12, radius=radius)  # radius given: params unused
     nu, nv = 7, 10  # stacks along the roller axis, slices around it
     verts, faces = [], []
@@ -281,8 +281,6 @@ def _add_group(spec: mujoco.MjSpec, platform: mujoco.MjsBody, params: RobotParam
 def build_spec(params: RobotParams, contact: str = "virtual", timestep: float | None = None,
                solver: str | SolverSettings | None = None) -> mujoco.MjSpec:
     """The :class:`mujoco.MjSpec` of the robot (see :func:`build_model`)."""
-    from odd_gym.model import contact_rollers, contact_virtual
-
     _check_contact(contact)
     dt = DEFAULT_TIMESTEP[contact] if timestep is None else float(timestep)
     if not (dt > 0 and math.isfinite(dt)):

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 import odd_gym
+from odd_gym.params import RobotParams
 from odd_gym.tasks.scenarios import Scenario
 
 #: ``on_step(k, obs, info, terminated)``: called by :func:`run_episode` after the reset (k = 0) and after every step k,
@@ -32,8 +33,6 @@ LOG_KEYS = ("t", "command", "velocity", "d", "pitch", "B", "L", "R", "current", 
 
 def nominal_params(robot: str | None = None):
     """The default robot, or ``robot`` (a profile name or YAML path, :meth:`RobotParams.load`)."""
-    from odd_gym.params import RobotParams
-
     return RobotParams.default() if robot is None else RobotParams.load(robot)
 
 
@@ -41,7 +40,7 @@ def make_env(params=None, noise=None, contact: str = "virtual", solver=None):
     """An ``OddEnv`` (no time limit) for the given robot, sensor noise, contact model and contact-solver settings
     (None: the default, :mod:`odd_gym.model.solver`)."""
     odd_gym.use_headless_gl()
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo loads after use_headless_gl(): it reads MUJOCO_GL once)
 
     return OddEnv(params=params, contact=contact, sensor_noise=noise, solver=solver)
 
