@@ -63,7 +63,7 @@ class BenchmarkConfig:
 
 
 def _default_policies() -> tuple[str, ...]:
-    from policies.learned import SHIPPED_PATH
+    from policies.learned import SHIPPED_PATH  # noqa: PLC0415 (the learned policy's module only where the default list names it)
 
     return ("pid", "lqr", "learned") if SHIPPED_PATH.is_file() else ("pid", "lqr")
 
@@ -130,7 +130,7 @@ def _ranges(name: str) -> Randomization:
 
 def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
     """Run the benchmark described by ``cfg``; write the report into ``out``; return the path of report.md."""
-    from eval.report import write_report
+    from eval.report import write_report  # noqa: PLC0415 (eval.report loads matplotlib)
 
     odd_gym.use_headless_gl()
     t0 = time.perf_counter()
@@ -141,7 +141,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
     order = {id(j): i for i, j in enumerate(jobs)}
     bar = None
     if cfg.progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # noqa: PLC0415 (tqdm: only with a progress bar)
 
         bar = tqdm(total=len(jobs), desc="benchmark", unit="run", file=sys.stderr)
     try:
@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         rscen = () if args.robust_scenarios == "none" else tuple(s.name for s in _scenarios.get(args.robust_scenarios))
     except ValueError as exc:
         ap.error(str(exc))
-    from eval.runner import make_policy, nominal_params
+    from eval.runner import make_policy, nominal_params  # noqa: PLC0415 (eval.runner imports eval.push; kept where it is used)
 
     if args.robot is not None:
         try:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+import policies
 from odd_gym.randomization import Randomization, sample
 from odd_gym.tasks import metrics
 from odd_gym.tasks.episode import (
@@ -81,8 +82,6 @@ class RunResult:
 
 def make_policy(name: str, dt: float, params=None):
     """``policies.make(name)`` for the nominal robot (or ``params``) at control period ``dt``."""
-    import policies
-
     return policies.make(name, SimpleNamespace(params=params if params is not None else nominal_params(), dt=dt))
 
 
@@ -142,7 +141,7 @@ class _QueueProgress:
 
 def _init_batch_worker(q: Any) -> None:
     global _progress_queue
-    from odd_gym.tasks.episode import _init_worker
+    from odd_gym.tasks.episode import _init_worker  # noqa: PLC0415 (the worker initialiser, in the worker)
 
     _init_worker()
     _progress_queue = q
@@ -151,7 +150,7 @@ def _init_batch_worker(q: Any) -> None:
 def _run_share(to_program: ToProgram, jobs: Sequence[Any], contact: str, solver: str | None, slots: int,
                progress: Any) -> list[Any]:
     """One worker's share: ``jobs`` together on a vector env of ``slots`` robots (one MuJoCo thread)."""
-    from odd_gym.vector_env import OddVectorEnv
+    from odd_gym.vector_env import OddVectorEnv  # noqa: PLC0415 (MuJoCo loads after use_headless_gl(): it reads MUJOCO_GL once)
 
     env = OddVectorEnv(slots, contact=contact, solver=solver, max_episode_steps=None, nthread=1)
     policies: Callable[[Hashable], Any] = lambda name: make_policy(str(name), env.dt)  # noqa: E731

@@ -71,7 +71,7 @@ class Acting(Protocol):
 
 def nominal_params(robot: str | None = None):
     """The default robot, or ``robot`` (a profile name or YAML path, :meth:`RobotParams.load`)."""
-    from odd_gym.params import RobotParams
+    from odd_gym.params import RobotParams  # noqa: PLC0415 (RobotParams only when a robot is named)
 
     return RobotParams.default() if robot is None else RobotParams.load(robot)
 
@@ -80,7 +80,7 @@ def make_env(params=None, noise=None, contact: str = "virtual", solver=None):
     """An ``OddEnv`` (no time limit) for the given robot, sensor noise, contact model and contact-solver settings
     (None: the default, :mod:`odd_gym.model.solver`)."""
     odd_gym.use_headless_gl()
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo loads after use_headless_gl(): it reads MUJOCO_GL once)
 
     return OddEnv(params=params, contact=contact, sensor_noise=noise, solver=solver)
 
@@ -193,7 +193,7 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
     ``progress``: a tqdm-like object, ``update(1)`` per finished program."""
     if env.max_episode_steps is not None:
         raise ValueError("run_batched needs an env without a time limit (OddVectorEnv(..., max_episode_steps=None))")
-    from gymnasium.vector import AutoresetMode
+    from gymnasium.vector import AutoresetMode  # noqa: PLC0415 (gymnasium's vector module only for the batched runner)
 
     env.set_autoreset_mode(AutoresetMode.SAME_STEP)
     n = env.num_envs
