@@ -22,6 +22,7 @@ def _drift(model: GuidedPPO, obs: torch.Tensor, before: torch.Tensor) -> float:
         return float(((model._actor_mean(obs) - before) ** 2).sum(dim=1).mean())
 
 
+@pytest.mark.integration
 def test_the_anchor_keeps_the_actor_near_the_clone():
     obs = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (256, 3)), dtype=torch.float32)
     drift = {}

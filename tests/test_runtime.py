@@ -318,6 +318,7 @@ def test_calibration_round_trip(tmp_path):
     assert abs(st.tilt[0]) < 1e-4 and abs(st.spacing - 0.32) < 1e-5
 
 
+@pytest.mark.integration
 def test_cli_sim_real_clock_runs_the_robot_in_its_own_process(tmp_path):
     """The README's first command, shortened: real clock, the simulated robot in a child process over the pipe bus
     (this process never imports MuJoCo). Timing figures are the benchmark's (python -m simrobot.bench), not asserted."""

@@ -121,6 +121,7 @@ def test_decision_holds_for_decimation_env_steps():
         EnvSpec(decimation=0, **kw)
 
 
+@pytest.mark.integration
 def test_python_m_train_is_the_training_command():
     """``python -m train`` (named for what it does: imitation, PPO or SAC) is ``python -m train.ppo``."""
     r = subprocess.run([sys.executable, "-m", "train", "--help"], cwd=ROOT, capture_output=True, text=True,
@@ -129,6 +130,7 @@ def test_python_m_train_is_the_training_command():
     assert r.stdout.startswith("usage: python -m train ") and "--config" in r.stdout and "--resume" in r.stdout
 
 
+@pytest.mark.integration
 def test_a_config_typo_is_refused_before_training(tmp_path):
     """``--set total_timestep=20000`` (a missing s) used to train the full run silently."""
     out = tmp_path / "run"
@@ -230,6 +232,7 @@ def test_checkpoints_keep_the_newest_replay_buffers_only(tmp_path):
     venv.close()
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_updates_run_on_update_threads_and_collection_on_torch_threads(tmp_path, algo):
     """``update_threads``: the network updates (``train``) get the cores while the envs wait; collection keeps
