@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -271,8 +272,9 @@ class NumpyMlpPolicy(_Base):
             self._check_output_size(int(w.shape[0] if gemms[-1].attrs.get("transB", 0) else w.shape[1]))
         else:
             self._check_output_size(None)
-        self._act = {"Tanh": np.tanh, "Relu": lambda x: np.maximum(x, 0, dtype=np.float32),
-                     "Elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0))).astype(np.float32)}
+        self._act: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+            "Tanh": np.tanh, "Relu": lambda x: np.maximum(x, 0, dtype=np.float32),
+            "Elu": lambda x: np.asarray(np.where(x > 0, x, np.expm1(np.minimum(x, 0))), dtype=np.float32)}
         self._check_input_size(self._input_width())
         self._check_probe()
 
@@ -296,7 +298,7 @@ class NumpyMlpPolicy(_Base):
         v = dict(self._w)
         v[self.meta.get("input", "obs")] = np.asarray(obs, dtype=np.float32)
         for n in self._nodes:
-            i = [v[x] if x else None for x in n.inputs]
+            i: list[Any] = [v[x] if x else None for x in n.inputs]
             op = n.op_type
             if op == "Sub":
                 y = i[0] - i[1]
@@ -311,15 +313,23 @@ class NumpyMlpPolicy(_Base):
             elif op == "Gemm":
                 a = i[0].T if n.attrs.get("transA", 0) else i[0]
                 b = i[1].T if n.attrs.get("transB", 0) else i[1]
-                y = float(n.attrs.get("alpha", 1.0)) * (a @ b)
+                y = _float_attr(n.attrs, "alpha") * (a @ b)
                 if len(i) > 2 and i[2] is not None:
-                    y = y + float(n.attrs.get("beta", 1.0)) * i[2]
+                    y = y + _float_attr(n.attrs, "beta") * i[2]
             elif op == "Identity":
                 y = i[0]
             else:
                 y = self._act[op](i[0])
             v[n.outputs[0]] = np.asarray(y, dtype=np.float32)
         return v[self.meta.get("output", "u")]
+
+
+def _float_attr(attrs: dict[str, Any], key: str, default: float = 1.0) -> float:
+    """A Gemm node's float attribute (``alpha``, ``beta``)."""
+    value = attrs.get(key, default)
+    if not isinstance(value, (int, float)):
+        raise PolicyMismatchError(f"Gemm attribute {key} must be a number, got {value!r}")
+    return float(value)
 
 
 def load(path: str | Path, params: Any, dt: float, action_mode: str = "speed", *,
