@@ -29,11 +29,12 @@ from typing import Any
 
 import odd_gym
 from eval.push import DIRECTIONS, PushSpec, common_impulses, search_program, series_program
-from eval.runner import DEFAULT_SLOTS, RunSpec, run_jobs, run_program
+from eval.runner import DEFAULT_SLOTS, RunSpec, make_policy, nominal_params, run_jobs, run_program
 from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS
 from odd_gym.model.solver import describe as solver_label
 from odd_gym.randomization import Randomization
 from odd_gym.tasks import scenarios as _scenarios
+from policies.learned import SHIPPED_PATH
 
 DEFAULT_SEEDS = 20
 QUICK_SEEDS = 3
@@ -63,8 +64,6 @@ class BenchmarkConfig:
 
 
 def _default_policies() -> tuple[str, ...]:
-    from policies.learned import SHIPPED_PATH  # noqa: PLC0415 (the learned policy's module only where the default list names it)
-
     return ("pid", "lqr", "learned") if SHIPPED_PATH.is_file() else ("pid", "lqr")
 
 
@@ -230,8 +229,6 @@ def main(argv: list[str] | None = None) -> int:
         rscen = () if args.robust_scenarios == "none" else tuple(s.name for s in _scenarios.get(args.robust_scenarios))
     except ValueError as exc:
         ap.error(str(exc))
-    from eval.runner import make_policy, nominal_params  # noqa: PLC0415 (eval.runner imports eval.push; kept where it is used)
-
     if args.robot is not None:
         try:
             nominal_params(args.robot)

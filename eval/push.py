@@ -29,7 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from odd_gym.tasks.episode import Episode, Program
+from odd_gym.params import RobotParams
+from odd_gym.tasks.episode import Episode, Program, nominal_params
 from odd_gym.tasks.scenarios import Scenario
 
 DIRECTIONS: dict[str, tuple[float, float]] = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
@@ -86,8 +87,6 @@ def trial_episode(spec: PushSpec, impulse: float, dt: float, params=None) -> Epi
     :class:`~odd_gym.tasks.episode.Episode` (control period ``dt`` s) on robot ``params`` (None: the default):
     :func:`stand` from the robot's ``d_init``, the push after the settle. Survived: its log's ``terminated`` is
     False."""
-    from odd_gym.params import RobotParams  # noqa: PLC0415 (kept beside its one use)
-
     p = params if params is not None else RobotParams.default()
     j = float(impulse) * np.asarray(DIRECTIONS[spec.direction])
     return Episode(spec.policy, stand(spec, p.d_init), spec.seed, p,
@@ -97,8 +96,6 @@ def trial_episode(spec: PushSpec, impulse: float, dt: float, params=None) -> Epi
 def search_program(spec: PushSpec, dt: float, wave: int = 4) -> Program:
     """The search of the module docstring in ``spec.direction`` on ``spec.robot`` (policy built for the default
     robot), as a program for the batched runner (``dt``: the control period, s); returns its :class:`PushResult`."""
-    from eval.runner import nominal_params  # noqa: PLC0415 (eval.runner imports eval.push: a cycle at the top)
-
     params = nominal_params(spec.robot)
     trials: list[tuple[float, bool]] = []
     good, bad = 0.0, float("inf")

@@ -32,6 +32,7 @@ from odd_gym.tasks.episode import (
     LOG_KEYS,
     Episode,
     Program,
+    _init_worker,
     make_env,
     nominal_params,
     parallel_map,
@@ -141,8 +142,6 @@ class _QueueProgress:
 
 def _init_batch_worker(q: Any) -> None:
     global _progress_queue
-    from odd_gym.tasks.episode import _init_worker  # noqa: PLC0415 (the worker initialiser, in the worker)
-
     _init_worker()
     _progress_queue = q
 

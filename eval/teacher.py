@@ -22,6 +22,7 @@ from eval.push import DIRECTIONS, PushSpec, trial_episode
 from eval.runner import make_env, run_episode
 from odd_gym.tasks import metrics
 from odd_gym.tasks import scenarios as sc
+from odd_gym.tasks.episode import Episode
 from policies.pid import CascadePid
 from train import config as train_config
 from train.imitate import teacher_policy
@@ -35,18 +36,22 @@ def largest_push(env, policy, direction: str, start: float = 10.0, stop: float =
     good = 0.0
     spec = PushSpec("teacher", direction)
     for j in np.arange(start, stop + 1e-9, 1.0):
-        ep = trial_episode(spec, float(j), env.unwrapped.dt, env.unwrapped.params)
-        k0, impulse, duration = ep.push  # type: ignore[misc]
-
-        def push_at(k: int, obs, info, terminated, k0=k0, impulse=impulse, duration=duration) -> None:
-            if k == k0:
-                env.unwrapped.push(impulse, duration)
-
-        log = run_episode(env, policy, ep.scenario, ep.seed, on_step=push_at)
-        if bool(log["terminated"]):
+        if not survives(env, policy, trial_episode(spec, float(j), env.unwrapped.dt, env.unwrapped.params)):
             break
         good = float(j)
     return good
+
+
+def survives(env, policy, ep: Episode) -> bool:
+    """Run push trial ``ep`` (:func:`eval.push.trial_episode`) on the single env ``env``: its push through
+    :func:`run_episode`'s hook, as the batched runner applies it; whether the robot stayed up."""
+    k0, impulse, duration = ep.push  # type: ignore[misc]
+
+    def push_at(k: int, *_: object) -> None:
+        if k == k0:
+            env.unwrapped.push(impulse, duration)
+
+    return not bool(run_episode(env, policy, ep.scenario, ep.seed, on_step=push_at)["terminated"])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@ input, and the exported graph acts as the SB3 actor does."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -15,21 +16,22 @@ from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
 from odd_gym.plant import T_D, T_PITCH  # noqa: E402
 from train import config as train_config  # noqa: E402
-from train.asymmetric import PRIVILEGED, AsymmetricPolicy  # noqa: E402
+from train.asymmetric import PRIVILEGED, PRIVILEGED_TRUTH, AsymmetricPolicy  # noqa: E402
 from train.ppo import make_model  # noqa: E402
 from train.vec_env import make_vec_env  # noqa: E402
 
 CONFIGS = Path(train_config.__file__).parent / "configs"
 
 
-def _cfg(**kw) -> train_config.TrainConfig:
+def _cfg(**ppo) -> train_config.TrainConfig:
+    """scratch.yaml on 4 robots, 1 thread, with a privileged critic and the ``ppo`` settings given."""
     cfg = train_config.load(CONFIGS / "scratch.yaml")
-    return cfg.replace(n_envs=4, n_workers=1, **kw)
+    return cfg.replace(n_envs=4, n_workers=1, ppo=dataclasses.replace(cfg.ppo, privileged_critic=True, **ppo))
 
 
 def test_privileged_columns_are_the_plants_truth_and_the_drawn_robot():
+    assert len(PRIVILEGED_TRUTH) == T_D + 1 - T_PITCH  # the names cover the truth columns the env appends
     cfg = _cfg()
-    cfg = cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True}))
     venv = make_vec_env(cfg, seed=3)
     k = cfg.env.action.input_size
     assert venv.observation_space.shape == (k + len(PRIVILEGED),)
@@ -51,9 +53,7 @@ def test_the_actor_ignores_the_privileged_columns_and_the_critic_uses_them(tmp_p
     from policies.learned import OnnxPolicy  # noqa: F401  (onnxruntime present)
     from train.export import export
 
-    cfg = _cfg()
-    cfg = cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True, "n_steps": 16,
-                                                "batch_size": 32}))
+    cfg = _cfg(n_steps=16, batch_size=32)
     venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
     model = make_model(cfg, venv, tmp_path / "tb")
     assert isinstance(model.policy, AsymmetricPolicy)
@@ -85,7 +85,7 @@ def test_the_actor_ignores_the_privileged_columns_and_the_critic_uses_them(tmp_p
 def test_a_privileged_critic_is_ppos():
     cfg = train_config.load(CONFIGS / "sac.yaml")
     with pytest.raises(ValueError, match="privileged_critic"):
-        cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True}))
+        cfg.replace(ppo=dataclasses.replace(cfg.ppo, privileged_critic=True))
 
 
 def test_the_imitation_fit_sees_the_actors_columns_only():
@@ -93,7 +93,6 @@ def test_the_imitation_fit_sees_the_actors_columns_only():
     from train.imitate import actor_forward
 
     cfg = _cfg()
-    cfg = cfg.replace(ppo=cfg.ppo.__class__(**{**cfg.ppo.__dict__, "privileged_critic": True}))
     venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
     model = make_model(cfg, venv, Path("/nonexistent/tb"))
     fwd, _ = actor_forward(model)

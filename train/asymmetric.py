@@ -25,12 +25,17 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 #: true body rates at the IMU, rad/s; the true specific force, m/s^2; the true [xdot_B, ydot_B, phidot_B, ddot] and
 #: the spacing d, SI units) and the robot drawn for this episode (the randomisation's factors, the ground friction,
 #: motor and slide friction scales, 1.0 with an action latency).
-PRIVILEGED: tuple[str, ...] = (
+PRIVILEGED_TRUTH: tuple[str, ...] = (
     "pitch", "roll", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z",
     "xdot_B", "ydot_B", "phidot_B", "ddot", "d",
+)
+"""the plant's truth columns ``T_PITCH .. T_D`` (:mod:`odd_gym.plant`), in their order."""
+PRIVILEGED_ROBOT: tuple[str, ...] = (
     "payload_mass_scale", "payload_com_height_scale", "ground_friction", "torque_constant_scale",
     "current_loop_tau_scale", "motor_friction_scale", "slide_friction_scale", "latency",
 )
+"""the drawn robot (:func:`odd_gym.randomization.sample`'s factors, the training env's friction scales, latency)."""
+PRIVILEGED: tuple[str, ...] = PRIVILEGED_TRUTH + PRIVILEGED_ROBOT
 
 
 class ActorInputs(BaseFeaturesExtractor):

@@ -43,12 +43,10 @@ from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_PITCH
 from odd_gym.randomization import Randomization, sample
 from odd_gym.vector_env import OddVectorEnv
-from train.asymmetric import PRIVILEGED
+from train.asymmetric import PRIVILEGED, PRIVILEGED_ROBOT
 from train.randomization import EnvSpec, widen_ranges
 
 PREV = layout.OBS_SLICES["prev_action"]
-#: The privileged values that come from the plant's truth (the rest describe the drawn robot).
-_N_TRUTH_PRIV = T_D + 1 - T_PITCH
 #: Salts of the training features' generators (apart from the env's own streams and from each other).
 _SALT_ROBOT, _SALT_PUSH = 0x70B0, 0x9054
 
@@ -99,7 +97,7 @@ class TrainVecEnv(VectorEnv):
         self._u_prev = np.zeros((n, spec.action.output_size))
         self._obs = np.zeros((n, layout.OBS_SIZE))
         self._x = np.zeros((n, width), dtype=np.float32)
-        self._robot_truth = np.zeros((n, len(PRIVILEGED) - _N_TRUTH_PRIV))  # the drawn robot's privileged part
+        self._robot_truth = np.zeros((n, len(PRIVILEGED_ROBOT)))  # the drawn robot's privileged part
         p = spec.pushes
         self._push_p = p.rate * self.dt if p.enabled else 0.0
 
@@ -123,13 +121,13 @@ class TrainVecEnv(VectorEnv):
                                     motor_viscous_friction=params.motor_viscous_friction * mf,
                                     slide_friction=params.slide_friction * sf)
             self.latency[r] = bool(rng.random() < rnd.action_latency_p)
-            self._robot_truth[r] = [drawn["payload_mass_scale"], drawn["payload_com_height_scale"],
-                                    drawn["ground_friction"], drawn["torque_constant_scale"],
-                                    drawn["current_loop_tau_scale"], mf, sf, float(self.latency[r])]
+            robot = {**drawn, "motor_friction_scale": mf, "slide_friction_scale": sf}
         else:
             params, noise = self.nominal, self.venv.nominal_noise
             self.latency[r] = False
-            self._robot_truth[r] = [1.0, 1.0, params.ground_friction, 1.0, 1.0, 1.0, 1.0, 0.0]
+            robot = {"ground_friction": params.ground_friction}
+        robot["latency"] = float(self.latency[r])
+        self._robot_truth[r] = [robot.get(k, 1.0) for k in PRIVILEGED_ROBOT]  # a factor not drawn is 1
         self.venv.set_robot(r, params, noise)
         self._robot_steps[r] = 0
         self._drawn[r] = True

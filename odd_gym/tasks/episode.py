@@ -32,10 +32,10 @@ import numpy as np
 
 import odd_gym
 from odd_gym import layout
+from odd_gym.params import RobotParams
 from odd_gym.tasks.scenarios import Scenario
 
 if TYPE_CHECKING:
-    from odd_gym.params import RobotParams
     from odd_gym.sensors import SensorNoise
     from odd_gym.vector_env import OddVectorEnv
 
@@ -71,8 +71,6 @@ class Acting(Protocol):
 
 def nominal_params(robot: str | None = None):
     """The default robot, or ``robot`` (a profile name or YAML path, :meth:`RobotParams.load`)."""
-    from odd_gym.params import RobotParams  # noqa: PLC0415 (RobotParams only when a robot is named)
-
     return RobotParams.default() if robot is None else RobotParams.load(robot)
 
 
@@ -193,9 +191,7 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
     ``progress``: a tqdm-like object, ``update(1)`` per finished program."""
     if env.max_episode_steps is not None:
         raise ValueError("run_batched needs an env without a time limit (OddVectorEnv(..., max_episode_steps=None))")
-    from gymnasium.vector import AutoresetMode  # noqa: PLC0415 (gymnasium's vector module only for the batched runner)
-
-    env.set_autoreset_mode(AutoresetMode.SAME_STEP)
+    env.set_autoreset_mode("SameStep")  # gymnasium.vector.AutoresetMode.SAME_STEP
     n = env.num_envs
     source = enumerate(programs)
     results: dict[int, Any] = {}
