@@ -26,7 +26,8 @@ CONFIGS = Path(train_config.__file__).parent / "configs"
 def _cfg(**ppo) -> train_config.TrainConfig:
     """scratch.yaml on 4 robots, 1 thread, with a privileged critic and the ``ppo`` settings given."""
     cfg = train_config.load(CONFIGS / "scratch.yaml")
-    return cfg.replace(n_envs=4, n_workers=1, ppo=dataclasses.replace(cfg.ppo, privileged_critic=True, **ppo))
+    ppo = {"privileged_critic": True, **ppo}
+    return cfg.replace(n_envs=4, n_workers=1, ppo=dataclasses.replace(cfg.ppo, **ppo))
 
 
 def test_privileged_columns_are_the_plants_truth_and_the_drawn_robot():
@@ -103,4 +104,36 @@ def test_the_imitation_fit_sees_the_actors_columns_only():
     with torch.no_grad():
         torch.testing.assert_close(fwd(x), fwd(y))
         torch.testing.assert_close(fwd(x), model.policy.get_distribution(x).distribution.mean)
+    venv.close()
+
+
+def test_a_sensor_only_clone_starts_an_asymmetric_model(tmp_path):
+    """``init_from`` a sensor-only model (e2e.yaml's clone) into a privileged-critic one (e2e_rl2.yaml): the actor
+    acts exactly as the clone, its statistics on the sensor columns stay the clone's, the privileged ones update."""
+    from train.ppo import init_actor
+
+    plain = _cfg(privileged_critic=False)
+    src_env = VecNormalize(make_vec_env(plain, seed=2), norm_reward=False)
+    src_env.reset()
+    for _ in range(3):
+        src_env.step(np.zeros((4, plain.env.action.output_size), dtype=np.float32))
+    src = make_model(plain, src_env, tmp_path / "tb")
+    src.save(str(tmp_path / "model.zip"))
+    src_env.save(str(tmp_path / "vecnormalize.pkl"))
+    k = plain.env.action.input_size
+    cfg = _cfg()
+    venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
+    model = make_model(cfg, venv, tmp_path / "tb")
+    init_actor(model, venv, tmp_path / "model.zip")
+    x = torch.randn(6, k + len(PRIVILEGED))
+    with torch.no_grad():
+        torch.testing.assert_close(model.policy.get_distribution(x).distribution.mean,
+                                   src.policy.get_distribution(x[:, :k]).distribution.mean)
+    np.testing.assert_array_equal(venv.obs_rms.mean[:k], src_env.obs_rms.mean)
+    venv.reset()
+    venv.step(np.zeros((4, cfg.env.action.output_size), dtype=np.float32))
+    np.testing.assert_array_equal(venv.obs_rms.mean[:k], src_env.obs_rms.mean)  # frozen
+    np.testing.assert_array_equal(venv.obs_rms.var[:k], src_env.obs_rms.var)
+    assert np.all(venv.obs_rms.mean[k:] != 0.0) or np.any(venv.obs_rms.var[k:] != 1.0)  # the critic's update
+    src_env.close()
     venv.close()

@@ -44,6 +44,7 @@ def test_committed_configs_load_and_round_trip(path, tmp_path):
     ("env.randomization.motor_friction_scale=[1]", "expected 2 values, got 1"),
     ("env.action.base=lqr", "env.action: base must be one of (None, 'pid', 'ik'), got 'lqr'"),
     ("n_envs=0", "n_envs must be >= 1"),
+    ("ppo.lr_final=-1e-5", "lr_final must be >= 0"),
     ("env.config.policy_dt=-1", "env.config: policy_dt must be > 0"),
 ])
 def test_bad_overrides_are_refused_with_one_line(override, message):
@@ -69,6 +70,31 @@ def test_defaults_live_in_the_dataclasses_and_overrides_are_typed():
     assert cfg.env.action == ActionMapSpec(base="pid", correction="loops") and cfg.policy.hidden == (64, 64)
     assert cfg.ppo == C.PpoSettings() and cfg.dt == 0.005
     assert C.from_dict({"sac": {"learning_starts": 1000.0}}).sac.learning_starts == 1000  # an integral float
+
+
+def test_lr_final_decays_the_learning_rate_linearly_over_the_run():
+    kw = C.PpoSettings(learning_rate=1e-4, lr_final=1e-5).algo_kwargs()
+    lr = kw["learning_rate"]  # SB3 calls it with the progress remaining, 1 at the start, 0 at total_timesteps
+    assert lr(1.0) == pytest.approx(1e-4) and lr(0.5) == pytest.approx(5.5e-5) and lr(0.0) == pytest.approx(1e-5)
+    assert C.PpoSettings(learning_rate=1e-4).algo_kwargs()["learning_rate"] == 1e-4  # None: constant
+
+
+def test_the_extended_randomisation_draws_the_built_robots_imperfections():
+    """``env.randomization.extended``: roller angles, wheel radii and slide friction vary between drawn robots."""
+    import numpy as np
+
+    from train.vec_train import TrainVecEnv
+
+    cfg = C.load(ROOT / "train/configs/e2e_rl2.yaml", ["n_envs=4"])
+    assert cfg.env.randomization.extended
+    env = TrainVecEnv(cfg.env, 4, seed=5, nthread=1)
+    assert "roller_angle_offset" in env.ranges.imperfections() and "slide_friction_scale" in env.ranges.imperfections()
+    env.reset(seed=5)
+    drawn = [p for p in env.venv.task.plant.params if p != env.nominal]
+    env.close()
+    assert drawn, "every robot nominal (nominal_p is 0.1: 4 nominal robots in a row is a 1e-4 event)"
+    off = np.array([np.subtract(p.roller_angles, env.nominal.roller_angles) for p in drawn])
+    assert np.ptp(off) > 0 and np.all(np.abs(off) <= np.radians(1.0) + 1e-12)
 
 
 def test_the_residual_policys_config_in_the_old_layout_reads_as_the_committed_sac_config(capsys):

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
+from stable_baselines3.common.utils import LinearSchedule
 
 from odd_gym import loader
 from odd_gym.errors import ConfigError
@@ -88,6 +89,9 @@ class PpoSettings:
     batch_size: int = 2048
     n_epochs: int = 5
     learning_rate: float = 3.0e-4
+    lr_final: float | None = None
+    """the learning rate at the end of the run, reached linearly from ``learning_rate`` over ``total_timesteps``
+    (SB3's ``LinearSchedule`` on the run's progress, so a resume continues the same line); None: constant."""
     gamma: float = 0.995
     """per decision (5 ms at decimation 1): a 1 s horizon."""
     gae_lambda: float = 0.95
@@ -117,12 +121,16 @@ class PpoSettings:
             raise ValueError(f"batch_size must be >= 2 (PPO normalises advantages over a batch), got {self.batch_size}")
         if self.target_kl is not None and not (math.isfinite(self.target_kl) and self.target_kl > 0):
             raise ValueError(f"target_kl must be > 0 or null, got {self.target_kl}")
+        if self.lr_final is not None and not (math.isfinite(self.lr_final) and 0 <= self.lr_final):
+            raise ValueError(f"lr_final must be >= 0 or null, got {self.lr_final}")
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``GuidedPPO(...)`` (the network keys go to ``policy_kwargs``)."""
         d = dataclasses.asdict(self)
-        for k in ("vf_hidden", "log_std_init", "privileged_critic"):
+        for k in ("vf_hidden", "log_std_init", "privileged_critic", "lr_final"):
             d.pop(k)
+        if self.lr_final is not None:
+            d["learning_rate"] = LinearSchedule(self.learning_rate, self.lr_final, 1.0)
         return d
 
 

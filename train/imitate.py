@@ -90,7 +90,12 @@ def find_train_env(venv: Any) -> TrainVecEnv:
 
 class FrozenRunningMeanStd(RunningMeanStd):
     """VecNormalize's observation statistics, no longer updated: the cloned weights were fitted to inputs normalised
-    with exactly these, so the RL phase keeps them (a running update would shift every input under the clone)."""
+    with exactly these, so the RL phase keeps them (a running update would shift every input under the clone).
+
+    ``free_from``: the columns from this one on keep updating (the privileged critic's inputs, which a sensor-only
+    clone has no statistics for: :meth:`widened`); None: all frozen."""
+
+    free_from: int | None = None
 
     @classmethod
     def of(cls, rms: RunningMeanStd) -> FrozenRunningMeanStd:
@@ -98,7 +103,26 @@ class FrozenRunningMeanStd(RunningMeanStd):
         out.mean, out.var, out.count = rms.mean.copy(), rms.var.copy(), rms.count
         return out
 
+    @classmethod
+    def widened(cls, rms: RunningMeanStd, width: int) -> FrozenRunningMeanStd:
+        """``rms``'s statistics on its columns, frozen; ``width - len(rms.mean)`` more columns after them that
+        update from the first batch on (mean 0, var 1, a count of 1e-4 until then)."""
+        k = int(rms.mean.shape[0])
+        if width < k:
+            raise ValueError(f"widened: width {width} < the statistics' {k}")
+        out = cls(shape=(width,))
+        out.mean[:k], out.var[:k] = rms.mean, rms.var
+        out.count = 1e-4
+        out.free_from = k
+        return out
+
     def update(self, arr: np.ndarray) -> None:
+        k = self.free_from
+        if k is None:
+            return None
+        mean, var = self.mean[:k].copy(), self.var[:k].copy()
+        super().update(arr)
+        self.mean[:k], self.var[:k] = mean, var
         return None
 
 

@@ -126,19 +126,37 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
 
 def init_actor(model: BaseAlgorithm, venv: VecNormalize, path: Path) -> None:
     """Start from the actor of another model of the same algorithm (``init_from``) and its observation statistics
-    (kept frozen, :class:`train.imitate.FrozenRunningMeanStd`)."""
+    (kept frozen, :class:`train.imitate.FrozenRunningMeanStd`).
+
+    A sensor-only clone also starts an asymmetric model (``ppo.privileged_critic``): its first layer fills the
+    actor's sensor columns (the privileged ones, masked to zero by :class:`train.asymmetric.ActorInputs`, get zero
+    weights), its statistics the sensor columns, frozen; the privileged columns' statistics, which only the critic
+    reads, keep updating (:class:`train.imitate.FrozenRunningMeanStd` with ``free_from``)."""
     src = ALGOS["ppo" if isinstance(model, PPO) else "sac"].load(str(path), device="cpu")
     _, mine = actor_forward(model)
     _, theirs = actor_forward(src)
-    if [p.shape for p in mine] != [p.shape for p in theirs]:
+    width = int(theirs[0].shape[1])
+    actor_inputs = getattr(model.policy, "actor_inputs", None)
+    widened = (actor_inputs == width and len(mine) == len(theirs) and mine[0].shape[1] > width
+               and mine[0].shape[0] == theirs[0].shape[0]
+               and [p.shape for p in mine[1:]] == [p.shape for p in theirs[1:]])
+    if [p.shape for p in mine] != [p.shape for p in theirs] and not widened:
         raise TrainConfigError(f"init_from {path}: its actor's layers {[tuple(p.shape) for p in theirs]} are not "
                                f"this config's {[tuple(p.shape) for p in mine]}")
     with torch.no_grad():
         for a, b in zip(mine, theirs, strict=True):
-            a.copy_(b)
+            if a.shape == b.shape:
+                a.copy_(b)
+            else:  # the first layer of an asymmetric actor: the sensor columns, zeros on the masked ones
+                a.zero_()
+                a[:, :width] = b
     vn = path.with_name(path.name.replace("model", "vecnormalize").replace(".zip", ".pkl"))
     with open(vn, "rb") as f:
-        venv.obs_rms = FrozenRunningMeanStd.of(pickle.load(f).obs_rms)
+        rms = pickle.load(f).obs_rms
+    if widened:
+        venv.obs_rms = FrozenRunningMeanStd.widened(rms, int(venv.obs_rms.mean.shape[0]))
+    else:
+        venv.obs_rms = FrozenRunningMeanStd.of(rms)
 
 
 def run_imitation(model: BaseAlgorithm, venv: VecNormalize, cfg: TrainConfig, run: Path,

@@ -31,6 +31,11 @@ class TrainRandomization:
     enabled: bool = True
     widen: float = 1.0
     """>= 1: widen the benchmark's ranges by this factor (1: exactly the benchmark's)."""
+    extended: bool = False
+    """also draw the built robot's imperfections (:meth:`odd_gym.randomization.Randomization.extended`: slide
+    friction, breakaway and asymmetry, centering play, wheel radii, roller angles and roller friction: the ranges
+    system identification does not pin down, docs/deploy.md); their slide friction factor multiplies
+    ``slide_friction_scale``'s."""
     resample_steps: int = 8000
     """a new randomised robot at the first reset after this many steps on the current one (a model rebuild
     costs ~25 ms, 300 env steps; early in training episodes are short, so counting episodes would rebuild often)."""

@@ -78,7 +78,8 @@ class TrainVecEnv(VectorEnv):
         self.decimation = spec.decimation
         self.max_episode_steps = spec.max_episode_steps
         self.amap = spec.action.build_batch(self.nominal, self.dt, n)
-        self.ranges = widen_ranges(Randomization(), spec.randomization.widen)
+        base = Randomization.extended() if spec.randomization.extended else Randomization()
+        self.ranges = widen_ranges(base, spec.randomization.widen)
         self._seed = int(seed)
         self._robot_rng = np.random.default_rng([_SALT_ROBOT, self._seed])
         self._push_rng = np.random.default_rng([_SALT_PUSH, self._seed])
@@ -121,7 +122,8 @@ class TrainVecEnv(VectorEnv):
                                     motor_viscous_friction=params.motor_viscous_friction * mf,
                                     slide_friction=params.slide_friction * sf)
             self.latency[r] = bool(rng.random() < rnd.action_latency_p)
-            robot = {**drawn, "motor_friction_scale": mf, "slide_friction_scale": sf}
+            robot = {**drawn, "motor_friction_scale": mf,
+                     "slide_friction_scale": sf * drawn.get("slide_friction_scale", 1.0)}
         else:
             params, noise = self.nominal, self.venv.nominal_noise
             self.latency[r] = False
