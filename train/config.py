@@ -246,8 +246,10 @@ class TrainConfig:
     """torch threads while the envs collect (the envs' MuJoCo threads need the cores then)."""
     update_threads: int = 0
     """torch threads during the network updates (PPO/SAC ``train``, the imitation fits), when the envs wait;
-    0: ``torch_threads``. More than one thread changes the order of the sums, so a run's last bits differ from a
-    1-thread run's (docs/training.md, "Throughput")."""
+    0: ``torch_threads``. More than one torch thread (here or in ``torch_threads``; ``n_workers`` does not) may
+    change the exported bits: torch splits a long reduction across threads, so the last bits may differ from a
+    1-thread run's (at e2e.yaml's sizes 1 and 2 update threads were measured the same; docs/training.md,
+    "Reproducibility"). Keep 1 for a run that is to be reproduced."""
     n_workers: int = 2
     """physics threads of the training env (MuJoCo's, :class:`train.vec_train.TrainVecEnv`: all robots in one
     process)."""

@@ -18,7 +18,10 @@ The graph uses only the ops :class:`policies.learned.NumpyMlpPolicy` runs (``OPS
 robot install (:func:`_write` checks this on every file it writes).
 
 Beside it, ``<name>.json`` carries the metadata loading checks (observation version, size and names, control
-period, action mode, robot parameter digest) plus provenance (config, seed, git revision, timesteps).
+period, action mode, robot parameter digest) plus provenance (config, seed, git revision, the training command line,
+timesteps). Everything that differs between two runs of one command (the run's name, its wall-clock) is there, not
+in the ONNX file: the same config and seed on the same machine give the same ``.onnx`` bytes (docs/training.md,
+"Reproducibility"; ``tests/test_reproducible_training.py``).
 
 ``python -m train.export RUN_DIR [--checkpoint PATH] [--out DIR]`` exports a run's final model (or a checkpoint);
 ``python -m train.export --upgrade OLD.onnx [--out DIR]`` rewrites an ``odd-policy-v1`` file (the map's stateless
@@ -228,7 +231,11 @@ def export_run(run_dir: str | Path, checkpoint: str | Path | None = None, out: s
     if vn_path.exists():  # a training artefact on the training machine, never on the robot
         with open(vn_path, "rb") as f:
             vecnorm = pickle.load(f)
-    prov = {"run": run.name, "seed": cfg.seed, "git": meta.get("git"), "config": train_config.to_dict(cfg),
+    # what made it: the command line and the commit (``-dirty``: tracked files differed from it) the run started
+    # with, and how often it was resumed (a resumed run's envs restart on other seeds: not the same bits as one
+    # that ran through). Runs from before 2026-12-21 have no ``command`` in meta.json: None.
+    prov = {"run": run.name, "seed": cfg.seed, "git": meta.get("git"), "command": meta.get("command"),
+            "resumes": len(meta.get("resumed", [])), "config": train_config.to_dict(cfg),
             "timesteps": int(model.num_timesteps), "model": str(zip_path.relative_to(run)),
             "train_wall_s": meta.get("train_wall_s")}
     return export(model, vecnorm, out or run / "export", spec=cfg.env.action, name=name, dt=cfg.dt,

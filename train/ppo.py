@@ -10,12 +10,13 @@ checkpoints, a periodic benchmark metric for the training curve) -> learn -> fin
 summary.
 
 A run folder holds ``config.yaml`` (the resolved config: every value, defaults included), ``meta.json`` (seed, git
-revision, host, wall-clock, resumes and stops), ``checkpoints/`` (:mod:`train.checkpoints`: model, normalisation
-and, for SAC, the replay buffer, every ``checkpoint_every`` decisions), ``tb/`` (TensorBoard), ``curve.csv``
-(wall-clock, steps, mean episode return, benchmark metric), ``final/`` (model + statistics), ``export/learned.onnx``
-+ ``learned.json`` and ``eval_summary.json``. A kill loses at most the steps since the last checkpoint; Ctrl-C (or
-SIGTERM) loses none: the run stops at the next step, saves a checkpoint and prints the command that resumes it (a
-second Ctrl-C aborts without saving). The wall-clock in ``curve.csv`` and ``meta.json`` keeps counting across resumes.
+revision, the command line, host, wall-clock, resumes and stops), ``checkpoints/`` (:mod:`train.checkpoints`:
+model, normalisation and, for SAC, the replay buffer, every ``checkpoint_every`` decisions), ``tb/`` (TensorBoard),
+``curve.csv`` (wall-clock, steps, mean episode return, benchmark metric), ``final/`` (model + statistics),
+``export/learned.onnx`` + ``learned.json`` and ``eval_summary.json``. A kill loses at most the steps since the last
+checkpoint; Ctrl-C (or SIGTERM) loses none: the run stops at the next step, saves a checkpoint and prints the
+command that resumes it (a second Ctrl-C aborts without saving). The wall-clock in ``curve.csv`` and ``meta.json``
+keeps counting across resumes.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import json
 import os
 import pickle
 import platform
+import shlex
 import signal
 import subprocess
 import sys
@@ -339,7 +341,7 @@ def read_meta(run: Path, cfg: TrainConfig) -> tuple[dict[str, Any], str | None]:
         why = "missing"
     except (OSError, ValueError) as exc:
         why = f"unreadable ({type(exc).__name__})"
-    meta = {"seed": cfg.seed, "git": git_revision(), "config_file": None, "host": platform.node(),
+    meta = {"seed": cfg.seed, "git": git_revision(), "command": None, "config_file": None, "host": platform.node(),
             "cpus": os.cpu_count(), "torch_threads": cfg.torch_threads,
             "rebuilt": f"{_dt.datetime.now(_dt.timezone.utc).isoformat()}: meta.json was {why}"}
     return meta, f"{path} was {why}: rebuilt from config.yaml (earlier resumes and stops not known)"
@@ -365,12 +367,19 @@ def _commit_resume(run: Path, meta: dict[str, Any]) -> None:
     _write_json(run / "meta.json", meta)
 
 
+def command_line(argv: list[str]) -> str:
+    """The training command that ``argv`` (the arguments after ``python -m train``) spells, as one shell line."""
+    return shlex.join(["python", "-m", "train", *argv])
+
+
 def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str | None = None,
-          final_eval: bool = True) -> int:
+          final_eval: bool = True, command: str | None = None) -> int:
     """Train (or continue) the run in folder ``run``; 0 when done, :data:`EXIT_INTERRUPTED` when stopped.
 
-    A resume continues from the newest intact checkpoint (:func:`resume_checkpoint`) and records itself in
-    ``meta.json`` only once that checkpoint has loaded (a failed resume leaves the file as it was)."""
+    ``command``: the command line that started it (:func:`command_line`), recorded in ``meta.json`` and from there
+    in the export's provenance. A resume continues from the newest intact checkpoint (:func:`resume_checkpoint`)
+    and records itself in ``meta.json`` only once that checkpoint has loaded (a failed resume leaves the file as it
+    was)."""
     run.mkdir(parents=True, exist_ok=True)
     ckpt = resume_checkpoint(run) if resume else None
     if resume:
@@ -379,10 +388,10 @@ def train(cfg: TrainConfig, run: Path, *, resume: bool = False, config_file: str
             print(f"train.ppo: {note}", file=sys.stderr)
             meta["_broken"] = True
         meta.setdefault("resumed", []).append({"at": _dt.datetime.now(_dt.timezone.utc).isoformat(),
-                                               "git": git_revision()})
+                                               "git": git_revision(), "command": command})
     else:
         train_config.dump(cfg, run / "config.yaml")
-        meta = {"seed": cfg.seed, "git": git_revision(), "config_file": config_file,
+        meta = {"seed": cfg.seed, "git": git_revision(), "command": command, "config_file": config_file,
                 "started": _dt.datetime.now(_dt.timezone.utc).isoformat(), "host": platform.node(),
                 "cpus": os.cpu_count(), "torch_threads": cfg.torch_threads}
         _write_json(run / "meta.json", meta)
@@ -527,6 +536,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE",
                     help="config overrides, e.g. seed=3 sac.gamma=0.98 env.action.base=null (repeatable)")
     ap.add_argument("--no-final-eval", action="store_true", help="skip the eval summary at the end")
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
     try:
         if args.resume is not None:
@@ -546,7 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train.ppo: {exc}", file=sys.stderr)
         return 2
     return train(cfg, run, resume=args.resume is not None, config_file=str(args.config),
-                 final_eval=not args.no_final_eval)
+                 final_eval=not args.no_final_eval, command=command_line(argv))
 
 
 if __name__ == "__main__":
