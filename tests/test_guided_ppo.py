@@ -10,10 +10,10 @@ import torch
 from train.guided_ppo import GuidedPPO
 
 
-def _model(bc_coef: float, decay: int = 10_000) -> GuidedPPO:
+def _model(bc_coef: float, decay: int = 10_000, bc_final: float = 0.0) -> GuidedPPO:
     env = gym.make("Pendulum-v1")
     return GuidedPPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=4, learning_rate=3e-3, seed=0,
-                     device="cpu", bc_coef=bc_coef, bc_decay_steps=decay, target_kl=None,
+                     device="cpu", bc_coef=bc_coef, bc_decay_steps=decay, bc_final=bc_final, target_kl=None,
                      policy_kwargs=dict(net_arch=[16, 16]))
 
 
@@ -46,6 +46,17 @@ def test_the_anchor_weight_decays_linearly_to_zero():
     assert m.current_bc_coef() == pytest.approx(5.0)
     m.num_timesteps = 5000
     assert m.current_bc_coef() == 0.0
+
+
+def test_the_anchor_weight_decays_to_its_floor_and_stays():
+    m = _model(10.0, decay=1000, bc_final=2.0)
+    m.set_anchor()
+    m.num_timesteps = 500
+    assert m.current_bc_coef() == pytest.approx(6.0)
+    m.num_timesteps = 5000
+    assert m.current_bc_coef() == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="bc_final"):
+        _model(1.0, bc_final=2.0)
 
 
 def test_no_anchor_term_without_an_anchor_and_refuses_bad_settings(tmp_path):

@@ -108,7 +108,9 @@ class PpoSettings:
     """weight of the behaviour-cloning anchor to the actor the RL phase starts from (the clone;
     :class:`train.guided_ppo.GuidedPPO`); 0: plain PPO."""
     bc_decay_steps: int = 1_000_000
-    """decisions over which ``bc_coef`` falls linearly to 0 (counted from the start of the RL phase)."""
+    """decisions over which ``bc_coef`` falls linearly to ``bc_final`` (counted from the start of the RL phase)."""
+    bc_final: float = 0.0
+    """the anchor's weight after ``bc_decay_steps`` (0: gone; <= ``bc_coef``)."""
     privileged_critic: bool = False
     """an asymmetric actor-critic (:mod:`train.asymmetric`): the critic also sees the plant's truth and the drawn
     robot; the actor, and so the exported policy, only the sensors' input."""
@@ -116,7 +118,9 @@ class PpoSettings:
     def __post_init__(self) -> None:
         _check_algo(self, positive=("n_steps", "n_epochs", "learning_rate", "clip_range", "max_grad_norm",
                                     "bc_decay_steps"),
-                    nonneg=("ent_coef", "vf_coef", "bc_coef"), unit=("gamma", "gae_lambda"))
+                    nonneg=("ent_coef", "vf_coef", "bc_coef", "bc_final"), unit=("gamma", "gae_lambda"))
+        if self.bc_final > self.bc_coef:
+            raise ValueError(f"bc_final must be <= bc_coef, got {self.bc_final} > {self.bc_coef}")
         if self.batch_size < 2:
             raise ValueError(f"batch_size must be >= 2 (PPO normalises advantages over a batch), got {self.batch_size}")
         if self.target_kl is not None and not (math.isfinite(self.target_kl) and self.target_kl > 0):

@@ -8,7 +8,9 @@ the policy gradient, its weight decaying) and the KL-to-the-prior regularisers o
 
 where ``mu`` is the actor's mean action on the rollout's own (normalised) observations, ``mu_anchor`` a frozen copy of
 the actor taken by :meth:`GuidedPPO.set_anchor` when the RL phase starts (the clone), and
-``bc_coef(t) = bc_coef * max(0, 1 - t / bc_decay_steps)`` with ``t`` the decisions since the anchor was taken. With
+``bc_coef(t) = bc_final + (bc_coef - bc_final) * max(0, 1 - t / bc_decay_steps)`` with ``t`` the decisions since
+the anchor was taken (``bc_final`` 0: the anchor is gone after ``bc_decay_steps``; > 0: it stays, a floor that keeps
+PPO from drifting where the reward's gradient is weak). With
 ``bc_coef = 0`` it is PPO: the update below is SB3's (clipped surrogate on normalised advantages, MSE value loss on
 the GAE returns, approximate-KL early stop at 1.5 ``target_kl``, gradient-norm clipping), written out so the anchor
 term can join it. The critic warm-up before the actor moves is :class:`train.imitate.ActorFreeze` (the callback).
@@ -32,10 +34,13 @@ from torch.nn import functional as F  # noqa: N812
 class GuidedPPO(PPO):
     """PPO with a decaying behaviour-cloning anchor (see the module docstring)."""
 
-    def __init__(self, *args: Any, bc_coef: float = 0.0, bc_decay_steps: int = 1, **kwargs: Any) -> None:
-        if bc_coef < 0 or bc_decay_steps < 1:
-            raise ValueError(f"need bc_coef >= 0 and bc_decay_steps >= 1, got {bc_coef}, {bc_decay_steps}")
+    def __init__(self, *args: Any, bc_coef: float = 0.0, bc_decay_steps: int = 1, bc_final: float = 0.0,
+                 **kwargs: Any) -> None:
+        if bc_coef < 0 or bc_decay_steps < 1 or not 0 <= bc_final <= bc_coef:
+            raise ValueError(f"need bc_coef >= 0, bc_decay_steps >= 1 and 0 <= bc_final <= bc_coef, got {bc_coef}, "
+                             f"{bc_decay_steps}, {bc_final}")
         self.bc_coef = float(bc_coef)
+        self.bc_final = float(bc_final)
         self.bc_decay_steps = int(bc_decay_steps)
         self._anchor: Any = None
         self._anchor_t0 = 0
@@ -59,7 +64,7 @@ class GuidedPPO(PPO):
         if self._anchor is None or self.bc_coef == 0.0:
             return 0.0
         t = self.num_timesteps - self._anchor_t0
-        return self.bc_coef * max(0.0, 1.0 - t / self.bc_decay_steps)
+        return self.bc_final + (self.bc_coef - self.bc_final) * max(0.0, 1.0 - t / self.bc_decay_steps)
 
     def _actor_mean(self, obs: torch.Tensor) -> torch.Tensor:
         pol = self.policy
