@@ -1,10 +1,10 @@
-# Clone + RL, second version: the e2e.yaml clone (DAgger from the PID-law teacher), then PPO on ODD-v1's reward with
-# what fine-tuning from demonstrations uses (critic warm-up on the clone's rollouts, a decaying BC anchor, frozen
-# normalisation, a small std) and, new against e2e_rl.yaml: an asymmetric critic (the plant's truth and the drawn
-# robot), a training distribution on which falls are rare (pushes U(2, 16) N s at 0.3/s: the clone survives 18), so the
-# return's spread is the tracking and the energy and not the falls, the built robot's imperfections (roller angles,
-# wheel radii, slide friction and play), larger updates (128 robots x 128 steps) and a learning rate decaying to 1/10.
-# docs/training.md "Clone + RL, second version".
+# Clone + RL, second version (docs/training.md, "Clone + RL, second version"): PPO on ODD-v1's reward from the
+# e2e.yaml clone (init_from: train e2e.yaml with the same seed first), with an asymmetric critic (the plant's truth and
+# the drawn robot), the built robot's imperfections in the randomisation (roller angles, wheel radii, slide friction
+# and play), pushes U(2, 16) N s, a critic warm-up on the clone's rollouts, frozen normalisation, a small std, a
+# learning rate decaying to 1/10, and a behaviour-cloning anchor to the clone that decays to a floor and stays: with
+# the anchor gone, PPO bought fewer episode ends (slide end stops, falls) with a worse forward-speed tracking and a
+# standing drift on every variant measured. ~15 min per seed on the 2 cores (after the clone's ~8-10).
 algo: ppo
 seed: 1
 total_timesteps: 3000000   # decisions of the RL phase after imitation (the first critic_warmup of them: the critic only)
@@ -41,7 +41,8 @@ ppo:
   privileged_critic: true  # the critic sees the plant's truth and the drawn robot (train/asymmetric.py)
   log_std_init: -3.0       # the clone is precise: explore around it gently
   bc_coef: 20.0            # the anchor to the clone (train/guided_ppo.py) ...
-  bc_decay_steps: 1500000  # ... falling to 0 over the first half of the RL phase
+  bc_decay_steps: 1500000  # ... falling over the first half of the RL phase ...
+  bc_final: 10.0           # ... to a floor that stays (at 0, PPO drifted from the clone: docs/training.md)
 
 imitation:                 # no imitation here: the clone is e2e.yaml's, as shipped (init_from below)
   enabled: false
