@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.curves import plot_curves
+from eval.curves import check_curves, check_output, plot_curves
 from eval.goals import COMPONENTS, figures
 
 
@@ -90,20 +90,26 @@ def main(argv: list[str] | None = None) -> int:
     groups: dict[str, list[str]] = {}
     for g in args.group:
         name, sep, pols = g.partition("=")
-        if not sep or not name or not pols:
-            ap.error(f"--group {g!r}: expected NAME=P1,P2,...")
         groups[name] = [p for p in pols.split(",") if p]
+        if not sep or not name or not groups[name]:
+            ap.error(f"--group {g!r}: expected NAME=P1,P2,...")
+    pairs = [c.partition("=") for c in args.curves]
+    if any(not sep or not n or not p for n, sep, p in pairs):
+        ap.error("--curves: expected NAME=CURVE.csv items")
+    curves = {n: Path(p) for n, _, p in pairs}
     try:
+        check_curves(list(curves.values()))  # read before anything is written
+        check_output(args.bench / "curves.png", list(curves.values()))
         text = summarise(args.bench, groups, args.baseline, args.also or None)
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"eval.ablation: {exc}", file=sys.stderr)
+    except KeyError as exc:  # a column of summary.csv / push.csv
+        print(f"eval.ablation: error: {args.bench}: no column {exc} (not a benchmark folder?)", file=sys.stderr)
+        return 2
+    except (OSError, ValueError, ZeroDivisionError) as exc:  # CurveError is a ValueError
+        print(f"eval.ablation: error: {exc}", file=sys.stderr)
         return 2
     (args.bench / "ablation.md").write_text(text)
-    if args.curves:
-        pairs = [c.partition("=") for c in args.curves]
-        if any(not sep for _, sep, _ in pairs):
-            ap.error("--curves: expected NAME=CURVE.csv items")
-        print(f"wrote {plot_curves({n: Path(p) for n, _, p in pairs}, args.bench / 'curves.png')}")
+    if curves:
+        print(f"wrote {plot_curves(curves, args.bench / 'curves.png')}")
     print(text)
     return 0
 

@@ -229,6 +229,12 @@ def main(argv: list[str] | None = None) -> int:
         rscen = () if args.robust_scenarios == "none" else tuple(s.name for s in _scenarios.get(args.robust_scenarios))
     except ValueError as exc:
         ap.error(str(exc))
+    if not scen or (not rscen and args.robust_scenarios != "none"):
+        ap.error("--scenarios / --robust-scenarios name no scenario ('all', a comma-separated list; robust: or 'none')")
+    if args.seed < 0 or args.workers < 1 or args.slots < 1:
+        ap.error(f"need --seed >= 0, --workers >= 1 and --slots >= 1, got {args.seed}, {args.workers}, {args.slots}")
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out} is a file, not a report folder")
     if args.robot is not None:
         try:
             nominal_params(args.robot)

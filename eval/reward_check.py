@@ -250,10 +250,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("out/reward_check"))
     args = ap.parse_args(argv)
 
-    if args.env not in gym.registry:
+    if args.env not in odd_gym.ENV_IDS:  # an ODD env (CartPole-v1 is registered too)
         ap.error(f"--env {args.env!r} is not registered (known: {', '.join(odd_gym.ENV_IDS)})")
     if args.schedules < 2 or args.robots < 0 or args.segments < 1 or args.workers < 1:
         ap.error("need --schedules >= 2 (a spread needs runs), --robots >= 0, --segments >= 1, --workers >= 1")
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out} is a file, not a report folder")
     names = ["pid", *[c for c in args.controllers if c != "pid"]]
     jobs = [Job(c, s, k, args.env, args.segments) for c in names for s in range(args.schedules)
             for k in range(args.robots + 1)]

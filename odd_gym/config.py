@@ -9,12 +9,24 @@ problem one :class:`~odd_gym.errors.ConfigError` line naming the file and the ke
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from odd_gym import loader
 from odd_gym.errors import ConfigError  # the one config error (re-exported: ``from odd_gym.config import ConfigError``)
+
+#: m/s, m/s, rad/s, m/s: the largest component of a command, scripted or drawn (about 20x the default robot's top
+#: speed): beyond it a command is a unit mistake, not a task, and far beyond it no float32 observation holds it.
+MAX_COMMAND = 100.0
+#: s: the policy period lies in [MIN_POLICY_DT, MAX_POLICY_DT], the MuJoCo timestep in [MIN_PHYSICS_DT, MAX_PHYSICS_DT]
+#: (a 10 kHz policy at most: the IMU's delay buffer holds imu_delay / policy_dt samples; 100 kHz physics at most).
+MIN_POLICY_DT, MAX_POLICY_DT = 1e-4, 1.0
+MIN_PHYSICS_DT, MAX_PHYSICS_DT = 1e-5, 0.01
+#: The reward's weights lie within +-MAX_WEIGHT, its scales (and kernel widths) at or above MIN_SCALE: a reward of
+#: such numbers stays finite (a scale of 5e-324 made it -inf).
+MAX_WEIGHT, MIN_SCALE = 1e6, 1e-6
 
 
 @dataclass(frozen=True)
@@ -34,6 +46,14 @@ class CommandRanges:
     hold_max_s: float = 4.0
     d_margin: float = 0.02
     """m: a spacing command is zeroed while d is within this margin of a slide end stop it moves towards."""
+
+    def __post_init__(self) -> None:
+        loader.check_fields(self, source="env config commands")
+        if not (0 <= self.p_zero <= 1 and 0 <= self.p_stand <= 1):
+            raise ConfigError(f"commands: p_zero and p_stand are probabilities in [0, 1], got {self.p_zero}, "
+                              f"{self.p_stand}")
+        if self.d_margin < 0:
+            raise ConfigError(f"commands: d_margin must be >= 0, got {self.d_margin}")
 
 
 @dataclass(frozen=True)
@@ -56,6 +76,10 @@ class RewardWeights:
     sigma_lin: float = 0.25
     sigma_yaw: float = 0.5
     sigma_d: float = 0.05
+
+    def __post_init__(self) -> None:
+        loader.check_fields(self, source="env config reward")
+        _bounded(self, "reward", ("sigma_lin", "sigma_yaw", "sigma_d"))
 
 
 @dataclass(frozen=True)
@@ -104,6 +128,7 @@ class MeasuredReward:
     """one-off cost of a fall or end stop (besides the alive bonus of the rest of the episode, which it forfeits)."""
 
     def __post_init__(self) -> None:
+        loader.check_fields(self, source="env config measured")
         for name in ("scale_xdot", "scale_ydot", "scale_phidot", "scale_ddot", "huber_delta", "power_ref",
                      "end_stop_margin"):
             if not getattr(self, name) > 0:
@@ -111,6 +136,18 @@ class MeasuredReward:
         for name in ("track_xdot", "track_ydot", "track_phidot", "track_ddot", "energy", "end_stop", "fall"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"reward: {name} must be >= 0 (a weight of a cost), got {getattr(self, name)}")
+        _bounded(self, "measured", ("scale_xdot", "scale_ydot", "scale_phidot", "scale_ddot", "huber_delta",
+                                    "power_ref", "end_stop_margin"))
+
+
+def _bounded(section: Any, name: str, scales: tuple[str, ...]) -> None:
+    """The reward section's weights within +-MAX_WEIGHT, its ``scales`` in [MIN_SCALE, MAX_WEIGHT]."""
+    for f in dataclasses.fields(section):
+        v = getattr(section, f.name)
+        if f.name in scales and not MIN_SCALE <= v <= MAX_WEIGHT:
+            raise ConfigError(f"{name}: {f.name} must lie in [{MIN_SCALE:g}, {MAX_WEIGHT:g}], got {v}")
+        if abs(v) > MAX_WEIGHT:
+            raise ConfigError(f"{name}: {f.name} must lie within +-{MAX_WEIGHT:g}, got {v}")
 
 
 #: ``EnvConfig.reward_kind`` values: ``measured`` (:class:`MeasuredReward`, ODD-v1) or ``kernels``
@@ -143,10 +180,23 @@ class EnvConfig:
     """draw the initial spacing uniformly in [d_min + 2 margin, d_max - 2 margin] (else params.d_init)."""
 
     def __post_init__(self) -> None:
+        loader.check_fields(self, source="env config")  # the types, as from a file (NaN, None, a string refused)
         if self.policy_dt <= 0:
             raise ConfigError(f"policy_dt must be > 0, got {self.policy_dt}")
         if self.physics_dt is not None and self.physics_dt <= 0:
             raise ConfigError(f"physics_dt must be > 0, got {self.physics_dt}")
+        if not MIN_POLICY_DT <= self.policy_dt <= MAX_POLICY_DT:
+            raise ConfigError(f"policy_dt must lie in [{MIN_POLICY_DT:g}, {MAX_POLICY_DT:g}] s, got {self.policy_dt}")
+        if self.physics_dt is not None and not MIN_PHYSICS_DT <= self.physics_dt <= MAX_PHYSICS_DT:
+            raise ConfigError(f"physics_dt must lie in [{MIN_PHYSICS_DT:g}, {MAX_PHYSICS_DT:g}] s, got "
+                              f"{self.physics_dt}")
+        if not 0 < self.max_pitch <= math.pi / 2:
+            raise ConfigError(f"max_pitch must lie in (0, pi/2] rad, got {self.max_pitch}")
+        if not 0 <= self.init_pitch_max < self.max_pitch:
+            raise ConfigError(f"init_pitch_max must lie in [0, max_pitch = {self.max_pitch}) rad (else every "
+                              f"episode starts as a fall), got {self.init_pitch_max}")
+        if self.slide_stop_tol < 0:
+            raise ConfigError(f"slide_stop_tol must be >= 0, got {self.slide_stop_tol}")
         if self.reward_kind not in REWARD_KINDS:
             raise ConfigError(f"reward_kind must be one of {REWARD_KINDS}, got {self.reward_kind!r}")
         if self.reward_kind == "measured" and self.reward != RewardWeights():
@@ -157,6 +207,8 @@ class EnvConfig:
             raise ConfigError("commands: need 0 < hold_min_s <= hold_max_s")
         if min(c.xdot_max, c.ydot_max, c.phidot_max, c.ddot_max) < 0:
             raise ConfigError("commands: ranges must be >= 0")
+        if max(c.xdot_max, c.ydot_max, c.phidot_max, c.ddot_max) > MAX_COMMAND:
+            raise ConfigError(f"commands: ranges must be <= {MAX_COMMAND:g} (m/s, rad/s; MAX_COMMAND)")
 
     @classmethod
     def v0(cls, **changes: Any) -> EnvConfig:

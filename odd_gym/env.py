@@ -31,7 +31,13 @@ Version history
   refused; complex actions and a push beyond twice the top speed are refused; a simulation MuJoCo finds unstable
   (and resets) terminates the episode (reward 0, ``info["diverged"]``); the env pickles and deep-copies;
   ``render_mode="human"`` without a display raises :class:`NoDisplayError`. ``ODD-v0`` stays registered with these
-  physics (``solver="v0"``) and its exp-kernel reward (``EnvConfig.v0()``).
+  physics (``solver="v0"``) and its exp-kernel reward (``EnvConfig.v0()``). From the fuzz test
+  (``tests/test_fuzz_env.py``): every refusal is one line; a command component beyond +-100
+  (``odd_gym.config.MAX_COMMAND``) is refused; ``reset(seed=)`` takes None or a whole number >= 0 (a numpy integer
+  too) and refuses anything else with :class:`InvalidSeedError`; ``reset(options=)`` must be None or a mapping, its
+  numbers numbers (not strings), and a refused reset changes nothing; ``config=`` must be an ``EnvConfig`` (built in
+  Python, it and its sections are type-checked as from a file, with bounded rates, pitch limits, probabilities and
+  reward weights: odd_gym/config.py); ``width`` / ``height`` are whole numbers in [1, 16384].
 * v1 (unreleased, 2026-12-21): the default. The faithful contact settings (``solver="v1"``: MuJoCo's noslip pass, 2
   iterations, on the virtual model; the rollers model is unchanged): the virtual wheels no longer creep along their
   driven direction (the rolling error at ddot 10 mm/s went from -8.5 % to -0.02 % of ddot, in combined motion from
@@ -53,13 +59,15 @@ from gymnasium import spaces
 
 from odd_gym import layout
 from odd_gym.config import EnvConfig
-from odd_gym.errors import InvalidActionError, OddGymError
+from odd_gym.errors import InvalidActionError, OddGymError, brief
 from odd_gym.model.solver import SolverSettings, solver_settings
 from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
-from odd_gym.task import OddTask, real_array
+from odd_gym.task import OddTask, real_array, whole
 
 DEFAULT_CAMERA = {"distance": 1.8, "elevation": -20.0, "azimuth": 135.0}
+#: px: the largest render width / height (an offscreen GL buffer's usual limit).
+MAX_RENDER_SIZE = 16384
 
 #: The MjData fields a write to the :attr:`OddEnv.data` snapshot could mean as an input to the simulation. A write to
 #: ``xfrc_applied`` is applied at the next step (how Gymnasium MuJoCo envs are perturbed); a write to any other is
@@ -73,6 +81,20 @@ class SnapshotWriteError(OddGymError, RuntimeError):
 
 class NoDisplayError(OddGymError, RuntimeError):
     """``render_mode="human"`` where there is no display to open a window on."""
+
+
+class InvalidSeedError(OddGymError, ValueError, gym.error.Error):
+    """A ``reset(seed=...)`` that is no seed (a Gymnasium ``error.Error`` too, as Gymnasium's own refusal of one)."""
+
+
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as Gymnasium takes it: None or a whole number >= 0 (a numpy integer too; a bool, a float or a
+    string refused)."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InvalidSeedError(f"seed must be None or a whole number >= 0, got {brief(seed)}")
+    return int(seed)
 
 
 def _check_display() -> None:
@@ -102,7 +124,7 @@ class OddEnv(gym.Env):
         solver: str | SolverSettings | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {brief(render_mode)}")
         if render_mode == "human":
             _check_display()
         self.task = OddTask(1, params if params is not None else RobotParams.default(), config, contact,
@@ -114,7 +136,9 @@ class OddEnv(gym.Env):
         self.action_mode = action_mode
         self.noise = t.plant.noise[0]
         self.render_mode = render_mode
-        self._width, self._height = int(width), int(height)
+        self._width, self._height = whole("width", width, 1), whole("height", height, 1)
+        if max(self._width, self._height) > MAX_RENDER_SIZE:
+            raise ValueError(f"width and height must be at most {MAX_RENDER_SIZE} px, got {width} x {height}")
         self.index = t.plant.index
         self.physics_dt = t.physics_dt
         self.frame_skip = t.frame_skip
@@ -198,7 +222,7 @@ class OddEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode. ``options`` may set ``command`` (scripted until the next reset), ``d`` (m),
         ``pitch`` and ``yaw`` (rad) of the initial state; otherwise they are drawn from the config."""
-        super().reset(seed=seed)
+        super().reset(seed=check_seed(seed))
         d0 = self.task.reset(0, self.np_random, options)
         self._handed = None  # a snapshot handed out before the reset is out of date
         self._warned = False
@@ -212,7 +236,7 @@ class OddEnv(gym.Env):
         try:
             a = real_array(action, "action")
         except (TypeError, ValueError) as exc:
-            raise InvalidActionError(f"action must be {layout.ACTION_SIZE} real numbers, got {action!r}"
+            raise InvalidActionError(f"action must be {layout.ACTION_SIZE} real numbers, got {brief(action)}"
                                      + (" (complex)" if "complex" in str(exc) else "")) from None
         if a.shape != (layout.ACTION_SIZE,):
             raise InvalidActionError(f"action must have shape ({layout.ACTION_SIZE},), got {a.shape}")

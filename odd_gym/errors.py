@@ -6,6 +6,21 @@ robot runtime's supervisor) can catch the whole family in one place.
 
 from __future__ import annotations
 
+from typing import Any
+
+#: Characters of a value a message shows (:func:`brief`).
+BRIEF_MAX = 60
+
+
+def brief(value: Any) -> str:
+    """``repr(value)`` for a one-line message: on one line (an array's repr spans several), cut to
+    :data:`BRIEF_MAX` characters."""
+    try:
+        text = " ".join(repr(value).split())
+    except Exception:  # noqa: BLE001 - a repr that fails (an int of more than 4300 digits) is no reason to fail here
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= BRIEF_MAX else text[:BRIEF_MAX - 3] + "..."
+
 
 class OddGymError(Exception):
     """Base class of every error raised on purpose by ODD Gym."""

@@ -50,7 +50,7 @@ from typing import Any, Literal, TypeVar
 from odd_gym.errors import ConfigError
 from odd_gym.yamlio import YamlError, decode, load_file
 
-__all__ = ["build", "convert", "field_type", "read_mapping", "suggest", "to_plain"]
+__all__ = ["build", "check_fields", "convert", "field_type", "read_mapping", "suggest", "to_plain"]
 
 T = TypeVar("T")
 
@@ -95,6 +95,19 @@ def convert(value: Any, tp: Any, *, source: str = "", where: str = "", error: ty
         return _convert(value, tp, where)
     except _Refusal as refusal:
         _raise(error, source, refusal)
+
+
+def check_fields(obj: Any, *, source: str = "", error: type[ConfigError] = ConfigError) -> None:
+    """Every field of the (frozen) dataclass instance ``obj`` checked against its annotation and stored converted, as
+    :func:`build` checks a mapping: a config made in Python (``EnvConfig(policy_dt=None)``) is refused in one line as
+    the same value in a file is (a ``__post_init__`` calls it before its range checks)."""
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        try:
+            value = _convert(getattr(obj, f.name), hints[f.name], f.name)
+        except _Refusal as refusal:
+            _raise(error, source, refusal)
+        object.__setattr__(obj, f.name, value)
 
 
 def read_mapping(path: str | Path, what: str, *, empty: str, error: type[ConfigError] = ConfigError,

@@ -38,6 +38,7 @@ from odd_gym.actuators import (
     speed_pi_update,
 )
 from odd_gym.backend import MujocoBatchBackend, PhysicsBackend
+from odd_gym.errors import ConfigError, InvalidParamsError, brief
 from odd_gym.model import ModelIndex, SolverSettings, build_model
 from odd_gym.params import RobotParams
 from odd_gym.sensors import DrawWireBank, ImuBank, SensorNoise, WheelEncoders, rpm_feedback
@@ -170,9 +171,10 @@ class Plant:
                  noise: SensorNoise | Sequence[SensorNoise] | None = None, imu_period: float | None = None,
                  speed_gains: SpeedLoopGains | None = None, nthread: int = 1,
                  backend: PhysicsBackend | None = None, solver: str | SolverSettings | None = None) -> None:
-        plist = _per_robot(params if params is not None else RobotParams.default(), n, RobotParams, "params")
+        plist = _per_robot(params if params is not None else RobotParams.default(), n, RobotParams, "params",
+                           InvalidParamsError)
         n = len(plist)
-        nlist = _per_robot(noise if noise is not None else SensorNoise(), n, SensorNoise, "noise")
+        nlist = _per_robot(noise if noise is not None else SensorNoise(), n, SensorNoise, "noise", ConfigError)
         self.n = n
         self.contact = contact
         self.solver = solver
@@ -313,7 +315,7 @@ class Plant:
         j = np.zeros(3)
         imp = np.asarray(impulse, dtype=float)
         if imp.shape not in ((2,), (3,)) or not np.all(np.isfinite(imp)):
-            raise ValueError(f"impulse must be 2 or 3 finite numbers (N s), got {impulse!r}")
+            raise ValueError(f"impulse must be 2 or 3 finite numbers (N s), got {brief(impulse)}")
         j[: imp.size] = imp
         steps = max(1, int(round(duration / self.dt)))
         self._push_force[robot] = j / (steps * self.dt)
@@ -373,9 +375,11 @@ class Plant:
         return self.backend.model(robot)
 
 
-def _per_robot(value, n: int | None, kind: type, name: str) -> list:
+def _per_robot(value, n: int | None, kind: type, name: str, error: type[ConfigError]) -> list:
     if isinstance(value, kind):
         return [value] * (1 if n is None else int(n))
+    if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
+        raise error(f"{name}: expected {kind.__name__} or a list of them, got {type(value).__name__}")
     items = list(value)
     if n is not None and len(items) != n:
         raise ValueError(f"{name}: got {len(items)} values for {n} robots")
@@ -383,7 +387,7 @@ def _per_robot(value, n: int | None, kind: type, name: str) -> list:
         raise ValueError(f"{name}: need at least one robot")
     for v in items:
         if not isinstance(v, kind):
-            raise TypeError(f"{name}: expected {kind.__name__}, got {type(v).__name__}")
+            raise error(f"{name}: expected {kind.__name__}, got {type(v).__name__}")
     return items
 
 

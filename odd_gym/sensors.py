@@ -36,6 +36,8 @@ from odd_gym.params import RobotParams
 _TWO_PI = 2.0 * math.pi
 #: C620 rpm feedback field is int16.
 _RPM_MIN, _RPM_MAX = -32768, 32767
+#: s: the longest IMU delay (the delay buffer holds imu_delay / period samples; a second is no IMU's delay).
+MAX_IMU_DELAY = 1.0
 
 
 # =============================================================================================
@@ -81,6 +83,8 @@ class SensorNoise:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"SensorNoise.{name} must be a finite number >= 0, got {v!r}")
+        if self.imu_delay > MAX_IMU_DELAY:
+            raise ValueError(f"SensorNoise.imu_delay must be at most {MAX_IMU_DELAY:g} s, got {self.imu_delay!r}")
         if not 0.0 <= self.draw_wire_bias_share <= 1.0:
             raise ValueError(f"draw_wire_bias_share must lie in [0, 1], got {self.draw_wire_bias_share}")
         if self.draw_wire_accuracy >= 0.5:

@@ -14,15 +14,16 @@ seeded like a single env follows the same trajectory.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import operator
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from odd_gym import layout
 from odd_gym._jit import kernel
-from odd_gym.config import EnvConfig
-from odd_gym.errors import InvalidActionError
+from odd_gym.config import MAX_COMMAND, EnvConfig
+from odd_gym.errors import ConfigError, InvalidActionError, brief
 from odd_gym.params import RobotParams
 from odd_gym.plant import N_TRUTH, T_D, T_IMU, T_PITCH, T_ROLL, T_VEL, T_WHEEL, Plant
 from odd_gym.sensors import SensorNoise
@@ -39,6 +40,9 @@ RESET_OPTIONS = ("command", "d", "pitch", "yaw")
 MAX_PUSH_SPEEDS = 2.0
 #: s: the longest push (a push is a short force; a longer one is a different experiment).
 MAX_PUSH_DURATION = 10.0
+#: The most physics steps per policy step (``policy_dt / physics_dt``): far more is a policy period of seconds or a
+#: timestep of microseconds, where a step would take seconds.
+MAX_FRAME_SKIP = 1000
 
 _S = layout.OBS_SLICES
 _OBS_OFFSETS = np.array([_S[name].start for name in ("command", "tilt", "gyro", "accel", "wheel_speed", "spacing",
@@ -203,8 +207,8 @@ class OddTask:
                  sensor_noise: SensorNoise | Sequence[SensorNoise] | None = None, nthread: int = 1,
                  solver: Any = None) -> None:
         if action_mode not in layout.ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {layout.ACTION_MODES}, got {action_mode!r}")
-        self.config = config if config is not None else EnvConfig()
+            raise ValueError(f"action_mode must be one of {layout.ACTION_MODES}, got {brief(action_mode)}")
+        self.config = _env_config(config) if config is not None else EnvConfig()
         self.n = int(n)
         self.contact = contact
         self.action_mode = action_mode
@@ -215,8 +219,9 @@ class OddTask:
                            imu_period=policy_dt, nthread=nthread, solver=solver)
         self.physics_dt = self.plant.dt
         frame_skip = policy_dt / self.physics_dt
-        if abs(frame_skip - round(frame_skip)) > 1e-6 or round(frame_skip) < 1:
-            raise ValueError(f"policy_dt ({policy_dt}) must be a whole multiple of the timestep ({self.physics_dt})")
+        if abs(frame_skip - round(frame_skip)) > 1e-6 or not 1 <= round(frame_skip) <= MAX_FRAME_SKIP:
+            raise ValueError(f"policy_dt ({policy_dt}) must be a whole multiple of the timestep ({self.physics_dt}), "
+                             f"1 to {MAX_FRAME_SKIP} of them")
         self.frame_skip = int(round(frame_skip))
         self.dt = self.physics_dt * self.frame_skip
         n = self.n
@@ -261,6 +266,9 @@ class OddTask:
         self._inv_imax = np.array([1.0 / p.max_current for p in ps])
         self._scale = np.array([layout.action_scale(self.action_mode, p.max_current) for p in ps])[:, None]
         tol, m = cfg.slide_stop_tol, cfg.commands.d_margin
+        if any(p.d_min + 2 * m > p.d_max - 2 * m for p in ps):
+            raise ConfigError(f"commands: d_margin ({m} m) leaves no spacing to start from: d_min + 2 d_margin > "
+                              "d_max - 2 d_margin")
         self._d_lo = np.array([p.d_min + tol for p in ps])
         self._d_hi = np.array([p.d_max - tol for p in ps])
         self._cmd_lo = np.array([p.d_min + m for p in ps])
@@ -271,6 +279,7 @@ class OddTask:
 
     def set_config(self, config: EnvConfig) -> None:
         """Use another task config from the next step on (e.g. a command curriculum). The rates must not change."""
+        config = _env_config(config)
         if config.policy_dt != self.config.policy_dt or config.physics_dt != self.config.physics_dt:
             raise ValueError("set_config cannot change policy_dt or physics_dt")
         if config.reward_kind != self.config.reward_kind:
@@ -288,13 +297,7 @@ class OddTask:
     # ------------------------------------------------------------------------------------------------
     def set_command(self, robot: int, command: Any) -> None:
         """Robot ``robot`` follows ``command`` = [xdot_B, ydot_B, phidot_B, ddot] until its next reset."""
-        try:
-            cmd = real_array(command, "command")
-        except (TypeError, ValueError):
-            raise InvalidActionError(f"command must be 4 finite numbers, got {command!r}") from None
-        if cmd.shape != (4,) or not np.all(np.isfinite(cmd)):
-            raise InvalidActionError(f"command must be 4 finite numbers, got {command!r}")
-        self.command[robot] = cmd
+        self.command[robot] = _command(command)
         self.scripted[robot] = True
 
     def _sample_command(self, r: int) -> None:
@@ -319,14 +322,14 @@ class OddTask:
         the initial spacing (m)."""
         r = robot
         p, cfg = self.plant.params[r], self.config
-        options = dict(options or {})
+        options = reset_options(options)
         unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
-        self.rngs[r] = rng
+        cmd = _command(options["command"]) if "command" in options else None  # checked before anything changes
         margin = 2 * cfg.commands.d_margin
         d0 = rng.uniform(p.d_min + margin, p.d_max - margin) if cfg.init_d_random else p.d_init
-        pitch0 = rng.uniform(-cfg.init_pitch_max, cfg.init_pitch_max)
+        pitch0 = rng.uniform(-abs(cfg.init_pitch_max), abs(cfg.init_pitch_max))  # abs: -0.0 from a file
         yaw0 = rng.uniform(-math.pi, math.pi)
         d0 = _finite_option(options, "d", d0)
         pitch0 = _finite_option(options, "pitch", pitch0)
@@ -335,12 +338,13 @@ class OddTask:
             raise ValueError(f"reset option d={d0} outside ({p.d_min}, {p.d_max})")
         if not abs(pitch0) < cfg.max_pitch:
             raise ValueError(f"reset option pitch={pitch0} is a fall already (|pitch| >= {cfg.max_pitch})")
+        self.rngs[r] = rng
         self.plant.reset(r, rng, d0, pitch0, yaw0)
         self.time[r] = 0.0
         self.prev_action[r] = 0.0
         self.scripted[r] = False
-        if "command" in options:
-            self.set_command(r, options["command"])
+        if cmd is not None:
+            self.set_command(r, cmd)
         else:
             self._sample_command(r)
             if (self.command[r, 3] < 0 and d0 < self._cmd_lo[r]) or (self.command[r, 3] > 0 and d0 > self._cmd_hi[r]):
@@ -365,7 +369,7 @@ class OddTask:
         except (TypeError, ValueError) as exc:
             raise InvalidActionError(f"push: {exc}") from None
         if not (math.isfinite(dur) and 0.0 <= dur <= MAX_PUSH_DURATION):
-            raise InvalidActionError(f"push duration must lie in [0, {MAX_PUSH_DURATION:g}] s, got {duration!r}")
+            raise InvalidActionError(f"push duration must lie in [0, {MAX_PUSH_DURATION:g}] s, got {brief(duration)}")
         p = self.plant.params[robot]
         limit = MAX_PUSH_SPEEDS * p.no_load_wheel_speed * p.wheel_radius * p.total_mass
         if imp.shape in ((2,), (3,)) and np.all(np.isfinite(imp)) and float(np.linalg.norm(imp)) > limit:
@@ -461,17 +465,63 @@ def real_array(x: Any, what: str) -> np.ndarray:
     a = np.asarray(x)
     if a.dtype.kind not in "biuf":
         kind = "complex numbers" if a.dtype.kind == "c" else f"{a.dtype} values"
-        raise ValueError(f"{what} must be real numbers, got {kind}: {x!r}")
+        raise ValueError(f"{what} must be real numbers, got {kind}: {brief(x)}")
     return a.astype(np.float64, copy=False)
+
+
+def _command(command: Any) -> np.ndarray:
+    """``command`` checked: 4 finite real numbers, none beyond +-:data:`MAX_COMMAND`."""
+    try:
+        cmd = real_array(command, "command")
+    except (TypeError, ValueError):
+        raise InvalidActionError(f"command must be 4 finite numbers, got {brief(command)}") from None
+    if cmd.shape != (4,) or not np.all(np.isfinite(cmd)):
+        raise InvalidActionError(f"command must be 4 finite numbers, got {brief(command)}")
+    if np.any(np.abs(cmd) > MAX_COMMAND):
+        raise InvalidActionError(f"command {brief(cmd.tolist())} has a component beyond +-{MAX_COMMAND:g} (m/s, "
+                                 "rad/s): a unit mistake, not a task (odd_gym/task.py, MAX_COMMAND)")
+    return cmd
+
+
+def whole(name: str, value: Any, least: int) -> int:
+    """``value`` as an int >= ``least``; a float, a bool or a string is refused (``int(2.5)`` would be 2)."""
+    try:
+        v = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a whole number >= {least}, got {brief(value)}") from None
+    if isinstance(value, (bool, np.bool_)) or v < least:
+        raise ValueError(f"{name} must be a whole number >= {least}, got {brief(value)}")
+    return v
+
+
+def reset_options(options: Any) -> dict[str, Any]:
+    """``reset(options=...)`` as a dict of its own: None or a mapping (``dict(5)``, ``dict("ab")`` would fail or
+    mean nothing)."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset options must be a mapping (dict) or None, got {type(options).__name__} "
+                         f"{brief(options)}")
+    return dict(options)
+
+
+def _env_config(config: Any) -> EnvConfig:
+    if not isinstance(config, EnvConfig):
+        raise ConfigError(f"config must be an odd_gym.config.EnvConfig (EnvConfig.from_dict reads a mapping), got "
+                          f"{type(config).__name__} {brief(config)}")
+    return config
 
 
 def _finite_option(options: dict[str, Any], key: str, default: float) -> float:
     if key not in options:
         return float(default)
     try:
-        v = float(options[key])
-    except (TypeError, ValueError):
-        raise ValueError(f"reset option {key} must be a number, got {options[key]!r}") from None
+        a = real_array(options[key], "")
+        if a.shape != ():
+            raise ValueError
+        v = float(a)
+    except (TypeError, ValueError):  # a string ("0.3") is no number either
+        raise ValueError(f"reset option {key} must be a number, got {brief(options[key])}") from None
     if not math.isfinite(v):
         raise ValueError(f"reset option {key} must be finite, got {v}")
     return v

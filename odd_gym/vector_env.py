@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import operator
 import os
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -39,12 +40,17 @@ from gymnasium.vector.utils import batch_space
 
 from odd_gym import layout
 from odd_gym.config import EnvConfig
+from odd_gym.env import InvalidSeedError, check_seed
+from odd_gym.errors import brief
 from odd_gym.model.solver import SolverSettings, solver_settings
 from odd_gym.params import RobotParams
 from odd_gym.plant import T_D, T_PITCH, T_VEL, T_WHEEL
 from odd_gym.randomization import Randomization, sample
 from odd_gym.sensors import SensorNoise
-from odd_gym.task import OddTask
+from odd_gym.task import OddTask, reset_options, whole
+
+#: The most robots in one vector env (1000 take ~1.3 s and ~0.1 GB to build: a typo's 10**9 would not end).
+MAX_NUM_ENVS = 65536
 
 
 class OddVectorEnv(VectorEnv):
@@ -57,14 +63,14 @@ class OddVectorEnv(VectorEnv):
                  max_episode_steps: int | None = 2000, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  randomization: Randomization | None = None, resample_steps: int = 20000,
                  nthread: int | None = None, solver: str | SolverSettings | None = None) -> None:
-        num_envs = _whole("num_envs", num_envs, 1)
-        max_episode_steps = None if max_episode_steps is None else _whole("max_episode_steps", max_episode_steps, 1)
-        resample_steps = _whole("resample_steps", resample_steps, 0)
+        num_envs = whole("num_envs", num_envs, 1)
+        if num_envs > MAX_NUM_ENVS:
+            raise ValueError(f"num_envs must be at most {MAX_NUM_ENVS}, got {num_envs}")
+        max_episode_steps = None if max_episode_steps is None else whole("max_episode_steps", max_episode_steps, 1)
+        resample_steps = whole("resample_steps", resample_steps, 0)
         if nthread is not None:
-            nthread = _whole("nthread", nthread, 1)
-        mode = AutoresetMode(autoreset_mode)
-        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {mode}")
+            nthread = whole("nthread", nthread, 1)
+        mode = _autoreset_mode(autoreset_mode)
         self.num_envs = n = int(num_envs)
         self.nominal = params if params is not None else RobotParams.default()
         self.nominal_noise = sensor_noise if sensor_noise is not None else SensorNoise()
@@ -103,9 +109,9 @@ class OddVectorEnv(VectorEnv):
         try:
             r = operator.index(robot)
         except TypeError:
-            raise IndexError(f"robot must be a whole number in [0, {self.num_envs}), got {robot!r}") from None
+            raise IndexError(f"robot must be a whole number in [0, {self.num_envs}), got {brief(robot)}") from None
         if isinstance(robot, bool) or not 0 <= r < self.num_envs:
-            raise IndexError(f"robot must be a whole number in [0, {self.num_envs}), got {robot!r}")
+            raise IndexError(f"robot must be a whole number in [0, {self.num_envs}), got {brief(robot)}")
         return r
 
     def set_command(self, robot: int, command: Any) -> None:
@@ -123,9 +129,7 @@ class OddVectorEnv(VectorEnv):
     def set_autoreset_mode(self, mode: AutoresetMode | str) -> None:
         """Switch between ``NEXT_STEP`` and ``SAME_STEP`` autoreset (e.g. for the SB3 adapter, which needs
         ``SAME_STEP``); refused while a robot waits for its ``NEXT_STEP`` reset."""
-        m = AutoresetMode(mode)
-        if m not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {m}")
+        m = _autoreset_mode(mode)
         if m != self.autoreset_mode and self._pending.any():
             raise ValueError("set_autoreset_mode: robots wait for their NEXT_STEP reset; call reset() first")
         self.autoreset_mode = m
@@ -149,18 +153,23 @@ class OddVectorEnv(VectorEnv):
         ``options`` are the single env's (``command``, ``d``, ``pitch``, ``yaw``), for every robot reset. The infos
         are :meth:`step`'s, with ``d`` of the robots reset set to their reset spacing."""
         n = self.num_envs
-        options = dict(options or {})
-        mask = np.asarray(options.pop("reset_mask", np.ones(n, dtype=bool)), dtype=bool)
-        if mask.shape != (n,):
-            raise ValueError(f"reset_mask must have shape ({n},), got {mask.shape}")
+        options = reset_options(options)
+        mask = np.asarray(options.pop("reset_mask", np.ones(n, dtype=bool)))
+        if mask.shape != (n,) or mask.dtype != np.bool_:
+            raise ValueError(f"reset_mask must be {n} bools, got {mask.dtype} of shape {mask.shape}")
         if seed is None:
             seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            base = int(seed)
+            check_seed(base)
+            seeds = [base + i for i in range(n)]
+        elif isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
+            seeds = [check_seed(s) for s in seed]  # every one checked before a robot is reset
             if len(seeds) != n:
-                raise ValueError(f"seed must be an int or {n} seeds, got {len(seeds)}")
+                raise InvalidSeedError(f"seed must be an int or {n} seeds, got {len(seeds)}")
+        else:
+            raise InvalidSeedError(f"seed must be None, a whole number >= 0 or a list of {n} of them (or None), "
+                                   f"got {brief(seed)}")
         self._reset_options = options or None
         for r in np.flatnonzero(mask).tolist():
             if seeds[r] is not None:
@@ -245,12 +254,9 @@ class OddVectorEnv(VectorEnv):
         self.closed = True
 
 
-def _whole(name: str, value: Any, least: int) -> int:
-    """``value`` as an int >= ``least``; a float, a bool or a string is refused (``int(2.5)`` would be 2)."""
-    try:
-        v = operator.index(value)
-    except TypeError:
-        raise ValueError(f"{name} must be a whole number >= {least}, got {value!r}") from None
-    if isinstance(value, bool) or v < least:
-        raise ValueError(f"{name} must be a whole number >= {least}, got {value!r}")
-    return v
+def _autoreset_mode(mode: Any) -> AutoresetMode:
+    """``mode`` as NEXT_STEP or SAME_STEP (the modes this env has), one line for anything else."""
+    for m in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+        if mode is m or (isinstance(mode, str) and mode == m.value):
+            return m
+    raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {brief(mode)}")

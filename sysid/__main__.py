@@ -47,6 +47,17 @@ def _digest(path: Path) -> str:
         raise OSError(f"{path}: {exc.strerror or exc}") from None
 
 
+def _evaluations(text: str) -> int:
+    """``--max-iter``: a whole number >= 1 (function evaluations per stage)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {n}")
+    return n
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sysid", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -58,14 +69,16 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--fields", default=None, help="comma-separated fitted quantities to restrict the fit to")
     f.add_argument("--out", type=Path, default=Path("out/sysid"))
     f.add_argument("--contact", default="virtual", choices=["virtual", "rollers"])
-    f.add_argument("--max-iter", type=int, default=10, help="function evaluations per stage (default 10)")
+    f.add_argument("--max-iter", type=_evaluations, default=10, help="function evaluations per stage (default 10)")
     f.add_argument("--no-plots", action="store_true")
     r = sub.add_parser("roundtrip", help="validate on logs of the perturbed simulated robot")
     r.add_argument("--out", type=Path, default=Path("out/sysid_roundtrip"))
     r.add_argument("--quick", action="store_true", help="the test suite's small version (motor + slide friction)")
-    r.add_argument("--max-iter", type=int, default=10)
+    r.add_argument("--max-iter", type=_evaluations, default=10)
     r.add_argument("--no-plots", action="store_true")
     a = ap.parse_args(argv)
+    if a.cmd != "runs" and a.out.exists() and not a.out.is_dir():
+        ap.error(f"--out {a.out} is a file, not an output folder")
     if a.cmd == "runs":
         print(_runs())
         return 0
@@ -84,8 +97,14 @@ def main(argv: list[str] | None = None) -> int:
             flag = "ok" if e <= TOLERANCE else ("ok on the value" if rel <= TOLERANCE else "missed")
             print(f"  {n:28s} error {100 * e:7.2f} % of the perturbation, {100 * rel:6.2f} % of the value  {flag}")
         return 0
+    from sysid.fit import GROUND_PARAMS, MOTOR_PARAMS  # noqa: PLC0415 (SciPy, MuJoCo: not for `runs`)
     from sysid.identify import identify  # noqa: PLC0415 (SciPy, MuJoCo: not for `runs`)
 
+    fields = [x.strip() for x in a.fields.split(",")] if a.fields else None
+    known = {n for s in (*MOTOR_PARAMS, *GROUND_PARAMS) for n in (s.name, s.name.split("[")[0].split(".")[0])}
+    unknown = sorted(set(fields or ()) - known)
+    if unknown:
+        ap.error(f"--fields: unknown {', '.join(map(repr, unknown))}; known: {', '.join(sorted(known))}")
     try:
         start = RobotParams.load(a.params) if a.params else None
         logs = []
@@ -112,7 +131,6 @@ def main(argv: list[str] | None = None) -> int:
     except (LogError, InvalidParamsError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    fields = [x.strip() for x in a.fields.split(",")] if a.fields else None
     t0 = time.perf_counter()
     res = identify(logs, start, a.out, fields, a.contact, a.max_iter, plots=not a.no_plots)
     print(f"identified in {time.perf_counter() - t0:.0f} s: {a.out / 'params.yaml'}; report: {res.report}")

@@ -539,9 +539,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
     try:
+        if args.out is not None and args.out.exists() and not args.out.is_dir():
+            ap.error(f"--out {args.out} is a file, not a run folder")
         if args.resume is not None:
             if args.set:
                 ap.error("--set with --resume: a run continues with the config it was started with")
+            if args.out is not None:
+                ap.error("--out with --resume: a run continues in its own folder")
             if not (args.resume / "config.yaml").is_file():
                 ap.error(f"--resume {args.resume}: no config.yaml there (not a train.ppo run folder)")
             cfg, run = train_config.load_run(args.resume), args.resume

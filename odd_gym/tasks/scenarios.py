@@ -287,11 +287,9 @@ def get(names: str | list[str] | tuple[str, ...] | None) -> list[Scenario]:
         return list(SCENARIOS.values())
     if isinstance(names, str):
         names = [n for n in names.split(",") if n]
-    out = []
-    for n in names:
-        if n == "all":
-            return list(SCENARIOS.values())
-        if n not in SCENARIOS:
-            raise ValueError(f"unknown scenario {n!r}; known: {', '.join(SCENARIOS)}")
-        out.append(SCENARIOS[n])
-    return out
+    unknown = [n for n in names if n != "all" and n not in SCENARIOS]  # every name checked ("all,nosuch" too)
+    if unknown:
+        raise ValueError(f"unknown scenario {unknown[0]!r}; known: {', '.join(SCENARIOS)}")
+    if "all" in names:
+        return list(SCENARIOS.values())
+    return [SCENARIOS[n] for n in names]
