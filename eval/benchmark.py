@@ -29,7 +29,7 @@ from typing import Any
 
 import odd_gym
 from eval.push import DIRECTIONS, PushSpec, common_impulses, search_program, series_program
-from eval.runner import DEFAULT_SLOTS, RunSpec, make_policy, nominal_params, run_jobs, run_program
+from eval.runner import DEFAULT_SLOTS, RunSpec, check_policies, nominal_params, run_jobs, run_program
 from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS
 from odd_gym.model.solver import describe as solver_label
 from odd_gym.randomization import Randomization
@@ -240,11 +240,7 @@ def main(argv: list[str] | None = None) -> int:
             nominal_params(args.robot)
         except (ValueError, OSError) as exc:
             ap.error(f"--robot: {exc}")
-    for name in args.policies:  # fail here, not in a worker
-        try:
-            make_policy(name, 0.005)
-        except (ValueError, OSError) as exc:
-            ap.error(f"--policies: {exc}")
+    check_policies(ap, args.policies)  # fail here, not in a worker
     cfg = BenchmarkConfig(policies=tuple(args.policies), scenarios=scen, robust_scenarios=rscen or ("all",),
                           seeds=seeds if rscen else 0, seed=args.seed, contact=args.contact,
                           workers=max(1, args.workers), slots=max(1, args.slots), push=not args.no_push,

@@ -504,7 +504,8 @@ def _paper(report: Report) -> list[str]:
 def render(report: Report, readme: Path) -> str:
     """The text between the README's markers (from the line after ``<!-- results -->`` to the line before
     ``<!-- /results -->``, each line ending in a newline) for ``report``; ``readme``: where its links start."""
-    lines = [f"<!-- generated from {_rel(report.folder, readme)} by `python -m eval.readme`: not edited by hand -->",
+    lines = [f"<!-- generated from {_rel(report.folder, readme)} by `./odd python -m eval.readme`: not edited by "
+             "hand -->",
              *_provenance(report, readme), "", *_table(report), ""]
     lines += _robustness(report) + _push(report) + _floor(report) + _paper(report)
     return "\n".join(lines) + "\n"

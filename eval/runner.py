@@ -15,6 +15,7 @@ is not told the randomised parameters. Ground truth for the metrics comes from t
 
 from __future__ import annotations
 
+import argparse
 import multiprocessing as mp
 import queue
 from collections.abc import Callable, Hashable, Iterable, Sequence
@@ -84,6 +85,16 @@ class RunResult:
 def make_policy(name: str, dt: float, params=None):
     """``policies.make(name)`` for the nominal robot (or ``params``) at control period ``dt``."""
     return policies.make(name, SimpleNamespace(params=params if params is not None else nominal_params(), dt=dt))
+
+
+def check_policies(ap: argparse.ArgumentParser, names: Sequence[str], dt: float = 0.005) -> None:
+    """Build each of ``names`` once in this process, so a bad name or file is ``ap.error``'s one line (exit 2)
+    before any worker starts."""
+    for name in names:
+        try:
+            make_policy(name, dt)
+        except (ValueError, OSError) as exc:
+            ap.error(f"--policies: {exc}")
 
 
 def _robot_of(spec: RunSpec) -> tuple[Any, Any, dict[str, float]]:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from eval.benchmark import _git_commit
-from eval.runner import RunSpec, make_policy, run_many
+from eval.runner import RunSpec, check_policies, run_many
 from odd_gym.randomization import Randomization
 from odd_gym.tasks.scenarios import SETTLE_S, STOP_S, Scenario
 
@@ -126,11 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("need --schedules >= 1, --robots >= 0, --segments >= 1 and --workers >= 1")
     if args.out.exists() and not args.out.is_dir():
         ap.error(f"--out {args.out} is a file, not a report folder")
-    for name in args.policies:  # fail here, not in a worker
-        try:
-            make_policy(name, 0.005)
-        except (ValueError, OSError) as exc:
-            ap.error(f"--policies: {exc}")
+    check_policies(ap, args.policies)  # fail here, not in a worker
     t0 = time.perf_counter()
     figs = run(args.policies, args.schedules, args.robots, args.segments, args.workers, args.contact)
     meta = {"date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "commit": _git_commit(),

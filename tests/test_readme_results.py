@@ -55,7 +55,7 @@ def test_committed_readme_block_equals_the_rendered_report():
     head, block, _ = readme.split_readme(text, README)
     rendered = readme.render(readme.read_report(REPORT), README)
     diff = readme.first_difference(block, rendered, head.count("\n") + 1)
-    assert diff is None, f"README.md disagrees with reports/benchmark, {diff}: run python -m eval.readme"
+    assert diff is None, f"README.md disagrees with reports/benchmark, {diff}: run ./odd python -m eval.readme"
 
 
 def test_check_passes_on_the_committed_readme():

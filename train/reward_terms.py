@@ -31,6 +31,7 @@ import torch
 from odd_gym.errors import ConfigError
 from train import checkpoints
 from train import config as train_config
+from train.imitate import find_train_env
 from train.ppo import ALGOS
 from train.vec_env import make_vec_env
 
@@ -55,36 +56,33 @@ def model_files(arg: str, checkpoint: bool = False) -> tuple[Path, Path]:
 def measure(model_zip: Path, vecnorm: Path, cfg: train_config.TrainConfig, steps: int,
             seed: int) -> dict[str, float]:
     """Mean per robot-step of each reward term, the extra terms and the whole reward; ends per robot-minute."""
-    algo = ALGOS[cfg.algo]
-    model = algo.load(str(model_zip), device="cpu")
+    model = ALGOS[cfg.algo].load(str(model_zip), device="cpu")
     with open(vecnorm, "rb") as f:
-        vn = pickle.load(f)
-    rms, clip = vn.obs_rms, float(getattr(vn, "clip_obs", 10.0))
-    width = int(np.asarray(rms.mean).shape[0])
-    inputs = cfg.env.action.input_size
-    privileged = width > inputs
+        norm = pickle.load(f)  # the model's VecNormalize (its statistics), put over this config's env below
+    width = int(np.asarray(norm.obs_rms.mean).shape[0])
+    privileged = width > cfg.env.action.input_size
     cfg = cfg.replace(ppo=dataclasses.replace(cfg.ppo, privileged_critic=privileged))
     venv = make_vec_env(cfg, seed=seed)
     if int(venv.observation_space.shape[0]) != width:
         venv.close()
         raise ConfigError(f"{model_zip}: its statistics have {width} inputs, the config's env gives "
                           f"{venv.observation_space.shape[0]} (another action map or observation)")
-    task = venv.venv.venv.task
-    names = list(task.reward_term_names)
-    acc = np.zeros(len(names))
+    norm.set_venv(venv)
+    norm.training, norm.norm_reward = False, False  # statistics as trained; the env's own rewards
+    task = find_train_env(venv).venv.task
+    acc = np.zeros(len(task.reward_term_names))
     total = 0.0
     ends = 0
-    obs = venv.reset()
+    obs = norm.reset()
     for _ in range(steps):
-        x = np.clip((obs - rms.mean) / np.sqrt(rms.var + 1e-8), -clip, clip).astype(np.float32)
-        action, _ = model.predict(x, deterministic=True)
-        obs, reward, done, infos = venv.step(action)
+        action, _ = model.predict(obs, deterministic=True)
+        obs, reward, done, infos = norm.step(action)
         acc += task.reward_terms.sum(axis=0)
         total += float(reward.sum())
         ends += sum(1 for i, d in enumerate(done) if d and not infos[i].get("TimeLimit.truncated", False))
-    venv.close()
+    norm.close()
     n = steps * cfg.n_envs
-    out = {k: float(v / n) for k, v in zip(names, acc, strict=True)}
+    out = {k: float(v / n) for k, v in zip(task.reward_term_names, acc, strict=True)}
     out["extra (training only)"] = total / n - float(acc.sum() / n)
     out["reward"] = total / n
     out["ends / robot-min"] = ends / (n * cfg.dt * cfg.env.decimation) * 60.0
