@@ -6,6 +6,8 @@
 * ``mlockall``: no page faults on the hot path (needs ``RLIMIT_MEMLOCK``);
 * timer slack 1 ns (``prctl(PR_SET_TIMERSLACK)``): a normal process's ``nanosleep`` may otherwise end up to 50 us
   late so that the kernel can batch wake-ups (SCHED_FIFO has no slack anyway);
+* a 0 us wake-up latency held through ``/dev/cpu_dma_latency`` (:func:`hold_cpu_awake`, needs root): no idle CPU
+  enters a state it leaves late (measured on the dev VM: 4038 -> 143 overruns over 4 runs, docs/deploy.md);
 * CPU affinity (``os.sched_setaffinity``): the runtime and the simulated robot on different cores, so neither
   migrates nor waits for the other.
 
@@ -45,7 +47,29 @@ def realtime_setup(priority: int = 80, cpu: int | None = None, lock_memory: bool
                          f"(raise RLIMIT_MEMLOCK, see docs/deploy.md)")
     except (OSError, AttributeError) as exc:
         notes.append(f"prctl / mlockall unavailable ({exc})")
-    return notes + pin_cpu(cpu)
+    return notes + hold_cpu_awake() + pin_cpu(cpu)
+
+
+_LATENCY_FD: int | None = None
+
+
+def hold_cpu_awake(path: str = "/dev/cpu_dma_latency", env: str = "ODD_RT_PMQOS") -> list[str]:
+    """Ask the kernel's PM QoS for a 0 us wake-up latency for as long as this process lives (as ``cyclictest``
+    does): the CPUs stay out of idle states that take long to leave -- on a VM, halting the virtual CPU, whose
+    wake-up by the host comes milliseconds late; on a NUC, deep C-states. Costs power: an idle CPU polls instead of
+    sleeping. ``$ODD_RT_PMQOS=0`` skips it (to measure without). Returns a note if refused."""
+    global _LATENCY_FD
+    if _LATENCY_FD is not None:
+        return []
+    if os.environ.get(env, "1") == "0":
+        return [f"PM QoS wake-up latency not held (${env}=0)"]
+    try:
+        fd = os.open(path, os.O_RDWR)
+        os.write(fd, (0).to_bytes(4, "little", signed=True))
+    except OSError as exc:
+        return [f"{path} refused ({exc.strerror or exc}); idle CPUs may wake late (see docs/deploy.md)"]
+    _LATENCY_FD = fd
+    return []
 
 
 def pin_cpu(cpu: int | None) -> list[str]:
@@ -82,4 +106,4 @@ def two_cpus(env: str = "ODD_RT_CPUS") -> tuple[int, int] | None:
     return cpus[-1], cpus[-2]
 
 
-__all__ = ["realtime_setup", "pin_cpu", "fifo_granted", "two_cpus"]
+__all__ = ["realtime_setup", "hold_cpu_awake", "pin_cpu", "fifo_granted", "two_cpus"]

@@ -23,6 +23,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -127,8 +128,10 @@ def _ranges(name: str) -> Randomization:
     raise ValueError(f"randomization must be 'default' or 'extended', got {name!r}")
 
 
-def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
-    """Run the benchmark described by ``cfg``; write the report into ``out``; return the path of report.md."""
+def run_benchmark(cfg: BenchmarkConfig, out: Path, progress: Callable[[int], Any] | None = None) -> Path:
+    """Run the benchmark described by ``cfg``; write the report into ``out``; return the path of report.md.
+    ``progress``: given the number of episode jobs, returns a tqdm-like object (``update(n)``, ``close()``) used
+    instead of the bar of ``cfg.progress`` (:mod:`eval.pipeline`'s one bar across its phases)."""
     from eval.report import write_report  # noqa: PLC0415 (eval.report loads matplotlib)
 
     odd_gym.use_headless_gl()
@@ -139,7 +142,9 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path) -> Path:
     jobs: list[Any] = [*pushes, *runs]  # longest first: the searches, then the runs by length
     order = {id(j): i for i, j in enumerate(jobs)}
     bar = None
-    if cfg.progress:
+    if progress is not None:
+        bar = progress(len(jobs))
+    elif cfg.progress:
         from tqdm import tqdm  # noqa: PLC0415 (tqdm: only with a progress bar)
 
         bar = tqdm(total=len(jobs), desc="benchmark", unit="run", file=sys.stderr)

@@ -2,10 +2,10 @@
 
 1. **Real-time runs** -- ``--runs`` (20) runs of the README's first command,
    ``python -m simrobot.run --policy pid --seconds 10 --log run.csv`` (real clock, the simulated robot in its own
-   process), each as a fresh process: how many end with the robot upright and no fault latched (and how many of
-   those ended DEGRADED, i.e. the fallback took over), and the cycle period's deviation from 1 ms -- p99 per run and
-   pooled over every cycle of every run (from the logs' ``t`` column), max, overruns. Targets: >= 19 of 20 upright
-   with no fault; p99 <= 0.2 ms. The load average before and after each run is printed: the dev VM's 2 cores are
+   process), each as a fresh process: how many are clean (exit 0, the robot upright, no fault latched and no
+   fallback: a DEGRADED standing robot is not clean), and the cycle period's deviation from 1 ms -- p99 per run and
+   pooled over every cycle of every run (from the logs' ``t`` column), max, overruns. Targets: >= 19 of 20 clean;
+   p99 <= 0.2 ms. The load average before and after each run is printed: the dev VM's 2 cores are
    shared with other engineers, whose jobs contaminate the figures (rerun when it is quieter).
 2. **Policy inference** -- ``policy.act(obs)`` on observations logged from a CAN-loop run: p50 / p99 / max (us).
 3. **CAN loop vs env** -- the standing and square scenarios (``odd_gym.tasks.scenarios.STAND`` / ``SQUARE``) run by
@@ -69,8 +69,12 @@ def one_run(workdir: Path, k: int, seconds: float = 10.0, extra: list[str] | Non
     if summ.exists():
         out.update(json.loads(summ.read_text()))
     if log.exists():
-        t = np.loadtxt(log, delimiter=",", skiprows=1, usecols=0)
+        cols = log.open().readline().strip().split(",")
+        use = [cols.index(c) for c in ("t", "late_us", "compute_us")]
+        a = np.loadtxt(log, delimiter=",", skiprows=1, usecols=use, ndmin=2)
+        t = a[:, 0]
         out["periods"] = np.diff(t) if t.size > 2 else np.empty(0)
+        out["late_us"], out["compute_us"] = a[:, 1], a[:, 2]
         log.unlink()
         ev = log.with_name(log.stem + ".events.csv")
         if ev.exists():
@@ -86,7 +90,10 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
             r = one_run(Path(d), k, seconds, extra)
             sim = r.get("sim", {})
             r["upright"] = bool(sim.get("released")) and not sim.get("fell", True)
-            r["clean"] = r["upright"] and r.get("fault") == "none"
+            r["upright_no_fault"] = r["upright"] and r.get("fault") == "none"
+            # clean: what the README promises -- exit 0, upright, no fault and no fallback (a DEGRADED standing
+            # robot is not clean)
+            r["clean"] = r["exit"] == 0 and r["upright_no_fault"] and r.get("degraded") in ("none", None)
             rows.append(r)
             if verbose:
                 print(f"  run {k + 1:2d}: exit {r['exit']} {r.get('state', '?'):8s} fault {r.get('fault', '?'):12s} "
@@ -103,8 +110,11 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
     periods = np.concatenate([r["periods"] for r in rows if "periods" in r] or [np.empty(0)])
     dev = np.abs(periods - 1e-3) * 1e3
     p99s = [r["period_p99_dev_ms"] for r in rows if "period_p99_dev_ms" in r]
-    return {"runs": n, "upright_no_fault": sum(r["clean"] for r in rows),
-            "upright_no_fault_no_fallback": sum(r["clean"] and r.get("degraded") == "none" for r in rows),
+    late = np.concatenate([r["late_us"] for r in rows if "late_us" in r] or [np.empty(0)])
+    comp = np.concatenate([r["compute_us"] for r in rows if "compute_us" in r] or [np.empty(0)])
+    sims = [r.get("sim", {}) for r in rows]
+    return {"runs": n, "clean": sum(r["clean"] for r in rows),
+            "upright_no_fault": sum(r["upright_no_fault"] for r in rows),
             "faults": [r.get("fault") for r in rows if r.get("fault") not in ("none", None)],
             "degraded": [r.get("degraded") for r in rows if r.get("degraded") not in ("none", None)],
             "pooled_p99_ms": float(np.percentile(dev, 99)) if dev.size else float("nan"),
@@ -113,6 +123,14 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
             "median_run_p99_ms": float(np.median(p99s)) if p99s else float("nan"),
             "worst_run_p99_ms": float(max(p99s)) if p99s else float("nan"),
             "overruns": int(sum(r.get("overruns", 0) for r in rows)),
+            # where the cycles go: the runtime's wake-up lateness (the scheduler / the VM) against its own compute
+            # (policy, supervisor, codec, log writer), and the simulated robot's slots that started late
+            "late_p99_us": float(np.percentile(late, 99)) if late.size else float("nan"),
+            "late_p999_us": float(np.percentile(late, 99.9)) if late.size else float("nan"),
+            "compute_p99_us": float(np.percentile(comp, 99)) if comp.size else float("nan"),
+            "compute_p999_us": float(np.percentile(comp, 99.9)) if comp.size else float("nan"),
+            "sim_late_slots": int(sum(s.get("late_slots", 0) for s in sims)),
+            "sim_slots": int(sum(s.get("slots", 0) for s in sims)),
             "fifo_runs": sum(bool(r.get("fifo")) for r in rows),
             "load_mean": float(np.mean([0.5 * (r["load_before"] + r["load_after"]) for r in rows])),
             "policy_cpu_p99_us": float(np.median([r["policy_cpu_us"]["p99"] for r in rows if r.get("policy_cpu_us")]
@@ -163,14 +181,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"real time: {a.runs} runs of python -m simrobot.run {' '.join(README_COMMAND[:-1])} {a.seconds:g} "
               f"--log run.csv {a.extra}".rstrip())
         r = realtime_runs(a.runs, a.seconds, a.extra.split() if a.extra else None)
-        print(f"upright with no fault latched: {r['upright_no_fault']} / {r['runs']} (target >= 19 / 20); of them "
-              f"with no fallback either: {r['upright_no_fault_no_fallback']}; faults {r['faults'] or 'none'}; "
+        print(f"clean (exit 0, upright, no fault, no fallback): {r['clean']} / {r['runs']} (target >= 19 / 20); "
+              f"upright with no fault latched: {r['upright_no_fault']}; faults {r['faults'] or 'none'}; "
               f"fallbacks {r['degraded'] or 'none'}")
         print(f"cycle period |dev from 1 ms|: pooled p99 {r['pooled_p99_ms']:.3f} ms (target <= 0.2 ms), p99.9 "
               f"{r['pooled_p999_ms']:.3f} ms, max {r['max_ms']:.2f} ms; per run p99 median "
               f"{r['median_run_p99_ms']:.3f} ms, worst {r['worst_run_p99_ms']:.3f} ms; overruns {r['overruns']}; "
               f"SCHED_FIFO in {r['fifo_runs']} runs; policy CPU p99 {r['policy_cpu_p99_us']:.0f} us; "
               f"mean load {r['load_mean']:.2f}")
+        print(f"where the cycles go: runtime wake-up late p99 {r['late_p99_us']:.0f} us, p99.9 "
+              f"{r['late_p999_us']:.0f} us; its compute (policy, supervisor, codec, log) p99 "
+              f"{r['compute_p99_us']:.0f} us, p99.9 {r['compute_p999_us']:.0f} us; simulated robot: "
+              f"{r['sim_late_slots']} of {r['sim_slots']} slots late")
     print(f"load at the end {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -351,3 +352,24 @@ def test_the_fallback_speed_loop_takes_over_bumplessly():
     loop.preload([1.5, -2.0, 30.0, 0.0])
     out = loop.call_list([3.0] * 4, [3.0] * 4, 1e-3)
     assert out == pytest.approx([1.5, -2.0, PARAMS.max_current, 0.0])
+
+
+def test_pm_qos_hold_notes_refusal_and_opt_out(tmp_path, monkeypatch) -> None:
+    """The 0 us wake-up latency (deploy.rt.hold_cpu_awake): a path it cannot open comes back as a note (never an
+    exception: the run goes on), ``$ODD_RT_PMQOS=0`` skips it with a note, and a writable file gets the 4-byte 0
+    and stays open (the hold lasts while the file is open)."""
+    import deploy.rt as rt
+
+    monkeypatch.setattr(rt, "_LATENCY_FD", None)
+    notes = rt.hold_cpu_awake(str(tmp_path / "missing" / "cpu_dma_latency"))
+    assert len(notes) == 1 and "refused" in notes[0] and rt._LATENCY_FD is None
+    monkeypatch.setenv("ODD_RT_PMQOS", "0")
+    assert "ODD_RT_PMQOS=0" in rt.hold_cpu_awake(str(tmp_path / "qos"))[0]
+    monkeypatch.delenv("ODD_RT_PMQOS")
+    f = tmp_path / "qos"
+    f.write_bytes(b"")
+    assert rt.hold_cpu_awake(str(f)) == []
+    fd = rt._LATENCY_FD
+    assert fd is not None and f.read_bytes() == (0).to_bytes(4, "little")
+    assert rt.hold_cpu_awake(str(f)) == [] and rt._LATENCY_FD == fd  # held once per process
+    os.close(fd)
