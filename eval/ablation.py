@@ -4,7 +4,7 @@
         [--baseline pid] [--also lqr]
 
 Reads a benchmark folder (``python -m eval.benchmark --policies pid lqr FILE.onnx ... --out DIR``; a policy given as
-a file is named by its file name's stem) and prints, per group of policies (one training variant, one policy per
+a file is named by its path, as given there) and prints, per group of policies (one training variant, one policy per
 seed), the mean and standard deviation over its seeds of each figure against the baseline (:func:`eval.goals.figures`
 of the benchmark's own rows) with the RL issue's targets:
 
@@ -55,7 +55,7 @@ def summarise(bench: Path, groups: dict[str, list[str]], baseline: str = "pid",
     ref = _ratios(figures(bench, also), b)["success"] if also else None
     keys = list(next(iter(rows.values()))[0])
     head = f"| figure (x {baseline}) | target | " + " | ".join(
-        f"{g} ({len(groups[g])} seeds)" for g in groups) + " |"
+        f"{g} ({len(groups[g])} seed{'' if len(groups[g]) == 1 else 's'})" for g in groups) + " |"
     lines = [f"# Training variants over seeds against {baseline} ({bench})", "", head,
              "|" + "---|" * (len(groups) + 2)]
     for k in keys:

@@ -62,6 +62,8 @@ class BenchmarkConfig:
     """``default`` (the benchmark's ranges) or ``extended`` (plus the built robot's imperfections)."""
     solver: str | None = None
     """contact-solver settings: a physics version (``v1``, ODD-v1's, the default; ``v0``, ODD-v0's)."""
+    latency: int = 0
+    """control periods (5 ms) the robot's command path delays every policy's actions by (0: none)."""
 
 
 def _default_policies() -> tuple[str, ...]:
@@ -108,15 +110,16 @@ def build_tasks(cfg: BenchmarkConfig) -> tuple[list[RunSpec], list[RunSpec], lis
     scen = _scenarios.get(list(cfg.scenarios))
     rscen = [s for s in _scenarios.get(list(cfg.robust_scenarios)) if s in scen]
     ranges = _ranges(cfg.randomization)
-    nominal = [RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True, robot=cfg.robot, solver=cfg.solver)
-               for s in scen for p in cfg.policies]
-    robust = [RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact, robot=cfg.robot, solver=cfg.solver)
+    lat = cfg.latency
+    nominal = [RunSpec(p, s, cfg.seed, None, cfg.contact, keep_log=True, robot=cfg.robot, solver=cfg.solver,
+                       latency=lat) for s in scen for p in cfg.policies]
+    robust = [RunSpec(p, s, cfg.seed + 1 + i, ranges, cfg.contact, robot=cfg.robot, solver=cfg.solver, latency=lat)
               for s in rscen for i in range(cfg.seeds) for p in cfg.policies]
     pushes = []
     if cfg.push:
         kw = {"step": 2.0, "refine": 1, "observe_s": 2.0} if cfg.quick else {}
-        pushes = [PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, robot=cfg.robot, solver=cfg.solver, **kw)
-                  for p in cfg.policies for d in DIRECTIONS]
+        pushes = [PushSpec(p, d, seed=cfg.seed, contact=cfg.contact, robot=cfg.robot, solver=cfg.solver,
+                           latency=cfg.latency, **kw) for p in cfg.policies for d in DIRECTIONS]
     return nominal, robust, pushes
 
 
@@ -176,6 +179,8 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path, progress: Callable[[int], Any
         "contact solver": solver_label(cfg.solver),
         **({"robot": cfg.robot} if cfg.robot is not None else {}),
         **({"randomisation": cfg.randomization} if cfg.randomization != "default" else {}),
+        **({"action latency": f"{cfg.latency} control period(s) of 5 ms (policies.latency.DelayedActions)"}
+           if cfg.latency else {}),
         "nominal seed": cfg.seed,
         "randomised seeds per scenario": (f"{cfg.seeds} ({cfg.seed + 1} .. {cfg.seed + cfg.seeds})"
                                           if robust else "none"),
@@ -223,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--solver", default=None, choices=sorted(SOLVERS),
                     help=f"contact-solver settings: a physics version (default {DEFAULT_SOLVER}, "
                          "ODD-v1's; v0: ODD-v0's)")
+    ap.add_argument("--action-latency", type=int, default=0, metavar="K",
+                    help="every policy's actions reach the wheels K control periods (5 ms) late (default 0)")
     ap.add_argument("--randomization", default="default", choices=["default", "extended"],
                     help="randomised robots: the benchmark's ranges, or extended with the built robot's imperfections")
     args = ap.parse_args(argv)
@@ -236,6 +243,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(exc))
     if not scen or (not rscen and args.robust_scenarios != "none"):
         ap.error("--scenarios / --robust-scenarios name no scenario ('all', a comma-separated list; robust: or 'none')")
+    if not 0 <= args.action_latency <= 20:
+        ap.error(f"--action-latency must be 0..20 control periods, got {args.action_latency}")
     if args.seed < 0 or args.workers < 1 or args.slots < 1:
         ap.error(f"need --seed >= 0, --workers >= 1 and --slots >= 1, got {args.seed}, {args.workers}, {args.slots}")
     if args.out.exists() and not args.out.is_dir():
@@ -250,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
                           seeds=seeds if rscen else 0, seed=args.seed, contact=args.contact,
                           workers=max(1, args.workers), slots=max(1, args.slots), push=not args.no_push,
                           quick=args.quick, plots=not args.no_plots, progress=not args.no_progress, robot=args.robot,
-                          randomization=args.randomization, solver=args.solver)
+                          randomization=args.randomization, solver=args.solver, latency=args.action_latency)
     path = run_benchmark(cfg, args.out)
     print(f"report: {path}")
     print(f"tables: {path.parent / 'summary.csv'}, {path.parent / 'results.csv'}; plots: {path.parent / 'plots'}")

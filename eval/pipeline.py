@@ -224,24 +224,30 @@ class Bar:
                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} elapsed{postfix}", mininterval=1.0)
         self.offset = 0.0
         self.t0 = time.perf_counter()
+        self._shown = -1e9
 
-    def _show(self, n: float) -> None:
+    def _show(self, n: float, force: bool = False) -> None:
+        now = time.perf_counter()
+        if not force and now - self._shown < 1.0:  # a log file gets a line a second at most
+            return
+        self._shown = now
         self.bar.n = round(n, 1)
-        spent = time.perf_counter() - self.t0
+        spent = now - self.t0
         left = (self.total - n) * spent / n if n > 0 and spent > 0 else self.total - spent
         self.bar.set_postfix_str(f"~{_mmss(max(0.0, left))} left", refresh=False)
         self.bar.refresh()
 
     def start(self, phase: Phase) -> None:
         self.bar.set_description_str(phase.name, refresh=False)
-        self._show(self.offset)
+        self._show(self.offset, force=True)
 
     def within(self, phase: Phase, fraction: float) -> None:
         self._show(self.offset + phase.estimate_s * min(1.0, max(0.0, fraction)))
 
     def done(self, phase: Phase) -> None:
-        self.offset += phase.estimate_s
-        self._show(self.offset)
+        if phase.skipped is None:
+            self.offset += phase.estimate_s
+        self._show(self.offset, force=True)
 
     def close(self) -> None:
         self.bar.close()
@@ -282,8 +288,7 @@ def _train_fraction(run: Path, cfg: Any, est_im: float, est_all: float) -> float
 def train_seed(config: Path, overrides: list[str], seed: int, run: Path, bar: Bar, phase: Phase, cfg: Any,
                est_im: float) -> None:
     """Train (or resume) one seed in a child process; raises RuntimeError with the log's last line on failure."""
-    if (run / "final" / "model.zip").is_file():
-        phase.skipped = "trained before"
+    if phase.skipped is not None:
         return
     if (run / "meta.json").is_file():
         cmd = [sys.executable, "-m", "train", "--resume", str(run)]
@@ -312,10 +317,8 @@ def train_seed(config: Path, overrides: list[str], seed: int, run: Path, bar: Ba
 def export_seed(run: Path, name: str, phase: Phase) -> Path:
     from train.export import export_run  # noqa: PLC0415 (torch: only once something is exported)
 
-    onnx = run / "export" / f"{name}.onnx"
-    if onnx.is_file() and onnx.stat().st_mtime >= (run / "final" / "model.zip").stat().st_mtime:
-        phase.skipped = "exported before"
-        return onnx
+    if phase.skipped is not None:
+        return run / "export" / f"{name}.onnx"
     path, _ = export_run(run, out=run / "export", name=name)
     return path
 
@@ -398,8 +401,13 @@ def main(argv: list[str] | None = None) -> int:
     for s in seeds:
         start, t_im, t_rl = train_estimate(cfgs[s])
         est_im[s] = (start + t_im) * factor
-        plan.phases.append(Phase(f"train seed {s}", (start + t_im + t_rl) * factor))
-        plan.phases.append(Phase(f"export seed {s}", REFERENCE["export_s"] * factor))
+        trained = (runs[s] / "final" / "model.zip").is_file()
+        plan.phases.append(Phase(f"train seed {s}", (start + t_im + t_rl) * factor,
+                                 skipped="trained before" if trained else None))
+        exported = trained and files[s].is_file() and (files[s].stat().st_mtime
+                                                       >= (runs[s] / "final" / "model.zip").stat().st_mtime)
+        plan.phases.append(Phase(f"export seed {s}", REFERENCE["export_s"] * factor,
+                                 skipped="exported before" if exported else None))
     b_est, n_jobs = bench_estimate(bcfg)
     plan.phases.append(Phase(f"benchmark ({len(pols)} policies, {n_jobs} jobs)", b_est * factor))
     print(f"eval.pipeline: {len(seeds)} seed(s) of {a.config} -> {a.out}; this machine {factor:.2f}x the "
@@ -446,7 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t_all
 
     # -- the summary ------------------------------------------------------------------------------
-    groups = {f"yours ({a.config.stem})": [files[s].stem for s in seeds]}
+    groups = {f"yours ({a.config.stem})": [str(files[s]) for s in seeds]}  # the benchmark names files by path
     if shipped:
         groups["shipped learned"] = ["learned"]
     table = summarise(report.parent, groups, baseline="pid", also=None)

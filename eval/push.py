@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from eval.runner import policy_key
 from odd_gym.params import RobotParams
 from odd_gym.tasks.episode import Episode, Program, nominal_params
 from odd_gym.tasks.scenarios import Scenario
@@ -52,6 +53,8 @@ class PushSpec:
     """the simulated robot (``eval.runner.RunSpec.robot``); the policy is built for the default robot."""
     solver: str | None = None
     """contact-solver settings (``eval.runner.RunSpec.solver``)."""
+    latency: int = 0
+    """the command path's delay in control periods (``eval.runner.RunSpec.latency``)."""
 
 
 @dataclass
@@ -89,7 +92,7 @@ def trial_episode(spec: PushSpec, impulse: float, dt: float, params=None) -> Epi
     False."""
     p = params if params is not None else RobotParams.default()
     j = float(impulse) * np.asarray(DIRECTIONS[spec.direction])
-    return Episode(spec.policy, stand(spec, p.d_init), spec.seed, p,
+    return Episode(policy_key(spec.policy, spec.latency), stand(spec, p.d_init), spec.seed, p,
                    push=(int(round(spec.settle_s / dt)), tuple(j.tolist()), spec.duration_s))
 
 

@@ -41,6 +41,7 @@ from odd_gym.tasks.episode import (
     run_episode,
 )
 from odd_gym.tasks.scenarios import Scenario
+from policies.latency import DelayedActions
 
 __all__ = ["LOG_KEYS", "RunResult", "RunSpec", "make_env", "make_policy", "parallel_map", "run_episode", "run_jobs",
            "run_many", "run_program", "run_spec"]
@@ -69,6 +70,8 @@ class RunSpec:
     randomised robots are drawn around it. The policy is built for the default robot either way."""
     solver: str | None = None
     """contact-solver settings, a physics version of :mod:`odd_gym.model.solver` (None: the default, ``"v1"``)."""
+    latency: int = 0
+    """control periods the robot's command path delays each action by (:class:`policies.latency.DelayedActions`)."""
 
 
 @dataclass
@@ -82,9 +85,21 @@ class RunResult:
     log: dict[str, np.ndarray] | None = None
 
 
-def make_policy(name: str, dt: float, params=None):
-    """``policies.make(name)`` for the nominal robot (or ``params``) at control period ``dt``."""
-    return policies.make(name, SimpleNamespace(params=params if params is not None else nominal_params(), dt=dt))
+def make_policy(name: str, dt: float, params=None, latency: int = 0):
+    """``policies.make(name)`` for the nominal robot (or ``params``) at control period ``dt``; ``latency`` > 0: behind
+    a command path that delays its actions by that many control periods (:class:`policies.latency.DelayedActions`)."""
+    pol = policies.make(name, SimpleNamespace(params=params if params is not None else nominal_params(), dt=dt))
+    return DelayedActions(pol, latency) if latency else pol
+
+
+def policy_key(policy: str, latency: int = 0) -> Hashable:
+    """What an :class:`~odd_gym.tasks.episode.Episode` names its policy by: the name, or (name, latency)."""
+    return (policy, int(latency)) if latency else policy
+
+
+def _build(key: Hashable, dt: float):
+    name, latency = key if isinstance(key, tuple) else (key, 0)
+    return make_policy(str(name), dt, latency=latency)
 
 
 def check_policies(ap: argparse.ArgumentParser, names: Sequence[str], dt: float = 0.005) -> None:
@@ -117,7 +132,7 @@ def run_spec(spec: RunSpec) -> RunResult:
     params, noise, drawn = _robot_of(spec)
     env = make_env(params, noise, spec.contact, spec.solver)
     try:
-        policy = make_policy(spec.policy, env.dt)
+        policy = make_policy(spec.policy, env.dt, latency=spec.latency)
         log = run_episode(env, policy, spec.scenario, spec.seed)
     finally:
         env.close()
@@ -128,7 +143,7 @@ def run_program(spec: RunSpec, dt: float) -> Program:
     """``spec`` as a :data:`~odd_gym.tasks.episode.Program` for the batched runner (control period ``dt`` s): one
     episode on the robot :func:`run_spec` builds; its result is :func:`run_spec`'s."""
     params, noise, drawn = _robot_of(spec)
-    logs = yield [Episode(spec.policy, spec.scenario, spec.seed, params, noise)]
+    logs = yield [Episode(policy_key(spec.policy, spec.latency), spec.scenario, spec.seed, params, noise)]
     return _result(spec, params, drawn, logs[0], dt)
 
 
@@ -163,7 +178,7 @@ def _run_share(to_program: ToProgram, jobs: Sequence[Any], contact: str, solver:
     from odd_gym.vector_env import OddVectorEnv  # noqa: PLC0415 (MuJoCo loads after use_headless_gl(): it reads MUJOCO_GL once)
 
     env = OddVectorEnv(slots, contact=contact, solver=solver, max_episode_steps=None, nthread=1)
-    policies: Callable[[Hashable], Any] = lambda name: make_policy(str(name), env.dt)  # noqa: E731
+    policies: Callable[[Hashable], Any] = lambda key: _build(key, env.dt)  # noqa: E731
     try:
         return run_batched(env, [to_program(j, env.dt) for j in jobs], policies, progress)
     finally:
