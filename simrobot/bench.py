@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -137,6 +138,34 @@ def realtime_runs(n: int = 20, seconds: float = 10.0, extra: list[str] | None = 
                                                  or [float("nan")]))}
 
 
+def idle_loop(seconds: float = 10.0, cpu: int | None = None) -> dict:
+    """An empty 1 kHz loop of :class:`deploy.runtime.RealClock` after :func:`deploy.rt.realtime_setup` (the
+    runtime's set-up; ``$ODD_RT_PMQOS=0`` to run it without the wake-up latency hold): the machine's own floor under
+    the loop's timing, with no runtime, robot or log. Periods' |deviation from 1 ms|: p99, p99.9, max, the share
+    over 0.5 ms; the set-up's refusals as notes."""
+    import gc  # noqa: PLC0415
+
+    from deploy.rt import realtime_setup  # noqa: PLC0415
+    from deploy.runtime import RealClock  # noqa: PLC0415
+
+    notes = realtime_setup(80, cpu)
+    clock = RealClock()
+    n = max(2, int(seconds * 1000))
+    t = np.empty(n)
+    gc.collect()
+    gc.disable()
+    try:
+        t0 = time.perf_counter()
+        for k in range(n):
+            clock.sleep_until(t0 + k * 1e-3)
+            t[k] = time.perf_counter()
+    finally:
+        gc.enable()
+    dev = np.abs(np.diff(t) - 1e-3) * 1e3
+    return {"p99_ms": float(np.percentile(dev, 99)), "p999_ms": float(np.percentile(dev, 99.9)),
+            "max_ms": float(dev.max()), "over_0.5ms": float(np.mean(dev > 0.5)), "notes": notes}
+
+
 def scenario_comparison(policy_name: str = "pid", seed: int = 0) -> dict:
     p = RobotParams.default()
     out = {}
@@ -164,7 +193,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only-realtime", action="store_true", help="skip the inference and scenario figures")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--extra", default="", help="more CLI arguments for each run, e.g. '--no-realtime'")
+    ap.add_argument("--idle-loop", action="store_true",
+                    help="only an empty 1 kHz loop with the runtime's real-time set-up: the machine's own floor")
     a = ap.parse_args(argv)
+    if a.idle_loop:
+        if not (math.isfinite(a.seconds) and 0 < a.seconds <= 3600):
+            ap.error(f"--seconds must be in (0, 3600], got {a.seconds}")
+        r = idle_loop(a.seconds)
+        print(f"empty 1 kHz loop, {a.seconds:g} s, load {os.getloadavg()[0]:.2f}: period |dev from 1 ms| p99 "
+              f"{r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, max {r['max_ms']:.2f} ms, "
+              f"{100 * r['over_0.5ms']:.2f} % over 0.5 ms" + (f"; {'; '.join(r['notes'])}" if r["notes"] else ""))
+        return 0
     print(f"machine: {platform.machine()}, {os.cpu_count()} cpus, python {platform.python_version()}, "
           f"load {os.getloadavg()[0]:.2f} (shared with other engineers' jobs), {time.strftime('%Y-%m-%d %H:%M')}")
     if not a.only_realtime:

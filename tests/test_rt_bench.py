@@ -28,3 +28,20 @@ def test_only_exit_0_upright_no_fault_no_fallback_is_clean(monkeypatch, capsys) 
     assert r["late_p99_us"] == 5.0 and r["compute_p99_us"] == 150.0
     assert r["sim_late_slots"] == 5 and r["sim_slots"] == 5000
     assert "events:" in capsys.readouterr().out  # the runs that are not clean say why
+
+
+def test_idle_loop_reports_the_floor_without_asserting_speed(monkeypatch, capsys) -> None:
+    """``--idle-loop``: the empty loop under the runtime's set-up prints its figures (speed is not asserted)."""
+    monkeypatch.setattr("deploy.rt.realtime_setup", lambda prio, cpu=None: ["refused (test)"])
+    assert bench.main(["--idle-loop", "--seconds", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "empty 1 kHz loop" in out and "p99" in out and "refused (test)" in out
+    assert bench.main.__module__ == "simrobot.bench"
+
+
+def test_idle_loop_refuses_a_bad_length(capsys) -> None:
+    import pytest
+
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--idle-loop", "--seconds", "nan"])
+    assert exc.value.code == 2 and "--seconds" in capsys.readouterr().err
