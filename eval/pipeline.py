@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -300,7 +301,11 @@ def train_seed(config: Path, overrides: list[str], seed: int, run: Path, bar: Ba
     with open(log, "a") as f:
         f.write(f"# {' '.join(cmd)}\n")
         f.flush()
-        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
+        # the child runs where this command runs (relative paths in --out / --set mean the same to both), with
+        # this checkout importable
+        env = dict(os.environ)
+        env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
         try:
             while proc.poll() is None:
                 bar.within(phase, _train_fraction(run, cfg, est_im, phase.estimate_s))

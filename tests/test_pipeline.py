@@ -74,11 +74,11 @@ def test_out_a_file_or_config_missing_refused(tmp_path: Path, capsys: pytest.Cap
 
 @pytest.mark.integration
 def test_two_seeds_end_to_end_then_nothing_retrained(tmp_path: Path) -> None:
-    out = tmp_path / "mine"
-    cmd = [sys.executable, "-m", "eval.pipeline", "--config", str(E2E), "--out", str(out), "--seeds", "1", "2",
+    out = tmp_path / "mine"  # given relative to where the command runs: the training child must see it there too
+    cmd = [sys.executable, "-m", "eval.pipeline", "--config", str(E2E), "--out", "mine", "--seeds", "1", "2",
            "--scenarios", "stand,a_square", "--bench-seeds", "0", "--no-push", "--no-plots", "--no-progress",
            "--set", *TINY]
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    p = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
     summary = (out / "summary.md").read_text()
     assert "yours (e2e) (2 seeds)" in summary and "shipped learned" in summary and "| xdot |" in summary
@@ -89,7 +89,7 @@ def test_two_seeds_end_to_end_then_nothing_retrained(tmp_path: Path) -> None:
         "train seed 1", "export seed 1", "train seed 2", "export seed 2", "benchmark"]
     assert all(ph["wall_s"] > 0 and ph["estimate_s"] > 0 for ph in rec["phases"])
     onnx = (out / "seed_1" / "export" / "mine_s1.onnx").read_bytes()
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    p = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     rec = json.loads((out / "pipeline.json").read_text())
     assert [ph["skipped"] for ph in rec["phases"][:4]] == ["trained before", "exported before"] * 2
