@@ -37,6 +37,7 @@ from typing import Any
 
 from eval.ablation import summarise
 from eval.benchmark import DEFAULT_SEEDS, QUICK_SEEDS, BenchmarkConfig, build_tasks, load_text, run_benchmark
+from odd_gym import layout
 from odd_gym.errors import ConfigError
 from policies.learned import SHIPPED_PATH
 
@@ -76,7 +77,8 @@ def speed_probe(steps: int = 10000) -> float:
     return min(steps / bare_mj_steps_per_second(steps) for _ in range(3))
 
 
-def _actor_weights(hidden: tuple[int, ...] | list[int], n_in: int = 31, n_out: int = 4) -> int:
+def _actor_weights(hidden: tuple[int, ...] | list[int], n_in: int = layout.OBS_SIZE + 4, n_out: int = 4) -> int:
+    """Weights of an MLP (the default input: the observation and the ``ik`` map's four extra inputs)."""
     sizes = [n_in, *hidden, n_out]
     return sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=False))
 
@@ -87,7 +89,8 @@ def train_estimate(cfg: Any, ref: dict[str, float] = REFERENCE) -> tuple[float, 
     sample and weight), the RL phase (collection per decision, updates per epoch, sample and weight of actor and
     critic)."""
     im = cfg.imitation
-    wa = _actor_weights(cfg.policy.hidden) / 65536
+    n_in = layout.OBS_SIZE + len(getattr(cfg.env.action, "inputs", ()) or ())
+    wa = _actor_weights(cfg.policy.hidden, n_in) / 65536
     t_im = 0.0
     if im.enabled and not cfg.init_from:
         per_round = (im.steps * cfg.n_envs * ref["collect_s_per_decision"]
@@ -96,7 +99,7 @@ def train_estimate(cfg: Any, ref: dict[str, float] = REFERENCE) -> tuple[float, 
     t_rl = 0.0
     if cfg.total_timesteps:
         vf = getattr(cfg.ppo, "vf_hidden", None) or cfg.policy.hidden
-        w = wa + _actor_weights(vf, n_out=1) / 65536
+        w = wa + _actor_weights(vf, n_in, n_out=1) / 65536
         epochs = cfg.ppo.n_epochs if cfg.algo == "ppo" else 1
         t_rl = cfg.total_timesteps * (ref["rl_collect_s_per_decision"] + epochs * w * ref["rl_update_s_per_sample"])
     return ref["train_start_s"], t_im, t_rl
