@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -29,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 import policies
-from deploy.runtime import RobotLike, RuntimeConfig
+from deploy.rt import realtime_setup
+from deploy.runtime import RealClock, RobotLike, RuntimeConfig
 from odd_gym.params import RobotParams
 from odd_gym.tasks.episode import make_env, run_episode
 from odd_gym.tasks.metrics import evaluate
@@ -143,11 +145,6 @@ def idle_loop(seconds: float = 10.0, cpu: int | None = None) -> dict:
     runtime's set-up; ``$ODD_RT_PMQOS=0`` to run it without the wake-up latency hold): the machine's own floor under
     the loop's timing, with no runtime, robot or log. Periods' |deviation from 1 ms|: p99, p99.9, max, the share
     over 0.5 ms; the set-up's refusals as notes."""
-    import gc  # noqa: PLC0415
-
-    from deploy.rt import realtime_setup  # noqa: PLC0415
-    from deploy.runtime import RealClock  # noqa: PLC0415
-
     notes = realtime_setup(80, cpu)
     clock = RealClock()
     n = max(2, int(seconds * 1000))

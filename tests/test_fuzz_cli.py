@@ -20,8 +20,6 @@ import io
 import os
 import random
 import shutil
-import signal
-import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,6 +39,7 @@ import sysid.identify
 import sysid.roundtrip
 import train.ppo as ppo
 from policies import learned
+from tests.fuzzing import bounded
 
 ROOT = Path(__file__).resolve().parent.parent
 #: cases per command (with the seed below: the same cases every run)
@@ -499,29 +498,20 @@ def _case(cmd: Command, files: Files) -> tuple[list[str], bool]:
 def _run(cmd: Command, args: list[str], invalid: bool, files: Files) -> int:
     before = files.digests(cmd.outputs)
     out, err = io.StringIO(), io.StringIO()
-
-    def _hang(signum, frame):
-        raise TimeoutError(f"hang: {args}")
-
-    old = signal.signal(signal.SIGALRM, _hang)
-    signal.setitimer(signal.ITIMER_REAL, CASE_TIMEOUT_S)
-    t0 = time.perf_counter()
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = cmd.main(args)
-            except SystemExit as exc:
-                code = exc.code if isinstance(exc.code, int) else 2
-    except _Reached:
-        pytest.fail(f"{cmd.main.__module__}.main({args!r}) would start its work: an invalid value got through")
-    except TimeoutError:
-        raise
-    except BaseException as exc:  # noqa: BLE001 - the point of the test
-        pytest.fail(f"{cmd.main.__module__}.main({args!r}) raised {type(exc).__name__}: {exc}\n"
-                    f"{traceback.format_exc()}\n{err.getvalue()}")
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+    with bounded(args, CASE_TIMEOUT_S):
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                try:
+                    code = cmd.main(args)
+                except SystemExit as exc:
+                    code = exc.code if isinstance(exc.code, int) else 2
+        except _Reached:
+            pytest.fail(f"{cmd.main.__module__}.main({args!r}) would start its work: an invalid value got through")
+        except TimeoutError:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - the point of the test
+            pytest.fail(f"{cmd.main.__module__}.main({args!r}) raised {type(exc).__name__}: {exc}\n"
+                        f"{traceback.format_exc()}\n{err.getvalue()}")
     e = err.getvalue()
     assert "Traceback" not in e, (args, e)
     if code == 2:
@@ -532,7 +522,6 @@ def _run(cmd: Command, args: list[str], invalid: bool, files: Files) -> int:
         assert not invalid, f"{args!r}: an invalid value accepted (exit {code}): {e}"
         assert code in cmd.ok_codes, (args, code, e)
     assert files.digests(cmd.outputs) == before, f"an input was modified by {args!r}"
-    assert time.perf_counter() - t0 < CASE_TIMEOUT_S
     return code
 
 

@@ -17,8 +17,6 @@ import hashlib
 import io
 import os
 import random
-import signal
-import time
 import traceback
 from pathlib import Path
 
@@ -32,6 +30,7 @@ import simrobot.run as srun
 from deploy.calibration import Calibration
 from odd_gym.params import RobotParams
 from policies import learned, pid
+from tests.fuzzing import bounded
 
 #: the package's own files, which no case may change
 PACKAGE_FILES = (learned.SHIPPED_PATH, learned.metadata_path(learned.SHIPPED_PATH),
@@ -282,28 +281,20 @@ def _check(main, args: list[str], files: Files) -> int:
     """One case: an exit status, never a traceback; a refusal is exactly one ``error:`` line; no input modified."""
     before = files.digests()
     out, err = io.StringIO(), io.StringIO()
-
-    def _hang(signum, frame):
-        raise TimeoutError(f"hang: {args}")
-
-    old = signal.signal(signal.SIGALRM, _hang)
-    signal.setitimer(signal.ITIMER_REAL, CASE_TIMEOUT_S)
-    t0 = time.perf_counter()
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = main(args)
-            except SystemExit as exc:
-                code = exc.code if isinstance(exc.code, int) else 2
-            except _Reached:
-                code = 0
-    except TimeoutError:
-        raise
-    except BaseException as exc:  # noqa: BLE001 - the point of the test
-        pytest.fail(f"{main.__module__}.main({args!r}) raised {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+    with bounded(args, CASE_TIMEOUT_S):
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                try:
+                    code = main(args)
+                except SystemExit as exc:
+                    code = exc.code if isinstance(exc.code, int) else 2
+                except _Reached:
+                    code = 0
+        except TimeoutError:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - the point of the test
+            pytest.fail(f"{main.__module__}.main({args!r}) raised {type(exc).__name__}: {exc}\n"
+                        f"{traceback.format_exc()}")
     e = err.getvalue()
     assert "Traceback" not in e, (args, e)
     assert code in (0, 1, 2, 3), (args, code, e)
@@ -312,7 +303,6 @@ def _check(main, args: list[str], files: Files) -> int:
         assert errors and errors[-1].startswith("error: "), (args, e)
         assert sum(ln.startswith("error: ") for ln in errors) == 1, (args, e)
     assert files.digests() == before, f"an input was modified by {args!r}"
-    assert time.perf_counter() - t0 < CASE_TIMEOUT_S
     return code
 
 

@@ -14,13 +14,11 @@ the fuzzer found (CHANGELOG, issue 19), kept as regressions."""
 
 from __future__ import annotations
 
-import contextlib
 import linecache
 import math
-import signal
-import time
 import warnings
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +36,7 @@ from odd_gym.errors import OddGymError
 from odd_gym.params import RobotParams
 from odd_gym.sensors import SensorNoise
 from odd_gym.task import RESET_OPTIONS
+from tests.fuzzing import bounded as _bounded
 
 PACKAGE = Path(odd_gym.__file__).resolve().parent
 #: s: one example may take this long at most (a hang fails the test)
@@ -53,22 +52,9 @@ CMD = layout.OBS_SLICES["command"]
 # ------------------------------------------------------------------------------------------------
 # The checks
 # ------------------------------------------------------------------------------------------------
-@contextlib.contextmanager
 def bounded(what: Any):
-    """No hang: SIGALRM after :data:`CASE_TIMEOUT_S`."""
-
-    def _hang(signum, frame):
-        raise TimeoutError(f"hang: {what!r}")
-
-    old = signal.signal(signal.SIGALRM, _hang)
-    signal.setitimer(signal.ITIMER_REAL, CASE_TIMEOUT_S)
-    t0 = time.perf_counter()
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-    assert time.perf_counter() - t0 < CASE_TIMEOUT_S
+    """No hang: :func:`tests.fuzzing.bounded` at :data:`CASE_TIMEOUT_S`."""
+    return _bounded(what, CASE_TIMEOUT_S)
 
 
 def refusal(exc: BaseException, allowed: tuple[type[BaseException], ...], what: Any) -> str:
@@ -467,6 +453,20 @@ def _documented(exc: BaseException) -> bool:
     return isinstance(exc, TypeError) and "unexpected keyword argument" in str(exc)
 
 
+def _make_or_refuse(make: Callable[[], Any], raw: Any, tally: Counter) -> Any:
+    """``make()``, counted as made; or its exception checked as a refusal (or a documented library error), counted
+    as refused, and None."""
+    try:
+        env = make()
+    except Exception as exc:  # noqa: BLE001 - the point of the test
+        if not _documented(exc):
+            refusal(exc, (OddGymError, ValueError), raw)
+        tally["refused"] += 1
+        return None
+    tally["made"] += 1
+    return env
+
+
 def test_fuzz_make_kwargs():
     tally: Counter = Counter()
 
@@ -493,14 +493,9 @@ def test_fuzz_make_kwargs():
             warnings.simplefilter("ignore")
             mp.delenv("DISPLAY", raising=False)  # render_mode="human": refused (no window opens)
             mp.delenv("WAYLAND_DISPLAY", raising=False)
-            try:
-                env = gym.make("ODD-v1", **_build_kwargs(raw))
-            except Exception as exc:  # noqa: BLE001 - the point of the test
-                if not _documented(exc):
-                    refusal(exc, (OddGymError, ValueError), raw)
-                tally["refused"] += 1
+            env = _make_or_refuse(lambda: gym.make("ODD-v1", **_build_kwargs(raw)), raw, tally)
+            if env is None:
                 return
-            tally["made"] += 1
             obs, _ = env.reset(seed=0)
             finite_obs(obs, (OBS,), raw)
             for _ in range(5):
@@ -526,14 +521,10 @@ def test_fuzz_make_vec_kwargs():
         raw = {"num_envs": 2, **raw}
         with bounded(raw), warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            try:
-                env = gym.make_vec("ODD-v1", vectorization_mode="vector_entry_point", **_build_kwargs(raw))
-            except Exception as exc:  # noqa: BLE001 - the point of the test
-                if not _documented(exc):
-                    refusal(exc, (OddGymError, ValueError), raw)
-                tally["refused"] += 1
+            env = _make_or_refuse(lambda: gym.make_vec("ODD-v1", vectorization_mode="vector_entry_point",
+                                                       **_build_kwargs(raw)), raw, tally)
+            if env is None:
                 return
-            tally["made"] += 1
             n = env.num_envs
             obs, _ = env.reset(seed=0)
             finite_obs(obs, (n, OBS), raw)

@@ -32,7 +32,7 @@ def test_only_exit_0_upright_no_fault_no_fallback_is_clean(monkeypatch, capsys) 
 
 def test_idle_loop_reports_the_floor_without_asserting_speed(monkeypatch, capsys) -> None:
     """``--idle-loop``: the empty loop under the runtime's set-up prints its figures (speed is not asserted)."""
-    monkeypatch.setattr("deploy.rt.realtime_setup", lambda prio, cpu=None: ["refused (test)"])
+    monkeypatch.setattr(bench, "realtime_setup", lambda prio, cpu=None: ["refused (test)"])
     assert bench.main(["--idle-loop", "--seconds", "0.05"]) == 0
     out = capsys.readouterr().out
     assert "empty 1 kHz loop" in out and "p99" in out and "refused (test)" in out
