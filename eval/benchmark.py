@@ -189,7 +189,8 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path, progress: Callable[[int], Any
         "runtime": "",  # stamped below, once the tables and figures are written too
     }
     path = write_report(out, list(cfg.policies), scen, nom_res, rob_res, push_res, dt, meta,
-                        ranges_table=_ranges(cfg.randomization).table(), plots=cfg.plots, push_series=series)
+                        ranges_table=_ranges(cfg.randomization).table(), plots=cfg.plots, push_series=series,
+                        workers=cfg.workers)
     total = time.perf_counter() - t0
     runtime = (f"{total:.0f} s wall clock ({elapsed:.0f} s of episodes on {cfg.workers} worker(s) x {cfg.slots} "
                f"robots, then the tables{' and figures' if cfg.plots else ''}); {load0} at the start, "

@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from eval import timings
 from odd_gym.tasks import scenarios as _scenarios
 
 BEGIN = "<!-- results -->"
@@ -514,17 +515,79 @@ def render(report: Report, readme: Path) -> str:
 # --------------------------------------------------------------------------------------------------- the README
 
 
-def split_readme(text: str, path: Path) -> tuple[str, str, str]:
+def split_readme(text: str, path: Path, begin: str = BEGIN, end: str = END) -> tuple[str, str, str]:
     """(before and including the begin marker's line, the block, from the end marker's line on)."""
-    begins = [m.end() for m in re.finditer(rf"^{re.escape(BEGIN)}[ \t]*(\r?\n)", text, flags=re.M)]
-    ends = [m.start() for m in re.finditer(rf"^{re.escape(END)}[ \t]*$", text, flags=re.M)]
+    begins = [m.end() for m in re.finditer(rf"^{re.escape(begin)}[ \t]*(\r?\n)", text, flags=re.M)]
+    ends = [m.start() for m in re.finditer(rf"^{re.escape(end)}[ \t]*$", text, flags=re.M)]
     if len(begins) != 1 or len(ends) != 1:
-        marker = BEGIN if len(begins) != 1 else END
+        marker = begin if len(begins) != 1 else end
         count = len(begins) if len(begins) != 1 else len(ends)
         raise ReportError(f"{path}: {count} lines '{marker}' (one expected)")
     if ends[0] < begins[0]:
-        raise ReportError(f"{path}: '{END}' comes before '{BEGIN}'")
+        raise ReportError(f"{path}: '{end}' comes before '{begin}'")
     return text[:begins[0]], text[begins[0]:ends[0]], text[ends[0]:]
+
+
+def has_block(text: str, begin: str) -> bool:
+    """Whether ``text`` has a line ``begin`` (a block the README may or may not carry)."""
+    return re.search(rf"^{re.escape(begin)}[ \t]*$", text, flags=re.M) is not None
+
+
+# ------------------------------------------------------------------------------------- the timings table
+
+TIMINGS_BEGIN = "<!-- timings -->"
+TIMINGS_END = "<!-- /timings -->"
+
+
+def _duration(s: float) -> str:
+    """Seconds as the README writes a wall clock: ``139 s`` under 10 min, ``12 min 05 s`` above."""
+    if s < 600:
+        return f"{s:.0f} s"
+    m, sec = divmod(int(round(s)), 60)
+    return f"{m} min {sec:02d} s"
+
+
+def _shown(t: timings.Timing) -> str:
+    """The command as a user types it: without the scratch ``--out`` and ``--no-progress``."""
+    argv = t.command.split(" ")
+    out = []
+    skip = False
+    for i, a in enumerate(argv):
+        if skip:
+            skip = False
+            continue
+        if a == "--no-progress":
+            continue
+        if a == "--out" and i + 1 < len(argv) and argv[i + 1].startswith(timings.SCRATCH + "/"):
+            skip = True
+            continue
+        out.append(a)
+    return " ".join(out)
+
+
+def render_timings(records: dict[str, timings.Timing], folder: Path, readme: Path) -> str:
+    """The README's timings table from the records in ``folder`` (:mod:`eval.timings`), in :data:`COMMANDS`' order
+    (records of other names after them, by name)."""
+    if not records:
+        raise ReportError(f"{folder}: no timing records (python -m eval.timings measure all writes them)")
+    order = [n for n in timings.COMMANDS if n in records] + sorted(set(records) - set(timings.COMMANDS))
+    machines = sorted({records[n].machine for n in order})
+    lines = [f"<!-- generated from {_rel(folder, readme)} by `./odd python -m eval.readme`: not edited by hand; "
+             "`./odd python -m eval.timings measure all` measures them again -->",
+             *_wrap(f"Measured by `python -m eval.timings` (each command run from the repository root, its wall "
+                    f"clock and the 1-minute load average at its start and end) on {'; '.join(machines)}:"),
+             "",
+             "| command | what | wall clock | beside it | load average start / end | when, commit |",
+             "|---|---|---|---|---|---|"]
+    for n in order:
+        t = records[n]
+        wall = _duration(t.wall_s)
+        if t.phases:
+            wall += " (" + ", ".join(f"{k} {_duration(v)}" for k, v in t.phases.items()) + ")"
+        beside = "nothing of ours" if t.beside == timings.QUIET else t.beside
+        lines.append(f"| `{_shown(t)}` | {t.what} | {wall} | {beside} | {t.load_start:.1f} / {t.load_end:.1f} on "
+                     f"{t.cpus} CPUs | {t.date}, {t.commit} |")
+    return "\n".join(lines) + "\n"
 
 
 def first_difference(old: str, new: str, offset: int) -> str | None:
@@ -549,6 +612,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m eval.readme", description=__doc__.splitlines()[0])
     ap.add_argument("--report", type=Path, default=Path("reports/benchmark"),
                     help="the benchmark report folder (default reports/benchmark)")
+    ap.add_argument("--timings", type=Path, default=Path("reports/timings"),
+                    help="the timing records (python -m eval.timings) for a README with a timings block "
+                         "(default reports/timings)")
     ap.add_argument("--readme", type=Path, default=Path("README.md"), help="the README (default README.md)")
     ap.add_argument("--check", action="store_true",
                     help="write nothing; exit 1 naming the first differing line if the README disagrees")
@@ -559,29 +625,49 @@ def main(argv: Sequence[str] | None = None) -> int:
                 text = f.read()
         except (OSError, UnicodeDecodeError) as exc:
             raise ReportError(f"{args.readme}: cannot read: {exc}") from exc
-        head, block, tail = split_readme(text, args.readme)
-        new = render(read_report(args.report), args.readme)
+        blocks = [(BEGIN, END, args.report, lambda: render(read_report(args.report), args.readme))]
+        if has_block(text, TIMINGS_BEGIN):
+            def _t() -> str:
+                try:
+                    recs = timings.read_all(args.timings)
+                except timings.TimingError as exc:
+                    raise ReportError(str(exc)) from exc
+                return render_timings(recs, args.timings, args.readme)
+            blocks.append((TIMINGS_BEGIN, TIMINGS_END, args.timings, _t))
+        rendered = []
+        for begin, end, source, make in blocks:
+            split_readme(text, args.readme, begin, end)
+            rendered.append((begin, end, source, make()))
     except ReportError as exc:
         print(f"eval.readme: error: {exc}", file=sys.stderr)
         return 2
-    if "\r\n" in head:
-        new = new.replace("\n", "\r\n")
-    first_line = head.count("\n") + 1
-    diff = first_difference(block.replace("\r\n", "\n"), new.replace("\r\n", "\n"), first_line)
-    if args.check:
+    new_text = text
+    diffs = []
+    for begin, end, source, new in rendered:
+        head, block, tail = split_readme(new_text, args.readme, begin, end)
+        if "\r\n" in head:
+            new = new.replace("\n", "\r\n")
+        diff = first_difference(block.replace("\r\n", "\n"), new.replace("\r\n", "\n"), head.count("\n") + 1)
         if diff is not None:
-            print(f"{args.readme} disagrees with {args.report}: {diff} (python -m eval.readme rewrites it)")
+            diffs.append((source, diff, block, new))
+            new_text = head + new + tail
+    if args.check:
+        if diffs:
+            source, diff = diffs[0][:2]
+            print(f"{args.readme} disagrees with {source}: {diff} (python -m eval.readme rewrites it)")
             return 1
-        print(f"{args.readme}: the results block agrees with {args.report}")
+        print(f"{args.readme}: the generated blocks agree with {', '.join(str(r[2]) for r in rendered)}")
         return 0
-    if diff is None:
-        print(f"{args.readme}: the results block agrees with {args.report}; nothing written")
+    if not diffs:
+        print(f"{args.readme}: the generated blocks agree with {', '.join(str(r[2]) for r in rendered)}; "
+              "nothing written")
         return 0
     with open(args.readme, "w", newline="", encoding="utf-8") as f:
-        f.write(head + new + tail)
-    sys.stdout.writelines(difflib.unified_diff(block.splitlines(True), new.splitlines(True),
-                                               f"{args.readme} (before)", f"{args.readme} (from {args.report})",
-                                               n=0))
+        f.write(new_text)
+    for source, _, block, new in diffs:
+        sys.stdout.writelines(difflib.unified_diff(block.splitlines(True), new.splitlines(True),
+                                                   f"{args.readme} (before)", f"{args.readme} (from {source})",
+                                                   n=0))
     return 0
 
 

@@ -49,6 +49,10 @@ C620_MAX_CURRENT_A = 20.0
 DIGEST_DIGITS = 12
 
 
+#: (path, mtime, size) -> the parsed shipped profile (:meth:`RobotParams._profile`).
+_PROFILE_CACHE: dict[tuple[str, int, int], RobotParams] = {}
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Physical parameters of an ODD robot. SI units throughout; frames as in :mod:`odd_gym.conventions`."""
@@ -358,19 +362,30 @@ class RobotParams:
     @classmethod
     def default(cls) -> RobotParams:
         """The shipped default robot (``odd_gym/data/robot_default.yaml``; the same values as ``RobotParams()``)."""
-        return cls.from_yaml(DEFAULT_PARAMS_PATH)
+        return cls._profile(DEFAULT_PARAMS_PATH)
 
     @classmethod
     def realistic(cls) -> RobotParams:
         """The default robot with a built robot's imperfections (``odd_gym/data/robot_realistic.yaml``)."""
-        return cls.from_yaml(REALISTIC_PARAMS_PATH)
+        return cls._profile(REALISTIC_PARAMS_PATH)
+
+    @classmethod
+    def _profile(cls, path: Path) -> RobotParams:
+        """A shipped profile, parsed once per version of its file (the params are frozen, so one object serves
+        every caller: the benchmark asks for the default robot once per episode, ~16 ms of YAML each)."""
+        st = path.stat()
+        key = (str(path), st.st_mtime_ns, st.st_size)
+        hit = _PROFILE_CACHE.get(key)
+        if hit is None or type(hit) is not cls:
+            hit = _PROFILE_CACHE[key] = cls.from_yaml(path)
+        return hit
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> RobotParams:
         """A named profile (:data:`PROFILES`: ``default`` = ``ideal``, ``realistic``) or a YAML file."""
         key = str(name_or_path)
         if key in PROFILES:
-            return cls.from_yaml(PROFILES[key])
+            return cls._profile(Path(PROFILES[key]))
         path = Path(name_or_path)
         if not path.is_file():
             raise InvalidParamsError(f"robot {key!r} is neither a profile ({', '.join(PROFILES)}) nor a YAML file")

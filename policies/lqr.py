@@ -343,6 +343,121 @@ class LqrPolicy:
         self._x = m["Ae"] @ x + m["Be"] @ (a * layout.WHEEL_SPEED_SCALE)
         return a
 
+    def batch(self, n: int) -> LqrBatch:
+        """The same LQR (gains, limits) for ``n`` robots at once (:class:`LqrBatch`): row ``i`` computes what this
+        policy fed robot ``i``'s observations would, to the last bit. The batched episode runner
+        (:func:`odd_gym.tasks.episode.run_batched`) uses it."""
+        return LqrBatch(self, n)
+
+
+class LqrBatch:
+    """:class:`LqrPolicy` for ``n`` robots: :meth:`act_batch` is :meth:`LqrPolicy.act` row by row, in stacked numpy
+    (the matrices interpolated per row, the products as stacked ``matmul``: each row's product is the one-robot
+    product's, bit for bit; tests/test_lqr.py). :meth:`reset` forgets chosen rows."""
+
+    def __init__(self, policy: LqrPolicy, n: int) -> None:
+        if n < 1:
+            raise ValueError(f"an LQR batch needs n >= 1 robots, got {n}")
+        self._one = policy  # its gains, limits and initial estimate; its own state is not touched
+        self.n = int(n)
+        self.dt = policy.dt
+        g = policy.gains
+        grid = g.runtime_grid()
+        self._grid = np.asarray(g.d_grid, dtype=float)
+        self._p = {k: np.ascontiguousarray(v) for k, v in grid.items()}
+        self._dp = {k: np.diff(v, axis=0) for k, v in grid.items()}
+        ne = g.n_estimator
+        self._ne = ne
+        self._x = np.zeros((self.n, ne))
+        self._fresh = np.ones(self.n, dtype=np.bool_)
+        self._xi = np.zeros((self.n, 4))
+        self._d_ref = np.zeros(self.n)
+        self._xdot_ref = np.zeros(self.n)
+        self._step_budget = np.zeros(self.n)
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Forget the state of ``rows`` (all when None), as :meth:`LqrPolicy.reset` does for one robot."""
+        r = slice(None) if rows is None else np.asarray(rows, dtype=np.int64)
+        self._fresh[r] = True
+        self._x[r] = 0.0
+        self._xi[r] = 0.0
+        self._d_ref[r] = 0.0
+        self._xdot_ref[r] = 0.0
+        self._step_budget[r] = 0.0
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        """Normalised wheel-speed targets (n, 4) for the observations (n, OBS_SIZE) of the ``n`` robots."""
+        o = np.asarray(observations, dtype=float)
+        if o.shape != (self.n, layout.OBS_SIZE):
+            raise ValueError(f"observations must have shape ({self.n}, {layout.OBS_SIZE}), got {o.shape}")
+        return self.act_rows(o, np.arange(self.n))
+
+    def act_rows(self, observations: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """:meth:`act_batch` for the robots ``rows`` only (their targets, (len(rows), 4)); the other rows' states
+        are not touched (the batched runner asks only for the rows this policy drives)."""
+        one = self._one
+        obs = np.asarray(observations, dtype=float)
+        if obs.ndim != 2 or obs.shape[0] != self.n or obs.shape[1] != layout.OBS_SIZE:
+            raise ValueError(f"observations must have shape ({self.n}, {layout.OBS_SIZE}), got {obs.shape}")
+        rows = np.asarray(rows, dtype=np.int64)
+        o = obs[rows]
+        if not np.isfinite(o).all():
+            bad = rows[~np.isfinite(o).all(axis=1)].tolist()
+            raise ValueError(f"observations of rows {bad} contain NaN or inf")
+        ne = self._ne
+        k = len(rows)
+        d = o[:, _SPACING].copy()
+        g = self._grid
+        j = np.clip(np.searchsorted(g, d, side="right") - 1, 0, len(g) - 2)
+        t = np.minimum(np.maximum((d - g[j]) / (g[j + 1] - g[j]), 0.0), 1.0)
+        m = {key: self._dp[key][j] * t.reshape(-1, *([1] * (v.ndim - 1))) + self._p[key][j]
+             for key, v in self._p.items()}
+        v = np.empty((k, ne + len(MEAS_NAMES)))
+        v[:, ne : ne + 2] = o[:, _TILT]
+        v[:, ne + 2 : ne + 5] = o[:, _GYRO]
+        v[:, ne + 5 :] = o[:, _WHEEL]
+        x_prior = self._x[rows]
+        d_ref = self._d_ref[rows]
+        xdot_ref = self._xdot_ref[rows]
+        budget = self._step_budget[rows]
+        fresh = self._fresh[rows]
+        for i in np.flatnonzero(fresh).tolist():
+            x_prior[i] = one._initial_estimate(v[i, ne:], float(d[i]))
+            d_ref[i] = min(max(float(d[i]), one._d_lo), one._d_hi)
+            xdot_ref[i] = float(x_prior[i, _VEL[0]])
+            budget[i] = one.max_step
+        v[:, :ne] = x_prior
+        x = np.matmul(m["Mx"], v[:, :, None])[:, :, 0]
+        z = x[:, :_NZ]
+        cmd = o[:, _CMD].copy()
+        # the forward reference governor (LqrPolicy._shape_xdot), per row
+        allowed = budget + one.max_accel * one.dt
+        move = np.minimum(np.maximum(cmd[:, 0] - xdot_ref, -allowed), allowed)
+        xdot_ref = xdot_ref + move
+        budget = np.minimum(one.max_step, allowed - np.abs(move))
+        cmd[:, 0] = xdot_ref
+        c3 = cmd[:, 3]
+        c3[((c3 > 0.0) & (d_ref >= one._d_hi)) | ((c3 < 0.0) & (d_ref <= one._d_lo))] = 0.0
+        xi = self._xi[rows]
+        xi[:, 3] = d_ref - d
+        u = (np.matmul(m["Fc"], cmd[:, :, None]) - np.matmul(m["Kz"], z[:, :, None])
+             - np.matmul(m["Kxi"], xi[:, :, None]))[:, :, 0]
+        a = u * (1.0 / layout.WHEEL_SPEED_SCALE)
+        free = np.max(np.abs(a), axis=1) <= 1.0  # anti-windup: integrate only while no target is clipped
+        if free.any():
+            xi[free, :3] = np.clip(xi[free, :3] + one.dt * (cmd[free, :3] - z[free][:, _VEL[:3]]),
+                                   -INTEGRAL_LIMITS, INTEGRAL_LIMITS)
+        a = np.clip(a, -1.0, 1.0)  # a no-op on the free rows
+        self._xi[rows] = xi
+        self._d_ref[rows] = np.minimum(np.maximum(d_ref + one.dt * c3, one._d_lo), one._d_hi)
+        self._xdot_ref[rows] = xdot_ref
+        self._step_budget[rows] = budget
+        self._fresh[rows] = False
+        self._x[rows] = (np.matmul(m["Ae"], x[:, :, None])
+                         + np.matmul(m["Be"], (a * layout.WHEEL_SPEED_SCALE)[:, :, None]))[:, :, 0]
+        return a
+
+
 def load(params: RobotParams, dt: float, path: str | Path = SHIPPED_PATH, *,
          allow_param_mismatch: bool = False) -> LqrPolicy:
     """The policy from a gains file, checked against ``params`` and ``dt``."""

@@ -400,3 +400,48 @@ def test_survives_the_largest_commands_and_end_stops():
         assert np.abs(log["pitch"]).max() < 0.4
     log = run_env(pol, env, (0.0, 0.0, 0.0, 0.12), 4.0, d=P.d_init)  # 0.48 m asked for, 0.165 m of slide left
     assert log["d"][-1] == pytest.approx(P.d_max - D_REF_MARGIN, abs=0.005)
+
+
+def test_batch_rows_are_the_one_robot_policy_bit_for_bit():
+    """LqrBatch row i acts as an LqrPolicy fed robot i's observations, to the last bit (act_batch for all rows,
+    act_rows for some, leaving the others' states alone): over random observation streams with spacings inside and
+    outside the schedule's grid, commands that saturate the wheels (the anti-windup branch) and drive d_ref into
+    its limits, rows reset at different steps; refusals as act's."""
+    gains = nominal_gains()
+    n, steps = 5, 120
+    rng = np.random.default_rng(3)
+    batch = lqr.LqrPolicy(gains).batch(n)
+    ones = [lqr.LqrPolicy(gains) for _ in range(n)]
+    lo, hi = gains.d_limits
+    d = rng.uniform(lo - 0.02, hi + 0.02, n)
+    clipped = 0
+    for k in range(steps):
+        d = d + rng.normal(0.0, 0.004, n)
+        rows = []
+        for i in range(n):
+            big = 3.0 if (k // 20 + i) % 3 == 0 else 0.3  # every third stretch asks for more than the wheels give
+            rows.append(obs(command=rng.normal(0.0, big, 4), pitch=rng.normal(0, 0.05), pitch_rate=rng.normal(0, 0.5),
+                            yaw_rate=rng.normal(0, 0.5), d=float(d[i]), wheel=rng.normal(0, 20, 4)))
+        o = np.stack(rows).astype(np.float32)
+        if k in (40, 77):
+            reset = np.array([k % n, (k + 2) % n])
+            batch.reset(reset)
+            for i in reset:
+                ones[i].reset()
+        if k % 3 == 2:  # some steps ask for some rows only: the others' states must not move
+            some = np.array([i for i in range(n) if (i + k) % 2 == 0])
+            got = batch.act_rows(o, some)
+            want = np.stack([ones[i].act(o[i]) for i in some])
+        else:
+            got = batch.act_batch(o)
+            want = np.stack([p.act(o[i]) for i, p in enumerate(ones)])
+        assert np.array_equal(got, want), k
+        clipped += int(np.sum(np.max(np.abs(want), axis=1) >= 1.0))
+    assert clipped >= 5  # the saturated branch ran (10 of 600 rows with this seed)
+    with pytest.raises(ValueError, match="shape"):
+        batch.act_batch(o[:2])
+    o[1, 0] = np.nan
+    with pytest.raises(ValueError, match=r"rows \[1\]"):
+        batch.act_batch(o)
+    with pytest.raises(ValueError, match="n >= 1"):
+        lqr.LqrPolicy(gains).batch(0)

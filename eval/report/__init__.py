@@ -18,7 +18,9 @@ The parts: :mod:`eval.report.tables` (the rows of the CSVs and tables), :mod:`ev
 
 from __future__ import annotations
 
+import multiprocessing as mp
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +35,12 @@ from odd_gym.tasks.scenarios import Scenario
 def write_report(out: Path, policies: Sequence[str], scenarios: Sequence[Scenario], nominal: Sequence[RunResult],
                  robust: Sequence[RunResult], push_results: Sequence[PushResult], dt: float,
                  meta: dict[str, Any], ranges_table: list[tuple[str, str]] | None = None,
-                 plots: bool = True, push_series: Sequence[dict] = ()) -> Path:
+                 plots: bool = True, push_series: Sequence[dict] = (), workers: int = 1) -> Path:
     """Write report.md, the CSVs and the plots into ``out``; return the path of report.md.
 
-    ``push_series``: :func:`eval.push.series_program` records for the push-recovery figure (``plots/push.png``)."""
+    ``push_series``: :func:`eval.push.series_program` records for the push-recovery figure (``plots/push.png``).
+    ``workers`` > 1: the scenario figures are drawn by that many processes while this one draws the summary and
+    push figures (the same files: each figure is drawn by one process from the same data)."""
     out = Path(out)
     (out / "plots").mkdir(parents=True, exist_ok=True)
     summary = summary_rows(policies, scenarios, nominal, robust)
@@ -51,12 +55,30 @@ def write_report(out: Path, policies: Sequence[str], scenarios: Sequence[Scenari
     if checks:
         write_csv(out / "paper_checks.csv", checks)
     if plots:
-        for s in scenarios:
-            plot_scenario(s, [r for r in nominal if r.scenario == s.name], dt, out / "plots" / f"{s.name}.png")
-        plot_summary(policies, scenarios, summary, push, out / "plots" / "summary.png")
-        if push_series:
-            plot_push(policies, push_series, out / "plots" / "push.png")
+        figs = [(s, [r for r in nominal if r.scenario == s.name], dt, out / "plots" / f"{s.name}.png")
+                for s in scenarios]
+        if workers > 1 and len(figs) > 1:
+            with ProcessPoolExecutor(max_workers=min(int(workers), len(figs)),
+                                     mp_context=mp.get_context("spawn")) as pool:
+                # longest logs first, so that the last figure to start is a short one
+                order = sorted(figs, key=lambda f: -max((len(r.log["t"]) for r in f[1] if r.log), default=0))
+                done = [pool.submit(plot_scenario, *f) for f in order]
+                _other_figures(policies, scenarios, summary, push, push_series, out)
+                for fut in done:
+                    fut.result()
+        else:
+            for f in figs:
+                plot_scenario(*f)
+            _other_figures(policies, scenarios, summary, push, push_series, out)
     path = out / "report.md"
     path.write_text(report_text(policies, scenarios, summary, paired, checks, push, push_results, meta,
                                 len({r.seed for r in robust}), ranges_table, plots, bool(push_series)))
     return path
+
+
+def _other_figures(policies: Sequence[str], scenarios: Sequence[Scenario], summary: list[dict], push: dict,
+                   push_series: Sequence[dict], out: Path) -> None:
+    """``plots/summary.png`` and, with ``push_series``, ``plots/push.png``."""
+    plot_summary(policies, scenarios, summary, push, out / "plots" / "summary.png")
+    if push_series:
+        plot_push(policies, push_series, out / "plots" / "push.png")

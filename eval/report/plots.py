@@ -39,6 +39,9 @@ def _save(fig: Any, path: Path) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: only when a figure is drawn)
 
     fig.savefig(path, dpi=DPI)
+    # the constrained layout was solved drawing the PNG; the SVG keeps its positions rather than solving it again
+    # (about half of a figure's time: tick-label extents of every axis)
+    fig.set_layout_engine("none")
     with matplotlib.rc_context({"svg.fonttype": "none"}):
         fig.savefig(Path(path).with_suffix(".svg"))
     plt.close(fig)

@@ -59,7 +59,9 @@ class Acting(Protocol):
     :func:`run_batched` also looks for an optional ``batch(n)``: the same policy for ``n`` robots at once, an object
     with ``reset(rows)`` (new episodes of those rows) and ``act_batch(observations (n, OBS_SIZE)) -> (n, 4)`` whose
     row ``i`` is what this policy fed robot ``i``'s observations would return (or None where it cannot: the runner
-    then acts robot by robot). The PID and the exported learned policies have it."""
+    then acts robot by robot); where that object also has ``act_rows(observations, rows) -> (len(rows), 4)`` (the
+    same answers for those rows, the other rows' states untouched) the runner asks it only for the rows the policy
+    drives. The PID, the LQR (with ``act_rows``) and the exported learned policies have it."""
 
     def reset(self) -> None:
         """Clear the policy's state before an episode."""
@@ -322,7 +324,11 @@ def run_batched(env: OddVectorEnv, programs: Iterable[Program], make_policy: Cal
             if group is not None:
                 mine = np.flatnonzero(active & (group_of == g))
                 if mine.size:
-                    actions[mine] = group.act_batch(obs)[mine]  # every row computed: rows are independent
+                    rows_of = getattr(group, "act_rows", None)  # a batch that can act for some rows only
+                    if rows_of is not None:
+                        actions[mine] = rows_of(obs, mine)
+                    else:
+                        actions[mine] = group.act_batch(obs)[mine]  # every row computed: rows are independent
         for r in rows.tolist():
             pol = policy[r]
             if pol is not None:
