@@ -612,13 +612,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m eval.readme", description=__doc__.splitlines()[0])
     ap.add_argument("--report", type=Path, default=Path("reports/benchmark"),
                     help="the benchmark report folder (default reports/benchmark)")
-    ap.add_argument("--timings", type=Path, default=Path("reports/timings"),
+    ap.add_argument("--timings", type=Path, default=None,
                     help="the timing records (python -m eval.timings) for a README with a timings block "
-                         "(default reports/timings)")
+                         "(default: reports/timings beside the README)")
     ap.add_argument("--readme", type=Path, default=Path("README.md"), help="the README (default README.md)")
     ap.add_argument("--check", action="store_true",
                     help="write nothing; exit 1 naming the first differing line if the README disagrees")
     args = ap.parse_args(argv)
+    if args.timings is None:
+        args.timings = args.readme.parent / "reports" / "timings"
     try:
         try:
             with open(args.readme, newline="", encoding="utf-8") as f:

@@ -217,7 +217,8 @@ def measure(name: str, spec: Measured, cwd: Path = ROOT, log: Path | None = None
 def summary(t: Timing) -> str:
     """One line: the name, the wall clock, what ran beside it, the load."""
     phases = "".join(f", {k} {v:.0f} s" for k, v in t.phases.items())
-    return (f"{t.name}: {t.wall_s:.0f} s wall clock{phases} (exit {t.exit_code}), {t.beside} beside it, "
+    beside = "nothing else of ours" if t.beside == QUIET else t.beside
+    return (f"{t.name}: {t.wall_s:.0f} s wall clock{phases} (exit {t.exit_code}), {beside} beside it, "
             f"load average {t.load_start:.1f} at the start, {t.load_end:.1f} at the end on {t.cpus} CPU(s)")
 
 
@@ -242,7 +243,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in names:
         log = ROOT / SCRATCH / f"{name}.log"
         log.parent.mkdir(parents=True, exist_ok=True)
-        print(f"{name}: {COMMANDS[name].command} ... (output in {log.relative_to(ROOT)})", flush=True)
+        shown = COMMANDS[name].command.replace("{out}", f"{SCRATCH}/{name}")
+        print(f"{name}: {shown} ... (output in {log.relative_to(ROOT)})", flush=True)
         try:
             t = measure(name, COMMANDS[name], log=log)
         except TimingError as exc:

@@ -360,11 +360,28 @@ def _readme_bad(files: Files) -> str:
                                                          else str(files.root / "in"))
 
 
+TIMINGS_FILES = {p.name: p for p in sorted((ROOT / "reports/timings").glob("*.json"))}
+
+
+def _timings_good(files: Files) -> str:
+    if "timings" not in files.__dict__:
+        files.timings = files.folder(dict(TIMINGS_FILES), corrupt=False)  # type: ignore[attr-defined]
+    return files.use(files.timings)  # type: ignore[attr-defined]
+
+
+def _timings_bad(files: Files) -> str:
+    r = files.rng.random()
+    if r < 0.7:
+        return files.use(files.folder(dict(TIMINGS_FILES), corrupt=True))
+    return str(files.missing()) if r < 0.85 else files.use(files.junk(".json"))
+
+
 README = Command(readme.main, {
     "--report": Flag(_report_good, _report_bad),
+    "--timings": Flag(_timings_good, _timings_bad),
     "--readme": Flag(_readme_good, _readme_bad),
     "--check": Flag(None),
-}, heavy=False, always=("--report", "--readme"), ok_codes=(0, 1), rewrites="--readme")
+}, heavy=False, always=("--report", "--timings", "--readme"), ok_codes=(0, 1), rewrites="--readme")
 
 ABL = ROOT / "reports/rl_ablation"
 ABL_FILES = {"summary.csv": ABL / "summary.csv", "push.csv": ABL / "push.csv"}

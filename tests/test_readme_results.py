@@ -28,9 +28,11 @@ def _run(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture
 def repo(tmp_path: Path) -> Path:
-    """A copy of the README and the report's text files (no plots), laid out as in the repository."""
+    """A copy of the README, the report's text files (no plots) and the timing records, laid out as in the
+    repository."""
     (tmp_path / "reports").mkdir()
     shutil.copytree(REPORT, tmp_path / "reports" / "benchmark", ignore=shutil.ignore_patterns("plots"))
+    shutil.copytree(ROOT / "reports" / "timings", tmp_path / "reports" / "timings")  # the README's timings block
     shutil.copy(README, tmp_path / "README.md")
     return tmp_path
 
