@@ -334,20 +334,26 @@ REWARD_CHECK = Command(reward_check.main, {
 
 
 REPORT = ROOT / "reports/benchmark"
-REPORT_FILES = {n: REPORT / n for n in ("report.md", "summary.csv", "results.csv", "push.csv", "paper_checks.csv")}
+REPORT_FILES: dict[str, Path | None] = {n: REPORT / n for n in ("report.md", "summary.csv", "results.csv", "push.csv",
+                                                                 "paper_checks.csv")}
 
 
-def _report_good(files: Files) -> str:
-    if "report" not in files.__dict__:
-        files.report = files.folder(dict(REPORT_FILES), corrupt=False)  # type: ignore[attr-defined]
-    return files.use(files.report)  # type: ignore[attr-defined]
+def _folder_flag(name: str, contents: dict[str, Path | None], required: tuple[str, ...], junk: str) -> Flag:
+    """A flag naming a folder of ``contents``: good, one copy per case (made once); bad, a copy with one file junk or
+    left out (certainly invalid only for one in ``required``), a missing path or a junk file."""
 
+    def good(files: Files) -> str:
+        if name not in files.__dict__:
+            setattr(files, name, files.folder(dict(contents), corrupt=False))
+        return files.use(getattr(files, name))
 
-def _report_bad(files: Files) -> str:
-    r = files.rng.random()
-    if r < 0.7:
-        return files.use(files.folder(dict(REPORT_FILES), corrupt=True, required=("report.md", "summary.csv")))
-    return str(files.missing()) if r < 0.85 else files.use(files.junk(".md"))
+    def bad(files: Files) -> str:
+        r = files.rng.random()
+        if r < 0.7:
+            return files.use(files.folder(dict(contents), corrupt=True, required=required))
+        return str(files.missing()) if r < 0.85 else files.use(files.junk(junk))
+
+    return Flag(good, bad)
 
 
 def _readme_good(files: Files) -> str:
@@ -360,25 +366,12 @@ def _readme_bad(files: Files) -> str:
                                                          else str(files.root / "in"))
 
 
-TIMINGS_FILES = {p.name: p for p in sorted((ROOT / "reports/timings").glob("*.json"))}
-
-
-def _timings_good(files: Files) -> str:
-    if "timings" not in files.__dict__:
-        files.timings = files.folder(dict(TIMINGS_FILES), corrupt=False)  # type: ignore[attr-defined]
-    return files.use(files.timings)  # type: ignore[attr-defined]
-
-
-def _timings_bad(files: Files) -> str:
-    r = files.rng.random()
-    if r < 0.7:
-        return files.use(files.folder(dict(TIMINGS_FILES), corrupt=True))
-    return str(files.missing()) if r < 0.85 else files.use(files.junk(".json"))
+TIMINGS_FILES: dict[str, Path | None] = {p.name: p for p in sorted((ROOT / "reports/timings").glob("*.json"))}
 
 
 README = Command(readme.main, {
-    "--report": Flag(_report_good, _report_bad),
-    "--timings": Flag(_timings_good, _timings_bad),
+    "--report": _folder_flag("report", REPORT_FILES, ("report.md", "summary.csv"), ".md"),
+    "--timings": _folder_flag("timings", TIMINGS_FILES, (), ".json"),
     "--readme": Flag(_readme_good, _readme_bad),
     "--check": Flag(None),
 }, heavy=False, always=("--report", "--timings", "--readme"), ok_codes=(0, 1), rewrites="--readme")
