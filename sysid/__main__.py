@@ -74,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("roundtrip", help="validate on logs of the perturbed simulated robot")
     r.add_argument("--out", type=Path, default=Path("out/sysid_roundtrip"))
     r.add_argument("--quick", action="store_true", help="the test suite's small version (motor + slide friction)")
+    r.add_argument("--robot", default="shipped", choices=["shipped", "other"],
+                   help="the perturbed test robot: shipped (sysid.roundtrip.perturbed) or other (perturbed_other: "
+                        "every field moved the other way)")
     r.add_argument("--max-iter", type=_evaluations, default=10)
     r.add_argument("--no-plots", action="store_true")
     a = ap.parse_args(argv)
@@ -86,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         from sysid.roundtrip import TOLERANCE, roundtrip  # noqa: PLC0415 (SciPy, MuJoCo: not for `runs`)
 
         t0 = time.perf_counter()
-        rt = roundtrip(a.out, quick=a.quick, plots=not a.no_plots, max_nfev=a.max_iter)
+        rt = roundtrip(a.out, quick=a.quick, plots=not a.no_plots, max_nfev=a.max_iter, robot=a.robot)
         print(f"round trip in {time.perf_counter() - t0:.0f} s; report: {rt.result.report}")
         from sysid.fit import get_value  # noqa: PLC0415 (SciPy, MuJoCo: not for `runs`)
 

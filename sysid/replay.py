@@ -36,6 +36,12 @@ from sysid.logs import RunLog
 
 #: m: how far the replayed stand lifts the robot (simrobot.stand.STAND_LIFT; wheels clear of the floor).
 STAND_LIFT = 0.05
+#: Policy steps by which the runtime's tilt lags the replay's: on the bus the IMU's attitude frame of a sample
+#: reaches the runtime after the policy's cycle that the replay gives it to (the frames' transport latency, 0.2 ms
+#: in the simulated robot, puts it one IMU sample late; measured 2026-12-21: the logged tilt of ``x_moves`` is one
+#: 5 ms step behind the same run's with zero latency, and the rest of the observation is not). Without this lag
+#: the fit put the CoM height 9 mm high (docs/deploy.md, "System identification").
+TILT_LAG_STEPS = 1
 
 
 @dataclass(frozen=True)
@@ -112,12 +118,17 @@ def replay_ground(params: Sequence[RobotParams], biases: Sequence[ImuBias], log:
         bias[r, layout.OBS_SLICES["tilt"]] = (bi.pitch, bi.roll)
         bias[r, layout.OBS_SLICES["gyro"]] = bi.gyro
     m = len(log.obs) if steps is None else min(steps, len(log.obs))
+    tilt = layout.OBS_SLICES["tilt"]
+    lagged: list[np.ndarray] = []  # the last TILT_LAG_STEPS tilts, oldest first
     obs_out = np.zeros((n, m, layout.OBS_SIZE))
     cur_out = np.zeros((n, m, 4))
     fell = np.zeros(n, dtype=bool)
     acts = np.zeros((n, 4))
     for k in range(m):
         obs = task.obs.astype(np.float64) + bias
+        if TILT_LAG_STEPS:
+            lagged.append(obs[:, tilt].copy())
+            obs[:, tilt] = lagged.pop(0) if len(lagged) > TILT_LAG_STEPS else lagged[0]
         obs_out[:, k] = np.where(fell[:, None], obs_out[:, k - 1] if k else obs, obs)
         for r in range(n):
             if not fell[r]:

@@ -46,6 +46,23 @@ def perturbed(base: RobotParams | None = None) -> RobotParams:
         slide_asymmetry=0.15, centering_backlash=6e-4, payload_com_height=b.payload_com_height * 0.94)
 
 
+def perturbed_other(base: RobotParams | None = None) -> RobotParams:
+    """A second test robot: every fitted field moved the other way from :func:`perturbed`'s, by other amounts (the
+    round trip must not only work for one perturbation)."""
+    b = base if base is not None else RobotParams.default()
+    return b.replace(
+        torque_constant=b.torque_constant * 0.95, motor_coulomb_friction=b.motor_coulomb_friction * 0.85,
+        motor_viscous_friction=b.motor_viscous_friction * 1.25,
+        wheel_radius_offsets=(-2.5e-4, 3e-4, -1e-4, 2e-4),
+        roller_angles=tuple(a + math.radians(d) for a, d in zip(b.roller_angles, (-0.4, 0.7, -0.6, 0.3), strict=True)),
+        slide_friction=b.slide_friction * 0.8, slide_stiction=0.6, slide_damping=b.slide_damping * 0.75,
+        slide_asymmetry=-0.12, centering_backlash=4e-4, payload_com_height=b.payload_com_height * 1.07)
+
+
+#: The round trip's test robots (``python -m sysid roundtrip --robot NAME``).
+ROBOTS = {"shipped": perturbed, "other": perturbed_other}
+
+
 def truth_values(p: RobotParams, bias: ImuBias, names: Sequence[str]) -> dict[str, float]:
     return {n: get_value(p, bias, n) for n in names}
 
@@ -82,9 +99,13 @@ def make_logs(truth: RobotParams, out: Path, runs: Sequence[str], seed: int = 7,
     return logs, bias if bias is not None else ImuBias()
 
 
-def roundtrip(out: Path, quick: bool = False, plots: bool = True, max_nfev: int = 10) -> RoundTrip:
-    """Logs from the perturbed robot, identification, errors against the truth (module docstring)."""
-    truth = perturbed()
+def roundtrip(out: Path, quick: bool = False, plots: bool = True, max_nfev: int = 10,
+              robot: str = "shipped") -> RoundTrip:
+    """Logs from the perturbed robot ``robot`` (:data:`ROBOTS`), identification, errors against the truth (module
+    docstring)."""
+    if robot not in ROBOTS:
+        raise ValueError(f"round-trip robot must be one of {', '.join(ROBOTS)}, got {robot!r}")
+    truth = ROBOTS[robot]()
     if quick:
         runs, secs, fields = ("wheels_off", "d_moves"), {"wheels_off": 6.0, "d_moves": 6.5}, (
             "torque_constant", "motor_coulomb_friction", "motor_viscous_friction", "slide_friction", "imu.pitch",
@@ -99,8 +120,8 @@ def roundtrip(out: Path, quick: bool = False, plots: bool = True, max_nfev: int 
     names = [s.name for s in (*MOTOR_PARAMS, *GROUND_PARAMS) if fields is None or s.name in fields]
     tv = truth_values(truth, bias, names)
     res = identify(logs, out=out, fields=fields, max_nfev=max_nfev, truth=tv, plots=plots,
-                   meta={"round trip": "logs of the perturbed simulated robot (sysid.roundtrip.perturbed)"
-                                       + (", quick" if quick else "")})
+                   meta={"round trip": "logs of the perturbed simulated robot "
+                                       f"(sysid.roundtrip.{ROBOTS[robot].__name__})" + (", quick" if quick else "")})
     errors = {}
     for stage in res.stages.values():
         for n, x0, x in zip(stage.names, stage.start, stage.value, strict=True):

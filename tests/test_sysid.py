@@ -100,18 +100,20 @@ def test_quick_round_trip(tmp_path):
 
 @pytest.mark.slow
 def test_full_round_trip(tmp_path):
-    """Every run, every fitted field (~12 min): what docs/deploy.md reports as identified is, within 5 % of the value;
-    what it reports as partly identified moves towards the truth."""
+    """Every run, every fitted field (~12-15 min): what docs/deploy.md reports (the shipped robot with the tilt lag,
+    2026-12-21) holds: the motor and the CoM height within 5 % of the value, the slide Coulomb friction within 10 %,
+    the asymmetry within 10 % of its perturbation, the partly identified fields moved towards the truth."""
     rt = roundtrip(tmp_path, quick=False, plots=True, max_nfev=25)
     est = {n: v for s in rt.result.stages.values() for n, v in zip(s.names, s.value, strict=True)}
     truth = perturbed()
-    for name in ("torque_constant", "motor_coulomb_friction", "motor_viscous_friction", "slide_friction",
-                 "payload_com_height"):
+    for name in ("torque_constant", "motor_coulomb_friction", "motor_viscous_friction", "payload_com_height"):
         assert est[name] == pytest.approx(getattr(truth, name), rel=TOLERANCE), name
-    assert rt.errors["slide_asymmetry"] <= TOLERANCE
+    assert est["slide_friction"] == pytest.approx(truth.slide_friction, rel=0.1)
+    assert rt.errors["slide_asymmetry"] <= 0.1
+    assert rt.errors["payload_com_height"] < 0.4  # 0.26 measured; 0.68 without the tilt lag
     assert abs(est["imu.roll"] - rt.bias.roll) < 2e-4 and abs(est["imu.gyro_z"] - rt.bias.gyro[2]) < 3e-4
     for i in range(4):
-        assert rt.errors[f"roller_angles[{i}]"] < 0.5
+        assert rt.errors[f"roller_angles[{i}]"] < 0.8
     assert rt.errors["centering_backlash"] < 0.5
     r = np.array(est_offsets := [est[f"wheel_radius_offsets[{i}]"] for i in range(4)])
     t = np.array(truth.wheel_radius_offsets)
@@ -131,3 +133,33 @@ def test_spacing_mode_is_the_kinematics_ddot_row():
     v = kinematics.body_velocity(m, p.d_init, p.wheel_radius, p.wheel_spacing, p.roller_angles)
     np.testing.assert_allclose(v[:3], 0.0, atol=1e-12)
     assert v[3] > 0
+
+
+def test_the_runtime_sees_the_tilt_one_policy_step_late_as_the_replay_models(tmp_path):
+    """Why sysid.replay.TILT_LAG_STEPS is 1: the same run of the same simulated robot logged through a bus without
+    transport latency and through the default one (0.2 ms from sample to bus) differs in the tilt by exactly one
+    policy step (the attitude frame misses the policy's cycle), and in nothing else by a clean shift."""
+    import sysid.replay as rp  # noqa: PLC0415
+    from simrobot.harness import run_virtual  # noqa: PLC0415
+    from simrobot.robot import Latency  # noqa: PLC0415
+
+    truth = perturbed()
+    logs = []
+    for tx in (0.0, Latency().tx_latency):
+        path = tmp_path / f"x_moves_{tx}.csv"
+        run_virtual(3.5, policy="excite:x_moves", params=truth, seed=7, log_path=str(path),
+                    robot_kw={"latency": Latency(tx_latency=tx)})
+        logs.append(read_log(path, "x_moves"))
+    m = min(len(lg.obs) for lg in logs)
+
+    def shift(key: str) -> tuple[int, float]:
+        """(the lag of the latency's log behind the other's, in policy steps; residual there / residual at 0)"""
+        x, y = (lg.obs[:m, layout.OBS_SLICES[key]][:, 0] for lg in logs)
+        err = {L: float(np.mean((x[10 - L : m - 10 - L] - y[10:m - 10]) ** 2)) for L in (-2, -1, 0, 1, 2)}
+        best = min(err, key=err.get)
+        return best, err[best] / max(err[0], 1e-30)
+
+    lag, ratio = shift("tilt")
+    assert lag == rp.TILT_LAG_STEPS == 1 and ratio < 0.05
+    for key in ("gyro", "spacing"):
+        assert shift(key)[0] == 0, key

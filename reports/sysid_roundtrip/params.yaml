@@ -1,4 +1,4 @@
-# identified by python -m sysid (2026-12-15 20:32 UTC)
+# identified by python -m sysid (2026-12-21 20:44 UTC)
 wheel_radius: 0.0763
 wheel_width: 0.045
 wheel_spacing: 0.095
@@ -11,7 +11,7 @@ group_mass: 2.2
 group_com_height: 0.06
 platform_mass: 0.8
 payload_mass: 3.5
-payload_com_height: 0.31165266964033844
+payload_com_height: 0.30583149441607954
 payload_inertia:
 - 0.045
 - 0.04
@@ -19,33 +19,33 @@ payload_inertia:
 suspension_stiffness: 4000.0
 suspension_damping: 120.0
 suspension_travel: 0.015
-slide_friction: 3.5180312919476218
-slide_damping: 2.2543402194674815
-slide_stiction: 0.024419575116956832
+slide_friction: 3.3149508434827712
+slide_damping: 2.1701410773882484
+slide_stiction: 0.23869787191711536
 slide_stribeck_velocity: 0.005
-slide_asymmetry: 0.14595565636700739
-centering_backlash: 0.00041483540023683907
+slide_asymmetry: 0.1398209540957716
+centering_backlash: 0.00046368154809785033
 centering_stiffness: 0.0
 wheel_radius_offsets:
-- 0.0004781046223905888
-- 8.234104631716362e-05
-- 0.0003271397017401876
-- 2.7963448049832197e-05
+- 0.0004078173114593095
+- -9.55292502697215e-05
+- 0.00029802988734004384
+- -8.321795403250721e-05
 ground_friction: 0.9
 roller_friction: 0.015
 gear_ratio: 19.203208556
-torque_constant: 0.31799352248058227
+torque_constant: 0.318000002547153
 rotor_inertia: 1.8e-05
 max_current: 20.0
 speed_constant: 24.48
 phase_resistance: 0.194
 supply_voltage: 24.0
 current_loop_tau: 0.0006
-motor_coulomb_friction: 0.1559991495060725
-motor_viscous_friction: 0.0015998736914454741
+motor_coulomb_friction: 0.15599999044562993
+motor_viscous_friction: 0.0016000013743508123
 noslip_iterations: 0.0
 roller_angles_deg:
-- 45.538058
-- -45.336341
-- 45.320176
-- -45.560858
+- 45.458162
+- -45.140776
+- 45.280985
+- -45.369735
