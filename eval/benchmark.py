@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import os
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -31,6 +30,7 @@ from typing import Any
 import odd_gym
 from eval.push import DIRECTIONS, PushSpec, common_impulses, search_program, series_program
 from eval.runner import DEFAULT_SLOTS, RunSpec, check_policies, nominal_params, run_jobs, run_program
+from eval.timings import git_commit
 from odd_gym.model.solver import DEFAULT_SOLVER, SOLVERS
 from odd_gym.model.solver import describe as solver_label
 from odd_gym.randomization import Randomization
@@ -91,18 +91,6 @@ def load_text() -> str:
     except OSError:
         load = "load average unknown"
     return f"{load} on {os.cpu_count()} CPU(s)"
-
-
-def _git_commit() -> str:
-    try:
-        root = Path(__file__).resolve().parent.parent
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                             timeout=5).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return (sha + (" (modified)" if dirty else "")) if sha else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def build_tasks(cfg: BenchmarkConfig) -> tuple[list[RunSpec], list[RunSpec], list[PushSpec]]:
@@ -172,7 +160,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: Path, progress: Callable[[int], Any
     dt = 0.005
     meta = {
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "commit": _git_commit(),
+        "commit": git_commit(),
         "policies": ", ".join(cfg.policies),
         "scenarios": ", ".join(s.name for s in scen),
         "contact model": cfg.contact,

@@ -1,4 +1,4 @@
-"""The README's results block, generated from a committed benchmark report (issue 22).
+"""The README's generated blocks: the results from a committed benchmark report, the timings from their records.
 
 ``python -m eval.readme [--report reports/benchmark] [--readme README.md] [--check]`` reads the report folder that
 ``python -m eval.benchmark --out reports/benchmark`` wrote and renders the text between ``<!-- results -->`` and
@@ -574,7 +574,7 @@ def render_timings(records: dict[str, timings.Timing], folder: Path, readme: Pat
     machines = sorted({records[n].machine for n in order})
     lines = [f"<!-- generated from {_rel(folder, readme)} by `./odd python -m eval.readme`: not edited by hand; "
              "`./odd python -m eval.timings measure all` measures them again -->",
-             *_wrap(f"Measured by `python -m eval.timings` (each command run from the repository root, its wall "
+             *_wrap(f"Measured by `./odd python -m eval.timings` (each command run from the repository root, its wall "
                     f"clock and the 1-minute load average at its start and end) on {'; '.join(machines)}:"),
              "",
              "| command | what | wall clock | beside it | load average start / end | when, commit |",

@@ -151,7 +151,8 @@ def _load() -> float:
         return float("nan")
 
 
-def _commit() -> str:
+def git_commit() -> str:
+    """This checkout's short commit, `` (modified)`` when tracked files differ from it; ``unknown`` without git."""
     try:
         sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                              timeout=5).stdout.strip()
@@ -185,7 +186,7 @@ def measure(name: str, spec: Measured, cwd: Path = ROOT, log: Path | None = None
     hog = None
     if spec.beside == BUSY:
         hog = subprocess.Popen(list(HOG))
-    commit = _commit()  # before the run: what ran, whatever is edited meanwhile
+    commit = git_commit()  # before the run: what ran, whatever is edited meanwhile
     load0 = _load()
     date = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     t0 = time.perf_counter()

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.benchmark import _git_commit
 from eval.runner import RunSpec, check_policies, run_many
+from eval.timings import git_commit
 from odd_gym.randomization import Randomization
 from odd_gym.tasks.scenarios import SETTLE_S, STOP_S, Scenario
 
@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     check_policies(ap, args.policies)  # fail here, not in a worker
     t0 = time.perf_counter()
     figs = run(args.policies, args.schedules, args.robots, args.segments, args.workers, args.contact)
-    meta = {"date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "commit": _git_commit(),
+    meta = {"date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "commit": git_commit(),
             "schedules": f"{args.schedules} x {args.segments} segments, {args.robots} randomised robots each",
             "contact model": args.contact, "runtime": f"{time.perf_counter() - t0:.0f} s on {args.workers} workers"}
     path = write(args.out, figs, meta)

@@ -1,5 +1,5 @@
 """Why "d changes disturb ẏ_B" (the paper, section VI (f)) needs the two wheel groups to roll differently, and by how
-much: a measured argument (issue 20 item 4).
+much: a measured argument.
 
 B is the midpoint of the group centres L and R, so ``ẏ_B = (ẏ_L + ẏ_R) / 2`` and ``ḋ = ẏ_L - ẏ_R`` (lateral
 speeds in B's frame). A controller that commands ẏ_B and ḋ splits them as ``ẏ ± ḋ/2`` over the groups; a group
