@@ -221,7 +221,8 @@ def ppo_samples_per_second(n_envs: int, updates: int, collect_threads: int,
     venv = Sb3VecEnv(OddVectorEnv(n_envs, autoreset_mode="SameStep"), seed=0)
     model = PPO("MlpPolicy", venv, device="cpu", seed=0, verbose=0,
                 policy_kwargs=dict(net_arch=dict(pi=hidden, vf=list(ppo.vf_hidden or hidden)),
-                                   activation_fn=torch.nn.Tanh, log_std_init=ppo.log_std_init),
+                                   activation_fn=torch.nn.Tanh,
+                                   log_std_init=float(np.mean(ppo.log_std_init))),  # the speed, not the std
                 n_steps=ppo.n_steps, batch_size=ppo.batch_size, n_epochs=ppo.n_epochs,
                 learning_rate=ppo.learning_rate, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda,
                 clip_range=ppo.clip_range, max_grad_norm=ppo.max_grad_norm, target_kl=ppo.target_kl)

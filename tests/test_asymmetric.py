@@ -137,3 +137,21 @@ def test_a_sensor_only_clone_starts_an_asymmetric_model(tmp_path):
     assert np.all(venv.obs_rms.mean[k:] != 0.0) or np.any(venv.obs_rms.var[k:] != 1.0)  # the critic's update
     src_env.close()
     venv.close()
+
+
+def test_log_std_init_per_output_sets_each_outputs_std_and_refuses_a_wrong_length(tmp_path):
+    """``ppo.log_std_init`` as a list: one initial log std per action output (the ``ik`` map's forward acceleration
+    explored wider than its corrections); a list that does not match the action is refused before training."""
+    stds = (-2.0, -3.5, -3.0, -4.0)
+    cfg = _cfg(log_std_init=stds)
+    venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
+    model = make_model(cfg, venv, tmp_path / "tb")
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), stds)
+    with torch.no_grad():
+        dist = model.policy.get_distribution(torch.zeros(1, venv.observation_space.shape[0])).distribution
+    np.testing.assert_allclose(dist.stddev.numpy()[0], np.exp(stds), rtol=1e-6)
+    with pytest.raises(ValueError, match="3 values for 4 action outputs"):
+        make_model(_cfg(log_std_init=(-2.0, -3.0, -3.0)), venv, tmp_path / "tb2")
+    venv.close()
+    with pytest.raises(ValueError, match="non-empty list"):
+        _cfg(log_std_init=())

@@ -102,8 +102,9 @@ class PpoSettings:
     target_kl: float | None = 0.03
     vf_hidden: tuple[int, ...] | None = None
     """the critic's hidden layers (None: ``policy.hidden``)."""
-    log_std_init: float = 0.0
-    """initial log std of the Gaussian policy (of outputs in [-1, 1])."""
+    log_std_init: float | tuple[float, ...] = 0.0
+    """initial log std of the Gaussian policy (of outputs in [-1, 1]); a list: one per output, in the action's
+    order (e.g. the ``ik`` map's [forward acceleration, ydot, phidot, ddot corrections])."""
     bc_coef: float = 0.0
     """weight of the behaviour-cloning anchor to the actor the RL phase starts from (the clone;
     :class:`train.guided_ppo.GuidedPPO`); 0: plain PPO."""
@@ -127,6 +128,8 @@ class PpoSettings:
             raise ValueError(f"target_kl must be > 0 or null, got {self.target_kl}")
         if self.lr_final is not None and not (math.isfinite(self.lr_final) and 0 <= self.lr_final):
             raise ValueError(f"lr_final must be >= 0 or null, got {self.lr_final}")
+        if isinstance(self.log_std_init, tuple) and not self.log_std_init:
+            raise ValueError("log_std_init must be a number or a non-empty list, got []")
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``GuidedPPO(...)`` (the network keys go to ``policy_kwargs``)."""

@@ -111,12 +111,21 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
     common = dict(tensorboard_log=str(tb_dir), seed=cfg.seed, device="cpu", verbose=0)
     if cfg.algo == "ppo":
         p = cfg.ppo
+        per_output = isinstance(p.log_std_init, tuple)
+        n_act = int(np.prod(venv.action_space.shape))
+        if per_output and len(p.log_std_init) != n_act:
+            raise ValueError(f"ppo.log_std_init: {len(p.log_std_init)} values for {n_act} action outputs")
         pk: dict[str, Any] = dict(net_arch=dict(pi=net, vf=list(p.vf_hidden if p.vf_hidden is not None else net)),
-                                  activation_fn=act, log_std_init=p.log_std_init, ortho_init=True)
+                                  activation_fn=act, log_std_init=0.0 if per_output else p.log_std_init,
+                                  ortho_init=True)
         policy: Any = "MlpPolicy"
         if p.privileged_critic:  # the critic sees the truth, the actor the sensors (train/asymmetric.py)
             policy, pk["actor_inputs"] = AsymmetricPolicy, cfg.env.action.input_size
-        return GuidedPPO(policy, venv, policy_kwargs=pk, **common, **p.algo_kwargs())
+        ppo = GuidedPPO(policy, venv, policy_kwargs=pk, **common, **p.algo_kwargs())
+        if per_output:
+            with torch.no_grad():
+                ppo.policy.log_std.copy_(torch.as_tensor(p.log_std_init, dtype=ppo.policy.log_std.dtype))
+        return ppo
     model = SAC("MlpPolicy", venv, policy_kwargs=dict(net_arch=net, activation_fn=act), **common,
                 **cfg.sac.algo_kwargs())
     if cfg.sac.log_std_init is not None:
