@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -117,3 +118,22 @@ def test_a_repeated_set_keeps_every_item(main, capsys):
     assert main(["--config", str(ROOT / "train/configs/e2e.yaml"),
                  "--set", "total_timestep=1", "--set", "sac.gama=0.9"]) == 2
     assert "total_timestep: unknown key" in capsys.readouterr().err
+
+
+def test_extra_reward_penalty_terms():
+    """``env.extra_reward``'s tracking terms, by hand: the quadratic ones and the speed error relative to the
+    commanded speed (a standing drift against the floor); bad weights are refused."""
+    from train.randomization import ExtraReward
+
+    vel = np.array([[0.1, 0.0, 0.2, 0.01], [1.1, 0.0, 0.0, 0.0]])
+    cmd = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]])
+    xr = ExtraReward(lin_sq=2.0, yaw_sq=0.5, d_sq=10.0)
+    np.testing.assert_allclose(xr.penalty(vel, cmd), [2 * 0.01 + 0.5 * 0.04 + 10 * 1e-4, 2 * 0.01])
+    rel = ExtraReward(lin_rel=1.0, rel_floor=0.05)
+    # the same 0.1 m/s error costs (0.1 / 0.05)^2 = 4 standing and (0.1 / 1.05)^2 at 1 m/s
+    np.testing.assert_allclose(rel.penalty(vel, cmd), [4.0, (0.1 / 1.05) ** 2])
+    assert rel.tracking and not ExtraReward(du_sq=1.0).tracking
+    with pytest.raises(ValueError, match="rel_floor"):
+        ExtraReward(rel_floor=0.0)
+    with pytest.raises(ValueError, match="lin_rel"):
+        ExtraReward(lin_rel=-1.0)

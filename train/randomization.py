@@ -17,7 +17,10 @@ uses on the robot too; ``decimation`` k holds each decision for k env steps (the
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from odd_gym.config import EnvConfig
 from odd_gym.randomization import Randomization
@@ -71,9 +74,38 @@ class ExtraReward:
     lin_sq: float = 0.0
     yaw_sq: float = 0.0
     d_sq: float = 0.0
+    lin_rel: float = 0.0
+    """``- lin_rel |v_xy error|^2 / (|v_xy command| + rel_floor)^2``: the planar speed error relative to the
+    commanded speed, so that a drift while standing (command 0) costs as much as a 10x larger error at speed
+    (ODD-v1's xdot scale of 0.25 m/s prices a 0.1 m/s standing drift at < 0.01 per step)."""
+    rel_floor: float = 0.05
+    """m/s: the commanded speed below which ``lin_rel`` counts the error against this floor."""
     du_sq: float = 0.0
     """penalty on the squared step-to-step change of the network's output (summed over its outputs): without it
     the policy learns a 100 Hz limit cycle that holds the motor currents at their limit half of the time."""
+
+    def __post_init__(self) -> None:
+        for name in ("lin_sq", "yaw_sq", "d_sq", "lin_rel", "du_sq"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"extra_reward.{name} must be a finite number >= 0, got {v}")
+        if not (math.isfinite(self.rel_floor) and self.rel_floor > 0):
+            raise ValueError(f"extra_reward.rel_floor must be > 0 m/s, got {self.rel_floor}")
+
+    @property
+    def tracking(self) -> bool:
+        """Whether any tracking term is on (:meth:`penalty` is 0 otherwise)."""
+        return bool(self.lin_sq or self.yaw_sq or self.d_sq or self.lin_rel)
+
+    def penalty(self, velocity: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """The tracking terms' cost per robot (subtracted from the reward) from the true body velocity and the
+        command, both (n, 4) [xdot_B, ydot_B, phidot_B, ddot] (m/s, rad/s)."""
+        e = velocity - command
+        lin = e[:, 0] ** 2 + e[:, 1] ** 2
+        out = self.lin_sq * lin + self.yaw_sq * e[:, 2] ** 2 + self.d_sq * e[:, 3] ** 2
+        if self.lin_rel:
+            out = out + self.lin_rel * lin / (np.hypot(command[:, 0], command[:, 1]) + self.rel_floor) ** 2
+        return out
 
 
 @dataclass(frozen=True)

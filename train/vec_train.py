@@ -198,10 +198,8 @@ class TrainVecEnv(VectorEnv):
             applied = np.where(self.latency[:, None], self._pending, a)
             self._pending = a
             obs, reward, term, _, info = self.venv.step(applied)
-            if xr.lin_sq or xr.yaw_sq or xr.d_sq:
-                e = info["body_velocity"] - info["command"]
-                reward = reward - (xr.lin_sq * (e[:, 0] ** 2 + e[:, 1] ** 2) + xr.yaw_sq * e[:, 2] ** 2
-                                   + xr.d_sq * e[:, 3] ** 2)
+            if xr.tracking:
+                reward = reward - xr.penalty(info["body_velocity"], info["command"])
             obs = np.asarray(obs, dtype=np.float64)
             obs[:, PREV] = a  # what the policy commanded (the robot runtime records the same)
             self._obs = obs
