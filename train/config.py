@@ -304,6 +304,9 @@ class TrainConfig:
                              "env.decimation: 1)")
         if self.ppo.privileged_critic and self.algo != "ppo":
             raise ValueError("ppo.privileged_critic is PPO's (algo: ppo)")
+        stds, n_out = self.ppo.log_std_init, self.env.action.output_size
+        if isinstance(stds, tuple) and len(stds) != n_out:
+            raise ValueError(f"ppo.log_std_init: {len(stds)} values for {n_out} action outputs")
 
     @property
     def dt(self) -> float:

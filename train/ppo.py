@@ -111,10 +111,7 @@ def make_model(cfg: TrainConfig, venv: VecEnv, tb_dir: Path) -> BaseAlgorithm:
     common = dict(tensorboard_log=str(tb_dir), seed=cfg.seed, device="cpu", verbose=0)
     if cfg.algo == "ppo":
         p = cfg.ppo
-        per_output = isinstance(p.log_std_init, tuple)
-        n_act = int(np.prod(venv.action_space.shape))
-        if per_output and len(p.log_std_init) != n_act:
-            raise ValueError(f"ppo.log_std_init: {len(p.log_std_init)} values for {n_act} action outputs")
+        per_output = isinstance(p.log_std_init, tuple)  # its length is the action's (TrainConfig checks it)
         pk: dict[str, Any] = dict(net_arch=dict(pi=net, vf=list(p.vf_hidden if p.vf_hidden is not None else net)),
                                   activation_fn=act, log_std_init=0.0 if per_output else p.log_std_init,
                                   ortho_init=True)
