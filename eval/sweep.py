@@ -43,14 +43,12 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from train import config as train_config
+
+# Set before ray is first imported (in run_sweep): they keep it quiet.
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
-
-import ray  # noqa: E402  (after the environment that keeps it quiet)
-from ray import tune  # noqa: E402
-
-from train import config as train_config
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The figures :func:`figures` reports, in table order (learned policy L, PID P, over the benchmark's scenarios
@@ -176,6 +174,8 @@ def run_trial(t: Trial) -> dict[str, float]:
 
 
 def _trainable(config: dict[str, Any]) -> None:
+    from ray import tune  # noqa: PLC0415 (ray is heavy, ~2 s: loaded only by a sweep that runs, not by a refusal)
+
     t = Trial(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["trial"].items()})
     tune.report(run_trial(t))
 
@@ -215,6 +215,9 @@ class SweepResult:
 def run_sweep(trials: list[Trial], out: Path, *, address: str | None = None, num_cpus: int = 2,
               cpus_per_trial: float = 1.0) -> SweepResult:
     """Run ``trials`` on Ray Tune (a local Ray, or the cluster at ``address``); collect their figures."""
+    import ray  # noqa: PLC0415 (ray is heavy, ~2 s: a refused sweep answers before it loads)
+    from ray import tune  # noqa: PLC0415 (same)
+
     out.mkdir(parents=True, exist_ok=True)
     quiet = dict(logging_level=logging.ERROR, log_to_driver=False, configure_logging=True)
     if address:

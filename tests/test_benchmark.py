@@ -42,6 +42,7 @@ def test_randomization_is_deterministic_and_in_range():
         Randomization(ground_friction=(1.0, 0.5))
 
 
+@pytest.mark.integration  # a worker pool beside the inline run, ~4 s
 def test_run_is_deterministic_and_pool_matches_inline():
     specs = [RunSpec("pid", SHORT, 0), RunSpec("pid", SHORT, 5, Randomization(), keep_log=True)]
     inline = runner.run_many(specs, workers=1)

@@ -33,7 +33,17 @@ def _one_line_refusal(r, *words):
         assert w in err, (w, err)
 
 
-@pytest.mark.parametrize("run,args,words", [
+#: The refusals a maintainer's default run keeps (one per entry point and kind); the others are integration cases.
+QUICK = {("_sim", ("--seconds", "nan")), ("_sim", ("--command", "1,2")), ("_cli", ("--sim",)),
+         ("_cli", ("--interface", "nosuch"))}
+
+
+def _quick_first(cases):
+    return [c if (c[0].__name__, tuple(c[1])) in QUICK else pytest.param(*c, marks=pytest.mark.integration)
+            for c in cases]
+
+
+@pytest.mark.parametrize("run,args,words", _quick_first([
     (_sim, ["--seconds", "nan"], ["--seconds", "finite"]),
     (_sim, ["--seconds", "-1"], ["--seconds"]),
     (_sim, ["--current-limit", "nan"], ["--current-limit"]),
@@ -53,7 +63,7 @@ def _one_line_refusal(r, *words):
     (_cli, [], ["--interface", "python -m simrobot.run"]),
     (_cli, ["--interface", "virtual", "--channel", "x", "--calibrate", "c.json", "--esc-signs", "1.5,1,1,1"],
      ["--esc-signs", "+1 or -1"]),
-])
+]))
 def test_refused_starts_are_one_line(run, args, words):
     _one_line_refusal(run(*args), *words)
 
@@ -66,6 +76,7 @@ def test_invalid_params_file_is_one_line(tmp_path, text, words):
     _one_line_refusal(_sim("--params", str(p)), *words)
 
 
+@pytest.mark.integration  # one subprocess per calibration problem
 def test_calibration_file_problems_are_one_line(tmp_path):
     good = tmp_path / "c.json"
     Calibration().save(good)

@@ -27,6 +27,14 @@ MS = 1e-3
 CFG = RuntimeConfig(console=False)
 
 
+def _sampled(cases, keep):
+    """``cases`` for ``parametrize``: those in ``keep`` run in the default suite, the others under the integration
+    marker (``./odd integration``, CI): each case is a 2.5 s simulated run, ~1.3 s of wall clock."""
+    missing = set(keep) - set(cases)
+    assert not missing, missing
+    return [c if c in keep else pytest.param(c, marks=pytest.mark.integration) for c in cases]
+
+
 def _run(inject=None, **kw):
     return run_virtual(SECONDS, inject=inject, seed=1, config=kw.pop("config", CFG), **kw)
 
@@ -43,7 +51,7 @@ TOLERATED = [
 ]
 
 
-@pytest.mark.parametrize("inject", TOLERATED)
+@pytest.mark.parametrize("inject", _sampled(TOLERATED, ["drop=0.05,jitter=0.002", f"gap=imu@{T}:0.04"]))
 def test_tolerated_faults_keep_balancing_with_no_state_change(inject):
     res, rt, robot, fb = _run(inject)
     assert res.fault == 0 and res.degraded == 0, (inject, res.fault_name, res.degraded_name, res.degraded_detail)
@@ -77,7 +85,7 @@ FALLBACK = {
 }
 
 
-@pytest.mark.parametrize("inject", list(FALLBACK))
+@pytest.mark.parametrize("inject", _sampled(list(FALLBACK), [f"silence=cmd@{T}"]))
 def test_fallback_faults_switch_to_the_fallback_and_keep_the_robot_up(inject):
     name, bound = FALLBACK[inject]
     res, rt, robot, fb = _run(inject, script=constant_command((0.3, 0.0, 0.0, 0.0)))
@@ -92,6 +100,7 @@ def test_fallback_faults_switch_to_the_fallback_and_keep_the_robot_up(inject):
     assert rt.command_used[0] == pytest.approx(0.3 * max(k, 0.0), abs=0.01)
 
 
+@pytest.mark.integration
 def test_the_delay_oscillation_stops_in_the_fallback():
     """``--inject delay=0.004``: the nominal speed loop oscillates at the current limit (some wheel >= 10 A in 44 % of
     the cycles between the onset and the switch on ODD-v1's contact settings, 54 % on ODD-v0's: the oscillation
@@ -132,7 +141,7 @@ def _zero_from(robot, t_fault):
     return rx[first][0], all(all(i == 0.0 for i in c) for _, c in rx[first:]), len(rx) - first
 
 
-@pytest.mark.parametrize("inject", list(STOPS))
+@pytest.mark.parametrize("inject", _sampled(list(STOPS), [f"freeze=imu@{T}", f"current=esc2@{T}:10"]))
 def test_zero_current_faults_stop_within_one_cycle_of_detection(inject):
     name, bound = STOPS[inject]
     res, rt, robot, fb = _run(inject)
@@ -146,7 +155,7 @@ def test_zero_current_faults_stop_within_one_cycle_of_detection(inject):
     assert rt.supervisor.state == 3  # latched to the end of the run
 
 
-@pytest.mark.parametrize("inject", [f"txerror=0.9@{T}", f"busoff={T}"])
+@pytest.mark.parametrize("inject", _sampled([f"txerror=0.9@{T}", f"busoff={T}"], [f"busoff={T}"]))
 def test_failed_sends_trip_and_try_the_zero_burst_in_the_same_cycle(inject):
     sent_at = []
 
@@ -182,6 +191,7 @@ def test_policy_faults_hand_over_to_the_fallback():
         assert _pitch(robot)[-20:].max() < 0.05, kind
 
 
+@pytest.mark.integration
 def test_loop_timing_stall_and_lateness():
     res, rt, robot, fb = _run(clock=fs.StallClock(T, 0.03))
     assert res.degraded == 0 and res.fault == 0 and res.late_max_ms == pytest.approx(30, abs=1.5)

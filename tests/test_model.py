@@ -475,7 +475,12 @@ def test_kinematics_virtual_asymmetric_rollers(motion: str) -> None:
     _check_run(run, p, VIRTUAL_MEAN_TOL, VIRTUAL_INST_TOL, f"virtual-asym/{motion}")
 
 
-@pytest.mark.parametrize("motion", list(MOTIONS))
+#: The rollers model's motions in the default run (each ~0.6 s); the others are integration cases.
+ROLLERS_QUICK = ("yaw", "spacing_out", "all")
+
+
+@pytest.mark.parametrize("motion", [m if m in ROLLERS_QUICK else pytest.param(m, marks=pytest.mark.integration)
+                                    for m in MOTIONS])
 def test_kinematics_rollers(params: RobotParams, rollers, motion: str) -> None:
     run = drive(params, "rollers", MOTIONS[motion], 2.0, model=rollers)
     _check_run(run, params, ROLLERS_MEAN_TOL, ROLLERS_INST_TOL, f"rollers/{motion}")

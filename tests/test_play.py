@@ -71,6 +71,7 @@ def test_cli_refusals(capsys):
         assert words in capsys.readouterr().err
 
 
+@pytest.mark.integration  # renders and encodes a video, ~6 s
 def test_video_of_a_scenario(tmp_path):
     """The CLI end to end, in its own process (an offscreen GL context of its own, as a user runs it)."""
     pytest.importorskip("imageio_ffmpeg")

@@ -75,6 +75,7 @@ def test_common_impulse_is_the_largest_every_policy_survived():
     assert common_impulses(rs) == {"+x": 9.5, "+y": 18.0}
 
 
+@pytest.mark.integration  # the whole report with its figures, ~2 s
 def test_report_links_the_push_figure_and_svgs(tmp_path):
     s = SHORT
     log = _log(s)
@@ -90,6 +91,7 @@ def test_report_links_the_push_figure_and_svgs(tmp_path):
         assert (tmp_path / "plots" / f).is_file(), f
 
 
+@pytest.mark.integration  # ~2 s of figures
 def test_training_curve_figures(tmp_path):
     """The training-curve figure of docs/training.md (one run) and the ablation's (runs side by side)."""
     from eval import curves

@@ -130,7 +130,7 @@ def _no_folder(repo: Path) -> None:
 
 
 @pytest.mark.parametrize("spoil", [_no_folder, _no_markers, _malformed_value, _truncated_row, _missing_column])
-@pytest.mark.parametrize("check", [False, True])
+@pytest.mark.parametrize("check", [False, pytest.param(True, marks=pytest.mark.integration)])  # a subprocess each
 def test_bad_input_exits_2_in_one_line_and_writes_nothing(repo: Path, spoil, check: bool):
     """(c) A missing report folder, missing markers, a malformed CSV: exit 2, one line, the README untouched."""
     spoil(repo)

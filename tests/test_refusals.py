@@ -512,6 +512,7 @@ def test_random_actions_step_or_are_refused():
             env.reset(seed=int(rng.integers(100)))
 
 
+@pytest.mark.integration  # renders and encodes a video, ~3 s
 def test_record_video_writes_one_frame_per_policy_step(tmp_path):
     pytest.importorskip("moviepy")
     from gymnasium.wrappers import RecordVideo

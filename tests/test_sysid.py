@@ -137,6 +137,7 @@ def test_spacing_mode_is_the_kinematics_ddot_row():
     assert v[3] > 0
 
 
+@pytest.mark.integration  # runtime and replay runs, ~5 s
 def test_the_runtime_sees_the_tilt_one_policy_step_late_as_the_replay_models(tmp_path):
     """Why sysid.replay.TILT_LAG_STEPS is 1: the same run of the same simulated robot logged through a bus without
     transport latency and through the default one (0.2 ms from sample to bus) differs in the tilt by exactly one

@@ -210,6 +210,7 @@ print(json.dumps({"jit": _jit.ENABLED, "obs": out}))
 """
 
 
+@pytest.mark.integration  # a subprocess with numba off, ~7 s
 def test_interpreted_kernels_give_the_compiled_numbers():
     """The kernels run the same arithmetic compiled (numba) and interpreted (ODD_GYM_NO_JIT=1)."""
     res = {}

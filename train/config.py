@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from stable_baselines3.common.utils import LinearSchedule
 
 from odd_gym import loader
 from odd_gym.errors import ConfigError
@@ -137,6 +136,8 @@ class PpoSettings:
         for k in ("vf_hidden", "log_std_init", "privileged_critic", "lr_final"):
             d.pop(k)
         if self.lr_final is not None:
+            from stable_baselines3.common.utils import LinearSchedule  # noqa: PLC0415 (SB3 loads torch, ~3 s: a config is read and checked without it)
+
             d["learning_rate"] = LinearSchedule(self.learning_rate, self.lr_final, 1.0)
         return d
 
