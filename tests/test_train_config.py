@@ -4,6 +4,7 @@ type-checked, defaults in the dataclasses, written back and read again to the sa
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -133,7 +134,14 @@ def test_extra_reward_penalty_terms():
     # the same 0.1 m/s error costs (0.1 / 0.05)^2 = 4 standing and (0.1 / 1.05)^2 at 1 m/s
     np.testing.assert_allclose(rel.penalty(vel, cmd), [4.0, (0.1 / 1.05) ** 2])
     assert rel.tracking and not ExtraReward(du_sq=1.0).tracking
+    # settled only: robot 0 calm for 0.5 s of the 1 s asked (its lean is not drift), robot 1 for 2 s; a ceiling
+    settled = ExtraReward(lin_rel=1.0, rel_floor=0.05, rel_settle_s=1.0, rel_cap=3.0)
+    np.testing.assert_allclose(settled.penalty(vel, cmd, np.array([0.5, 2.0])), [0.0, (0.1 / 1.05) ** 2])
+    np.testing.assert_allclose(settled.penalty(vel, cmd, np.array([1.0, 2.0])), [3.0, (0.1 / 1.05) ** 2])
     with pytest.raises(ValueError, match="rel_floor"):
         ExtraReward(rel_floor=0.0)
     with pytest.raises(ValueError, match="lin_rel"):
         ExtraReward(lin_rel=-1.0)
+    for bad in ({"rel_settle_s": -1.0}, {"rel_settle_s": math.inf}, {"rel_cap": 0.0}, {"rel_cap": math.nan}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ExtraReward(**bad)

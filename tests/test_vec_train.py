@@ -17,7 +17,7 @@ from odd_gym.params import RobotParams
 from odd_gym.vector_env import OddVectorEnv
 from policies.action_map import INPUT_NAMES, ActionMapSpec
 from policies.pid import CascadePid
-from train.randomization import Curriculum, EnvSpec, Pushes, TrainRandomization
+from train.randomization import Curriculum, EnvSpec, ExtraReward, Pushes, TrainRandomization
 from train.teacher import PidTeacher, Reflex, invert_cubic
 from train.vec_train import TrainVecEnv
 
@@ -176,6 +176,26 @@ def test_episode_ends_reset_at_once_with_terminal_inputs():
     assert info["final_obs"][0].shape == x[0].shape and info["final_obs"][0][layout.OBS_SIZE] != 0.0
     np.testing.assert_array_equal(x[:, layout.OBS_SIZE], 0.0)  # v_cmd of the new episodes: the map was reset
     np.testing.assert_array_equal(x[:, PREV], 0.0)
+
+
+def test_the_settled_drift_term_waits_for_calm():
+    """``extra_reward.rel_settle_s``: after a reset (and a push or a new command) the relative drift term counts
+    nothing for rel_settle_s seconds, then it does; the env's own reward is the same either way."""
+    settle = 0.25
+    xr = ExtraReward(lin_rel=1.0, rel_settle_s=settle)
+    a_env = TrainVecEnv(_spec(extra_reward=xr), 2, seed=0, nthread=1)
+    b_env = TrainVecEnv(_spec(), 2, seed=0, nthread=1)
+    a_env.reset(seed=3)
+    b_env.reset(seed=3)
+    act = np.full((2, 4), 0.03)  # a wrong command: the speed error is never zero
+    quiet = round(settle / a_env.dt)
+    for k in range(quiet + 20):
+        _, ra, *_ = a_env.step(act)
+        _, rb, *_ = b_env.step(act)
+        if k < quiet - 1:
+            np.testing.assert_array_equal(ra, rb)
+    assert (ra < rb).all()
+    np.testing.assert_allclose(a_env._calm, (quiet + 19) * a_env.dt)  # the first step saw the episode's command
 
 
 def test_decimation_holds_the_output_and_averages_the_reward():

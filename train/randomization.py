@@ -81,6 +81,13 @@ class ExtraReward:
     (ODD-v1's xdot scale of 0.25 m/s prices a 0.1 m/s standing drift at < 0.01 per step)."""
     rel_floor: float = 0.05
     """m/s: the commanded speed below which ``lin_rel`` counts the error against this floor."""
+    rel_settle_s: float = 0.0
+    """s: ``lin_rel`` counts only on robots neither pushed nor given a new command (nor reset) within the last
+    ``rel_settle_s`` seconds, so that it prices a drift once settled and not the lean that catches a push or
+    starts a speed change (0: always counts)."""
+    rel_cap: float = math.inf
+    """the largest ``|v_xy error|^2 / (|v_xy command| + rel_floor)^2`` ``lin_rel`` counts per step: a ceiling, so
+    that no error costs more than falling ends."""
     du_sq: float = 0.0
     """penalty on the squared step-to-step change of the network's output (summed over its outputs): without it
     the policy learns a 100 Hz limit cycle that holds the motor currents at their limit half of the time."""
@@ -92,20 +99,28 @@ class ExtraReward:
                 raise ValueError(f"extra_reward.{name} must be a finite number >= 0, got {v}")
         if not (math.isfinite(self.rel_floor) and self.rel_floor > 0):
             raise ValueError(f"extra_reward.rel_floor must be > 0 m/s, got {self.rel_floor}")
+        if not (math.isfinite(self.rel_settle_s) and self.rel_settle_s >= 0):
+            raise ValueError(f"extra_reward.rel_settle_s must be a finite number >= 0 s, got {self.rel_settle_s}")
+        if not self.rel_cap > 0:  # inf allowed (no ceiling); NaN refused
+            raise ValueError(f"extra_reward.rel_cap must be > 0, got {self.rel_cap}")
 
     @property
     def tracking(self) -> bool:
         """Whether any tracking term is on (:meth:`penalty` is 0 otherwise)."""
         return bool(self.lin_sq or self.yaw_sq or self.d_sq or self.lin_rel)
 
-    def penalty(self, velocity: np.ndarray, command: np.ndarray) -> np.ndarray:
+    def penalty(self, velocity: np.ndarray, command: np.ndarray, calm_s: np.ndarray | None = None) -> np.ndarray:
         """The tracking terms' cost per robot (subtracted from the reward) from the true body velocity and the
-        command, both (n, 4) [xdot_B, ydot_B, phidot_B, ddot] (m/s, rad/s)."""
+        command, both (n, 4) [xdot_B, ydot_B, phidot_B, ddot] (m/s, rad/s); ``calm_s`` (n,): seconds since each
+        robot was last pushed, given a new command or reset (``rel_settle_s``; None: all settled)."""
         e = velocity - command
         lin = e[:, 0] ** 2 + e[:, 1] ** 2
         out = self.lin_sq * lin + self.yaw_sq * e[:, 2] ** 2 + self.d_sq * e[:, 3] ** 2
         if self.lin_rel:
-            out = out + self.lin_rel * lin / (np.hypot(command[:, 0], command[:, 1]) + self.rel_floor) ** 2
+            rel = np.minimum(lin / (np.hypot(command[:, 0], command[:, 1]) + self.rel_floor) ** 2, self.rel_cap)
+            if self.rel_settle_s and calm_s is not None:
+                rel = np.where(calm_s >= self.rel_settle_s, rel, 0.0)
+            out = out + self.lin_rel * rel
         return out
 
 

@@ -95,6 +95,8 @@ class TrainVecEnv(VectorEnv):
         self._robot_steps = np.zeros(n, dtype=np.int64)
         self._drawn = np.zeros(n, dtype=bool)
         self._steps = np.zeros(n, dtype=np.int64)
+        self._calm = np.zeros(n)  # s since each robot's last push, new command or reset (extra_reward.rel_settle_s)
+        self._cmd_prev = np.zeros((n, 4))
         self._u_prev = np.zeros((n, spec.action.output_size))
         self._obs = np.zeros((n, layout.OBS_SIZE))
         self._x = np.zeros((n, width), dtype=np.float32)
@@ -145,6 +147,7 @@ class TrainVecEnv(VectorEnv):
         self._obs[rows] = obs[rows]
         self._pending[rows] = 0.0
         self._steps[rows] = 0
+        self._calm[rows] = 0.0
         self._u_prev[rows] = 0.0
         self.amap.reset(rows)
         self._x[rows, :self.actor_inputs] = self.amap.inputs(self._obs[rows], rows)
@@ -176,6 +179,7 @@ class TrainVecEnv(VectorEnv):
             ang = rng.uniform(0.0, 2.0 * math.pi)
             j = rng.uniform(p.min_impulse, p.max_impulse) * self._scale
             self.venv.push(r, [j * math.cos(ang), j * math.sin(ang)], p.duration)
+            self._calm[r] = 0.0
 
     def step(self, actions: Any):
         n = self.num_envs
@@ -199,7 +203,10 @@ class TrainVecEnv(VectorEnv):
             self._pending = a
             obs, reward, term, _, info = self.venv.step(applied)
             if xr.tracking:
-                reward = reward - xr.penalty(info["body_velocity"], info["command"])
+                cmd = info["command"]
+                self._calm = np.where((cmd != self._cmd_prev).any(axis=1), 0.0, self._calm + self.dt)
+                self._cmd_prev = np.array(cmd, dtype=np.float64)
+                reward = reward - xr.penalty(info["body_velocity"], cmd, self._calm)
             obs = np.asarray(obs, dtype=np.float64)
             obs[:, PREV] = a  # what the policy commanded (the robot runtime records the same)
             self._obs = obs
