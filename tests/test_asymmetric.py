@@ -15,9 +15,12 @@ import torch  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
 from odd_gym.plant import T_D, T_PITCH  # noqa: E402
+from policies.learned import OnnxPolicy  # noqa: E402, F401  (the robot-side loader imports with the train extra)
 from train import config as train_config  # noqa: E402
 from train.asymmetric import PRIVILEGED, PRIVILEGED_TRUTH, AsymmetricPolicy  # noqa: E402
-from train.ppo import make_model  # noqa: E402
+from train.export import export  # noqa: E402
+from train.imitate import actor_forward  # noqa: E402
+from train.ppo import init_actor, make_model  # noqa: E402
 from train.vec_env import make_vec_env  # noqa: E402
 
 CONFIGS = Path(train_config.__file__).parent / "configs"
@@ -49,10 +52,7 @@ def test_privileged_columns_are_the_plants_truth_and_the_drawn_robot():
 
 @pytest.mark.integration
 def test_the_actor_ignores_the_privileged_columns_and_the_critic_uses_them(tmp_path):
-    import onnxruntime as ort
-
-    from policies.learned import OnnxPolicy  # noqa: F401  (onnxruntime present)
-    from train.export import export
+    import onnxruntime as ort  # noqa: PLC0415 (onnxruntime: the robot extra, for this test only)
 
     cfg = _cfg(n_steps=16, batch_size=32)
     venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
@@ -91,8 +91,6 @@ def test_a_privileged_critic_is_ppos():
 
 def test_the_imitation_fit_sees_the_actors_columns_only():
     """DAgger fits the actor through ``actor_forward``: with a privileged critic it must mask as the policy does."""
-    from train.imitate import actor_forward
-
     cfg = _cfg()
     venv = VecNormalize(make_vec_env(cfg, seed=1), norm_reward=False)
     model = make_model(cfg, venv, Path("/nonexistent/tb"))
@@ -110,8 +108,6 @@ def test_the_imitation_fit_sees_the_actors_columns_only():
 def test_a_sensor_only_clone_starts_an_asymmetric_model(tmp_path):
     """``init_from`` a sensor-only model (e2e.yaml's clone) into a privileged-critic one (e2e_rl2.yaml): the actor
     acts exactly as the clone, its statistics on the sensor columns stay the clone's, the privileged ones update."""
-    from train.ppo import init_actor
-
     plain = _cfg(privileged_critic=False)
     src_env = VecNormalize(make_vec_env(plain, seed=2), norm_reward=False)
     src_env.reset()

@@ -14,8 +14,10 @@ from eval.report import tables
 from eval.runner import RunResult, RunSpec
 from odd_gym.params import RobotParams
 from odd_gym.randomization import Randomization, sample
+from odd_gym.tasks import metrics
 from odd_gym.tasks.episode import run_episode
 from odd_gym.tasks.scenarios import Scenario
+from policies.learned import SHIPPED_PATH
 
 SHORT = Scenario(name="short", title="short", paper="", segments=((0.5, (0.0, 0.0, 0.0, 0.0)),
                                                                   (1.0, (0.3, 0.1, 0.3, 0.05))))
@@ -159,8 +161,6 @@ def test_benchmark_end_to_end(tmp_path):
 
 
 def test_default_policies_include_the_lqr_and_the_shipped_learned_policy():
-    from policies.learned import SHIPPED_PATH
-
     assert benchmark.DEFAULT_POLICIES == (("pid", "lqr", "learned") if SHIPPED_PATH.is_file() else ("pid", "lqr"))
 
 
@@ -172,8 +172,6 @@ def test_cli_rejects_unknown_names(tmp_path):
 
 
 def test_report_with_two_policies(tmp_path):
-    from odd_gym.tasks import metrics
-
     dt = 0.005
     ref = SHORT.reference(dt)
     n = len(ref.t)

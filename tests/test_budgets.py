@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import math
 
+import can
 import numpy as np
 import pytest
 
 from deploy.budgets import GAP_GROWTH, fall_model, fall_time_constant, gap_budget
 from deploy.supervisor import Limits
+from eval.limits import G, pitch_plant
 from odd_gym.params import RobotParams
 
 PARAMS = RobotParams.default()
@@ -27,8 +29,6 @@ def test_default_robot_figures():
 def test_tau_against_the_mujoco_model():
     """Rigid rolling about the contact line: I_c = A r + C of eval.limits' momentum coefficients."""
     pytest.importorskip("mujoco")
-    from eval.limits import G, pitch_plant
-
     pl = pitch_plant(PARAMS)
     r = PARAMS.wheel_radius
     tau_model = math.sqrt((pl.A * r + pl.C) / (pl.m_b * G * pl.l))
@@ -39,9 +39,7 @@ def test_tau_against_the_mujoco_model():
 
 def test_tau_against_the_simulated_fall_at_zero_current():
     pytest.importorskip("mujoco")
-    import can
-
-    from simrobot import SimRobot
+    from simrobot import SimRobot  # noqa: PLC0415 (MuJoCo: after the importorskip)
 
     bus = can.Bus(interface="virtual", channel="budget-fall", receive_own_messages=False)
     try:

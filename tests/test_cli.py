@@ -3,6 +3,7 @@ robot): every refused start is one clear line on stderr and exit 2, never a trac
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -10,8 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from deploy.calibration import Calibration
+import simrobot.run as cli
+from deploy.calibration import Calibration, parse_esc_signs
+from deploy.runtime import Runtime, RuntimeConfig, VirtualClock
 from odd_gym.params import RobotParams
+from tests.test_supervisor import FakeBus, ScriptedPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -97,8 +101,6 @@ def test_calibration_file_problems_are_one_line(tmp_path):
 
 
 def test_esc_signs_are_exactly_plus_or_minus_one():
-    from deploy.calibration import parse_esc_signs
-
     assert parse_esc_signs("1,-1,1,-1") == (1, -1, 1, -1)
     for bad in ("1.5,1,1,1", "1,1,1", "1,1,1,0", "2,1,1,1", "x,1,1,1"):
         with pytest.raises(ValueError):
@@ -110,10 +112,6 @@ def test_esc_signs_are_exactly_plus_or_minus_one():
 def test_sim_without_mujoco_names_the_missing_extra(monkeypatch, capsys):
     """The robot install (``.[robot]``) has no MuJoCo: the simulated robot's command says which extra to install,
     no traceback."""
-    import importlib.util
-
-    import simrobot.run as cli
-
     real = importlib.util.find_spec
     monkeypatch.setattr(cli.importlib.util, "find_spec", lambda name, *a: None if name == "mujoco" else real(name, *a))
     for args in ([], ["--clock", "virtual"], ["--sim-thread"]):
@@ -123,9 +121,6 @@ def test_sim_without_mujoco_names_the_missing_extra(monkeypatch, capsys):
 
 
 def test_seconds_nan_never_reaches_the_loop():
-    from deploy.runtime import Runtime, RuntimeConfig, VirtualClock
-    from tests.test_supervisor import FakeBus, ScriptedPolicy
-
     rt = Runtime(FakeBus(), ScriptedPolicy([[0.0] * 4]), RobotParams.default(), RuntimeConfig(), clock=VirtualClock())
     with pytest.raises(ValueError):
         rt.run(seconds=float("nan"))

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
 import odd_gym  # noqa: F401  (registers ODD-v1)
 from odd_gym import layout
@@ -21,15 +23,13 @@ def env():
 
 
 def test_gymnasium_check_env():
-    from gymnasium.utils.env_checker import check_env
-
     e = gym.make("ODD-v1")
     check_env(e.unwrapped, skip_render_check=True)
     e.close()
 
 
 def test_sb3_check_env():
-    from stable_baselines3.common.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env  # noqa: PLC0415 (SB3 loads torch: the train extra)
 
     e = OddEnv()
     check_env(e, warn=True)
@@ -174,8 +174,6 @@ def test_push_changes_momentum_by_the_impulse():
     floor friction at all (the whole impulse J), and a rigid robot rolling without pitching, where the floor must
     spin the wheels up with the body: J m / (m + 4 J_wheel / r^2) (J_wheel incl. the reflected rotor). A push this
     high also pitches the robot about its wheels, so the wheels spin up less and the change lies in between."""
-    import mujoco
-
     env = OddEnv(action_mode="current")
     env.reset(seed=0, options={"pitch": 0.0, "yaw": 0.0, "command": np.zeros(4)})
     m = env.model

@@ -9,6 +9,7 @@ from the code under test.
 
 from __future__ import annotations
 
+import can
 import numpy as np
 import pytest
 
@@ -213,8 +214,6 @@ def test_fault_spec_parsing():
 
 
 def test_faulty_bus_drops_and_delays_deterministically():
-    import can
-
     clock = VirtualClock()
     a = can.Bus(interface="virtual", channel="fb-test", receive_own_messages=False)
     b = can.Bus(interface="virtual", channel="fb-test", receive_own_messages=False)

@@ -3,6 +3,8 @@ per-wheel radius, the noslip option, their randomisation; and that at their defa
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 
 import mujoco
@@ -13,7 +15,7 @@ from eval.studies.creep import rolling_error
 from odd_gym.errors import InvalidParamsError
 from odd_gym.model import SOLVERS, ModelIndex, build_model
 from odd_gym.model.builder import CENTERING_TENDON, STRIBECK_ACTUATORS, centering_stiffness_limit
-from odd_gym.params import ADDED_FIELDS, RobotParams
+from odd_gym.params import ADDED_FIELDS, RobotParams, _canon
 from odd_gym.plant import Plant
 from odd_gym.randomization import Randomization, sample
 
@@ -31,11 +33,6 @@ def test_added_fields_default_to_the_ideal_robot_and_keep_its_digest():
     p = RobotParams()
     assert all(getattr(D, k) == getattr(p, k) for k in ADDED_FIELDS)
     # the digest of the first release's field set (what policy files and calibrations recorded)
-    import hashlib
-    import json
-
-    from odd_gym.params import _canon
-
     old = {k: v for k, v in D.to_dict().items() if k not in ADDED_FIELDS}
     blob = json.dumps(old, sort_keys=True, separators=(",", ":"), default=float)
     assert D.legacy_digest() == hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -3,6 +3,7 @@ shipped policy still loading and balancing on the current env."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import subprocess
@@ -13,6 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+import odd_gym  # noqa: F401  (registers ODD-v1)
 import policies  # noqa: E402
 from odd_gym import layout  # noqa: E402
 from odd_gym.errors import PolicyMismatchError  # noqa: E402
@@ -20,6 +22,7 @@ from odd_gym.params import RobotParams  # noqa: E402
 from policies import learned  # noqa: E402
 from policies.action_map import ActionMapSpec  # noqa: E402
 from policies.pid import CascadePid  # noqa: E402
+from train.randomization import EnvSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 PREV = layout.OBS_SLICES["prev_action"]
@@ -27,15 +30,15 @@ PREV = layout.OBS_SLICES["prev_action"]
 
 def _train_env(spec):
     """One robot of the training env as an SB3 VecEnv (the spaces SB3 builds a model for)."""
-    from train.vec_adapter import Sb3VecEnv
-    from train.vec_train import TrainVecEnv
+    from train.vec_adapter import Sb3VecEnv  # noqa: PLC0415 (SB3, torch: the fixtures skip without torch)
+    from train.vec_train import TrainVecEnv  # noqa: PLC0415 (SB3, torch: the fixtures skip without torch)
 
     return Sb3VecEnv(TrainVecEnv(spec, 1, seed=0, nthread=1), seed=0)
 
 
 def _observations(n_random: int = 3000, seed: int = 0) -> np.ndarray:
     """Observations from ODD-v0 rollouts (random actions) plus wide random vectors."""
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo: the robot-side tests here run without it)
 
     rng = np.random.default_rng(seed)
     env = OddEnv()
@@ -56,11 +59,10 @@ def _observations(n_random: int = 3000, seed: int = 0) -> np.ndarray:
 def exported(tmp_path_factory):
     """An SB3 PPO + VecNormalize with non-trivial weights and statistics, exported with train/export.py."""
     torch = pytest.importorskip("torch")
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3 import PPO  # noqa: PLC0415 (SB3: after the importorskip of torch)
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415 (SB3: after the importorskip)
 
-    from train.export import export
-    from train.randomization import EnvSpec
+    from train.export import export  # noqa: PLC0415 (torch, SB3, onnx: after the importorskip)
 
     torch.manual_seed(0)
     spec = ActionMapSpec(residual_scale=0.05)
@@ -82,7 +84,7 @@ def exported(tmp_path_factory):
 @pytest.fixture(scope="module")
 def exported_pid(exported, tmp_path_factory):
     """The same network exported as a correction on top of the tuned PID (``base: pid``)."""
-    from train.export import export
+    from train.export import export  # noqa: PLC0415 (torch, SB3, onnx: after the importorskip)
 
     out = tmp_path_factory.mktemp("export_pid")
     onnx_path, json_path = export(exported.model, exported.venv, out, dt=0.005,
@@ -107,11 +109,10 @@ def test_pid_base_parity_and_composition(exported, exported_pid):
 def test_forward_correction_parity(exported, tmp_path):
     """A one-output network (``correction: forward``): the graph spreads ``s * u`` over the four wheels."""
     torch = pytest.importorskip("torch")
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3 import PPO  # noqa: PLC0415 (SB3: after the importorskip of torch)
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415 (SB3: after the importorskip)
 
-    from train.export import export
-    from train.randomization import EnvSpec
+    from train.export import export  # noqa: PLC0415 (torch, SB3, onnx: after the importorskip)
 
     torch.manual_seed(1)
     spec = ActionMapSpec(base="pid", residual_scale=0.2, correction="forward")
@@ -141,11 +142,10 @@ def test_forward_correction_parity(exported, tmp_path):
 def exported_loops(exported, tmp_path_factory):
     """A three-output network (``correction: loops``) exported with its loop scales."""
     torch = pytest.importorskip("torch")
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3 import PPO  # noqa: PLC0415 (SB3: after the importorskip of torch)
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415 (SB3: after the importorskip)
 
-    from train.export import export
-    from train.randomization import EnvSpec
+    from train.export import export  # noqa: PLC0415 (torch, SB3, onnx: after the importorskip)
 
     torch.manual_seed(2)
     spec = ActionMapSpec(base="pid", correction="loops", loop_scale=(0.15, 0.3, 0.3))
@@ -165,8 +165,7 @@ def exported_loops(exported, tmp_path_factory):
 def test_loops_correction_parity_and_composition(exported, exported_loops):
     """The graph outputs clip(u); the loader's map passes loop_scale * u ([rad, m/s, m/s]) into the PID's loops,
     the same as the training env's map."""
-    from train.randomization import EnvSpec
-    from train.vec_train import TrainVecEnv
+    from train.vec_train import TrainVecEnv  # noqa: PLC0415 (SB3, torch: the fixtures skip without torch)
 
     params = RobotParams.default()
     meta = json.loads(exported_loops.json.read_text())
@@ -324,10 +323,10 @@ def test_shipped_policy_gives_the_recorded_actions():
 def test_v1_file_is_refused_with_the_upgrade_command_and_upgrades_to_the_same_actions(exported_loops, tmp_path):
     """A v1 file (the map's stateless tail inside the graph, output "action") is refused with the command that
     upgrades it; ``train.export.upgrade_v1`` strips the tail and gives the same actions through the shared map."""
-    import onnx
-    from onnx import helper, numpy_helper
+    import onnx  # noqa: PLC0415 (onnx: the train extra, the fixture skips without torch)
+    from onnx import helper, numpy_helper  # noqa: PLC0415 (onnx: the fixture skips without torch)
 
-    from train.export import upgrade_v1
+    from train.export import upgrade_v1  # noqa: PLC0415 (torch, SB3, onnx: the fixture skips without torch)
 
     meta = json.loads(exported_loops.json.read_text())
     model = onnx.load(str(exported_loops.onnx))  # make a v1 file: append the v1 builder's loops tail
@@ -363,17 +362,13 @@ def test_shipped_metadata_matches_current_env(path):
     assert meta["obs_names"] == list(layout.OBS_NAMES)
     assert meta["params_digest"] == RobotParams.default().digest()
     assert meta["provenance"]["seed"] is not None and meta["provenance"]["git"]
-    import hashlib
-
     assert hashlib.sha256(path.read_bytes()).hexdigest() == meta["onnx_sha256"]
 
 
 @pytest.mark.parametrize("name", ["learned", "scratch"])
 def test_shipped_policy_balances(name):
     """Loads through policies.make(name, env) and stands, then drives, for a few seconds without falling."""
-    import gymnasium as gym
-
-    import odd_gym  # noqa: F401
+    import gymnasium as gym  # noqa: PLC0415 (the sim extra: the robot-side tests here run without it)
 
     env = gym.make("ODD-v1")
     pol = policies.make(name, env)

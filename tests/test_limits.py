@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 
 from eval import limits
+from eval.runner import make_env, make_policy, run_episode
+from odd_gym.params import RobotParams
+from odd_gym.tasks import metrics
 from odd_gym.tasks import scenarios as sc
 
 
@@ -21,8 +24,6 @@ def test_momentum_identity_matches_mujoco(plant):
 
 
 def test_plant_constants_are_physical(plant):
-    from odd_gym.params import RobotParams
-
     p = RobotParams.default()
     assert 0.0 < plant.l < p.payload_com_height and plant.I_b > 0 and plant.C > plant.m_b * plant.l**2
     # tau lies between a point mass on a massless rod (sqrt(l (r + l) / (g l))) and twice that
@@ -60,9 +61,6 @@ def test_scenario_floor_sums_its_steps(plant):
 
 def test_the_tuned_pid_does_not_beat_the_floor(plant):
     """If a controller got below the floor, the bound (or the simulation) would be wrong."""
-    from eval.runner import make_env, make_policy, run_episode
-    from odd_gym.tasks import metrics
-
     env = make_env()
     s = sc.get("a_square")[0]
     log = run_episode(env, make_policy("pid", env.dt), s, 0)

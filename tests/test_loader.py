@@ -13,11 +13,14 @@ from typing import Any, Literal
 import numpy as np
 import pytest
 
-from odd_gym import loader
+from deploy.calibration import Calibration
+from odd_gym import config, loader
 from odd_gym.config import EnvConfig
 from odd_gym.errors import CalibrationError, ConfigError, InvalidParamsError, OddGymError
 from odd_gym.params import RobotParams
 from policies.pid import PidGains, load_gains
+from train import config as train_config
+from train.config import TrainConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -183,8 +186,6 @@ def test_read_mapping_reads_json_with_the_same_refusals(tmp_path, content, messa
 def test_a_calibration_file_reads_with_the_loader(tmp_path):
     """deploy/calibration.py's ``Calibration.load`` reads with the loader: its refusals, one CalibrationError line
     naming the file (docs/parameters.md)."""
-    from deploy.calibration import Calibration
-
     cal = Calibration(tilt_offset=(0.01, -0.02), esc_signs=(1, -1, 1, -1), encoder_offsets=(1, 2, 3, 4))
     f = tmp_path / "c.json"
     cal.save(f)
@@ -215,9 +216,6 @@ def _write(tmp_path: Path, name: str, text: str) -> Path:
 def test_one_error_type_across_every_config_kind(tmp_path):
     """Every config kind refuses with a ConfigError (its own subclass where it has one, so the old ``except``
     clauses still catch), one line naming the file and the key."""
-    from deploy.calibration import Calibration
-    from train import config as train_config
-
     cases = [
         (lambda: EnvConfig.from_yaml(_write(tmp_path, "env.yaml", "commands:\n  xdot_max: fast\n")),
          ConfigError, "env config file", "commands.xdot_max: expected a number, got str 'fast'"),
@@ -241,9 +239,6 @@ def test_one_error_type_across_every_config_kind(tmp_path):
 
 
 def test_the_old_error_types_are_the_config_error():
-    from odd_gym import config
-    from train.config import TrainConfigError
-
     assert config.ConfigError is ConfigError
     assert issubclass(InvalidParamsError, ConfigError) and issubclass(TrainConfigError, ConfigError)
     assert issubclass(CalibrationError, ConfigError)

@@ -8,9 +8,11 @@ import subprocess
 import sys
 from functools import lru_cache
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import odd_gym  # noqa: F401 - registers ODD-v1
 import policies
 from odd_gym import RobotParams, layout
 from odd_gym.env import OddEnv
@@ -376,10 +378,6 @@ def test_forward_command_governor():
 # In the env
 # ---------------------------------------------------------------------------------------------
 def test_balances_and_tracks_in_the_env():
-    import gymnasium as gym
-
-    import odd_gym  # noqa: F401 - registers ODD-v1
-
     env = gym.make("ODD-v1")
     pol = policies.make("lqr", env)
     assert pol.dt == env.unwrapped.dt and pol.action_mode == env.unwrapped.action_mode

@@ -15,9 +15,11 @@ from odd_gym import layout
 from odd_gym.errors import PolicyMismatchError
 from odd_gym.params import RobotParams
 from policies import learned, onnx_reader
+from policies.learned import NumpyMlpPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
 onnx = pytest.importorskip("onnx")
+from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
 
 def _layers(rng: np.random.Generator, n_out: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -34,7 +36,7 @@ KINDS = {"tanh-4": ("Tanh", False, 4), "relu-4": ("Relu", False, 4), "elu-squash
 def _graph(kind: str):
     """A graph of one kind, built by train/export.py's builder (needs torch: train/export imports it)."""
     pytest.importorskip("torch")
-    from train.export import build_onnx
+    from train.export import build_onnx  # noqa: PLC0415 (torch: after the importorskip)
 
     act, squash, n_out = KINDS[kind]
     rng = np.random.default_rng(len(kind))
@@ -44,8 +46,6 @@ def _graph(kind: str):
 
 
 def _same_as_onnx_package(blob: bytes) -> None:
-    from onnx import helper, numpy_helper
-
     model = onnx.load_from_string(blob)
     g = onnx_reader.parse(blob)
     want = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
@@ -71,9 +71,7 @@ def test_reader_reads_every_graph_kind_as_the_onnx_package_does(kind):
 
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_numpy_runner_matches_onnxruntime_on_every_graph_kind(kind):
-    import onnxruntime as ort
-
-    from policies.learned import NumpyMlpPolicy
+    import onnxruntime as ort  # noqa: PLC0415 (onnxruntime: the robot extra, for this test only)
 
     blob = _graph(kind).SerializeToString()
     runner = NumpyMlpPolicy.__new__(NumpyMlpPolicy)  # the graph alone: no metadata / action map needed here
@@ -125,8 +123,6 @@ def test_malformed_files_give_one_line(tmp_path, blob, words):
 
 
 def test_unsupported_op_is_refused(tmp_path):
-    from onnx import TensorProto, helper
-
     graph = helper.make_graph([helper.make_node("Sigmoid", ["obs"], ["action"])], "g",
                               [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", layout.OBS_SIZE])],
                               [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", layout.OBS_SIZE])])

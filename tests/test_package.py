@@ -9,9 +9,17 @@ import subprocess
 import sys
 import zipfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import yaml
+
+import odd_gym
+import policies
+from odd_gym import RobotParams
+from odd_gym.config import EnvConfig
+from odd_gym.errors import PolicyMismatchError
+from policies import learned
 
 ROOT = Path(__file__).resolve().parent.parent
 tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
@@ -20,9 +28,7 @@ tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
 def test_env_ids_are_registered_with_their_contact_model():
     gym = pytest.importorskip("gymnasium")
     pytest.importorskip("mujoco")
-    import odd_gym
-    from odd_gym.config import EnvConfig
-    from odd_gym.model import solver_settings
+    from odd_gym.model import solver_settings  # noqa: PLC0415 (MuJoCo: after the importorskip)
 
     v0 = EnvConfig.v0()
     assert odd_gym.ENV_IDS == {"ODD-v1": {}, "ODD-rollers-v1": {"contact": "rollers"},
@@ -63,11 +69,6 @@ def test_oddenv_is_importable_from_the_package_but_loads_mujoco_only_then():
 
 def test_learned_policy_loads_on_robotparams_constructed_in_python():
     """Issue 13: the shipped policy was refused on an env built with ``params=RobotParams()``."""
-    from types import SimpleNamespace
-
-    import policies
-    from odd_gym import RobotParams
-
     pol = policies.make("learned", SimpleNamespace(params=RobotParams(), dt=0.005))
     assert pol.dt == 0.005
 
@@ -75,10 +76,6 @@ def test_learned_policy_loads_on_robotparams_constructed_in_python():
 def test_policy_files_of_0_1_0_still_load(tmp_path):
     """0.1.0 recorded the digest of the exact float text (RobotParams.legacy_digest): such a file loads on the
     robot it was made for and is refused on another."""
-    from odd_gym import RobotParams
-    from odd_gym.errors import PolicyMismatchError
-    from policies import learned
-
     meta = json.loads(learned.metadata_path(learned.SHIPPED_PATH).read_text())
     meta["params_digest"] = "1e41ba5ee318a7c4"  # what 0.1.0 wrote for the default robot
     shutil.copy(learned.SHIPPED_PATH, tmp_path / "old.onnx")
@@ -91,8 +88,6 @@ def test_policy_files_of_0_1_0_still_load(tmp_path):
 def test_one_version_number():
     """``odd_gym.__version__`` is the version: pyproject derives it (setuptools' ``attr``), CITATION.cff and the
     CHANGELOG's newest release repeat it."""
-    import odd_gym
-
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert "version" not in pyproject["project"] and "version" in pyproject["project"]["dynamic"]
     assert pyproject["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "odd_gym.__version__"}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from odd_gym import RobotParams
+from odd_gym import RobotParams, actuators, params
 from odd_gym.errors import InvalidParamsError
 from odd_gym.params import DEFAULT_PARAMS_PATH
 
@@ -181,8 +181,6 @@ def test_max_current_at_the_c620_limit_is_accepted():
 
 
 def test_c620_limit_is_the_one_the_actuators_use():
-    from odd_gym import actuators, params
-
     assert params.C620_MAX_CURRENT_A == actuators.C620_MAX_CURRENT_A == 20.0
 
 

@@ -193,7 +193,7 @@ def test_cascade_anti_windup():
 
 
 def test_balances_and_tracks_in_the_env():
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo: the PID's other tests run without it)
 
     env = OddEnv()
     pid = CascadePid(env.params, env.dt)

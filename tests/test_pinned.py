@@ -14,9 +14,14 @@ import math
 import numpy as np
 import pytest
 
+from deploy.runtime import RuntimeConfig
+from deploy.state import STALE_AFTER, RobotState
 from odd_gym import layout  # noqa: E402
+from odd_gym.config import EnvConfig
 from odd_gym.params import RobotParams  # noqa: E402
+from odd_gym.sensors import WheelEncoders
 from odd_gym.tasks import metrics  # noqa: E402
+from odd_gym.tasks.scenarios import SCENARIOS
 from policies.pid import CascadePid, LoopGains, PidGains  # noqa: E402
 
 PARAMS = RobotParams.default()
@@ -97,8 +102,7 @@ MAX_CURRENT = 20.0  # A
 @pytest.fixture(scope="module")
 def env():
     """ODD-v0's reward (the exp kernels); ODD-v1's is pinned in tests/test_reward.py."""
-    from odd_gym.config import EnvConfig
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo: the other pinned checks run without it)
 
     e = OddEnv(config=EnvConfig.v0())
     yield e
@@ -126,8 +130,7 @@ def test_reward_terms_at_a_known_state(env, pitch0):
 
 
 def test_reward_prefers_upright():
-    from odd_gym.config import EnvConfig
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo: the other pinned checks run without it)
 
     e = OddEnv(action_mode="current", config=EnvConfig.v0())
     rewards = {}
@@ -142,7 +145,7 @@ def test_reward_prefers_upright():
 def test_a_fall_either_way_ends_at_the_pitch_limit(sign):
     """Zero current from a small lean: the robot falls forward (+) or backward (-); the episode ends on the step
     the pitch passes 0.6 rad, long before the body reaches the floor, for both directions alike."""
-    from odd_gym.env import OddEnv
+    from odd_gym.env import OddEnv  # noqa: PLC0415 (MuJoCo: the other pinned checks run without it)
 
     e = OddEnv(action_mode="current")
     e.reset(seed=0, options={"command": np.zeros(4), "d": 0.32, "pitch": sign * 0.2, "yaw": 0.0})
@@ -170,15 +173,11 @@ STALE_BOUNDS_S = {
 
 
 def test_staleness_bounds_are_the_documented_ones():
-    from deploy.state import STALE_AFTER
-
     assert STALE_AFTER == pytest.approx(STALE_BOUNDS_S)
 
 
 @pytest.mark.parametrize("source", list(STALE_BOUNDS_S))
 def test_a_source_goes_stale_exactly_at_its_bound(source):
-    from deploy.state import RobotState
-
     st = RobotState(PARAMS)
     t0, bound = 10.0, STALE_BOUNDS_S[source]
     for s in st.last_rx:
@@ -193,8 +192,7 @@ def test_silent_esc_stops_the_robot_at_its_bound():
     comes at the gap budget, 49.7 ms later (tau ln 1.25 = 0.2227 s x 0.2231, docs/deploy.md "Budgets"; + at most two
     1 ms cycles: the last frame's age and the detecting cycle), not earlier and not later."""
     pytest.importorskip("mujoco")
-    from deploy.runtime import RuntimeConfig
-    from simrobot.harness import run_virtual
+    from simrobot.harness import run_virtual  # noqa: PLC0415 (MuJoCo: after the importorskip)
 
     res, rt, _robot, _fb = run_virtual(2.0, inject="silence=esc2@1.5", seed=1, config=RuntimeConfig(console=False))
     gap = next(e for e in rt.supervisor.log if e.kind == "GAP" and "esc2" in e.name)
@@ -219,8 +217,6 @@ def test_rmse_of_varying_errors_is_not_their_mean():
 
 def test_scenario_rmse_of_a_ramp_error():
     """A run whose xdot error grows linearly from 0 to 0.3 m/s over the scenario: RMSE = 0.3 sqrt(mean(s^2))."""
-    from odd_gym.tasks.scenarios import SCENARIOS
-
     s = SCENARIOS["a_square"]
     ref = s.reference(DT)
     n = len(ref.t)
@@ -253,8 +249,6 @@ def test_paired_difference_interval_is_mean_plus_minus_z_sem():
 
 
 def test_encoder_rpm_saturates_at_the_int16_range_both_ways():
-    from odd_gym.sensors import WheelEncoders
-
     enc = WheelEncoders(PARAMS)
     fast = 32767 * 2 * math.pi / 60 / PARAMS.gear_ratio * 1.5  # rad/s at the wheel, 1.5x the rpm field's range
     _, rpm = enc.measure(np.zeros(4), np.array([fast, -fast, 1.0, -1.0]))

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eval import gamepad as g
 from eval import play
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -76,7 +77,7 @@ def test_video_of_a_scenario(tmp_path):
     """The CLI end to end, in its own process (an offscreen GL context of its own, as a user runs it)."""
     pytest.importorskip("imageio_ffmpeg")
     pytest.importorskip("mujoco")
-    import imageio.v2 as imageio
+    import imageio.v2 as imageio  # noqa: PLC0415 (imageio: after the importorskip of its ffmpeg)
 
     out = tmp_path / "v.mp4"
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "osmesa"))
@@ -94,15 +95,11 @@ def test_video_of_a_scenario(tmp_path):
 
 
 def _ev(value: int, type_: int, number: int, t: int = 0) -> bytes:
-    from eval import gamepad
-
-    return gamepad.EVENT.pack(t, value, type_, number)
+    return g.EVENT.pack(t, value, type_, number)
 
 
 def test_gamepad_events_drive_the_teleop():
     """Linux joystick events (struct js_event) -> the command as a fraction of its limit, buttons -> actions."""
-    from eval import gamepad as g
-
     t = play.Teleop(limits=(0.8, 0.5, 1.5, 0.12), push_impulse=6.0)
     m = g.PadMapper(t)
     raw = b"".join([
@@ -138,8 +135,6 @@ def test_gamepad_events_drive_the_teleop():
 
 def test_gamepad_reader_thread_reads_a_device_and_reports_its_end():
     """The reader on a pipe standing in for /dev/input/js0: events split across reads, then the device goes away."""
-    from eval import gamepad as g
-
     t = play.Teleop(limits=(0.8, 0.5, 1.5, 0.12))
     r, w = os.pipe()
     reader = g.GamepadReader(t, fd=r)

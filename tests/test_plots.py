@@ -7,7 +7,9 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from eval import report  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from eval import curves, report  # noqa: E402
 from eval.push import PushResult, common_impulses  # noqa: E402
 from eval.report import plots  # noqa: E402
 from eval.runner import RunResult  # noqa: E402
@@ -41,8 +43,6 @@ def test_palette_keeps_controllers_apart_from_wheel_groups():
 
 
 def test_scenario_figure_has_traces_gates_and_both_formats(tmp_path):
-    from PIL import Image
-
     s = SHORT
     runs = []
     for k, name in enumerate(("pid", "other")):
@@ -94,8 +94,6 @@ def test_report_links_the_push_figure_and_svgs(tmp_path):
 @pytest.mark.integration  # ~2 s of figures
 def test_training_curve_figures(tmp_path):
     """The training-curve figure of docs/training.md (one run) and the ablation's (runs side by side)."""
-    from eval import curves
-
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.yaml").write_text("algo: sac\n")

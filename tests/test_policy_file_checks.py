@@ -6,6 +6,9 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +25,7 @@ RUNTIMES = ["onnxruntime", "numpy"]
 def _tiny(tmp_path, n_in=layout.OBS_SIZE, n_out=layout.ACTION_SIZE, meta_changes=None, name="p"):
     """A one-layer graph obs (n_in) -> action (n_out) and its metadata (correction "full")."""
     onnx = pytest.importorskip("onnx")
-    from onnx import TensorProto, helper, numpy_helper
+    from onnx import TensorProto, helper, numpy_helper  # noqa: PLC0415 (onnx: after the importorskip)
 
     w = numpy_helper.from_array(np.full((n_out, n_in), 0.01, np.float32), "W")
     b = numpy_helper.from_array(np.zeros(n_out, np.float32), "B")
@@ -91,10 +94,6 @@ def test_the_shipped_file_edited_after_export_is_refused(tmp_path):
 
 def test_the_runtime_refuses_such_a_file_before_arming(tmp_path):
     """Through the CLI's path: policies.make -> refused, exit 2, one line."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
     path = _tiny(tmp_path, n_out=3)
     r = subprocess.run([sys.executable, "-m", "simrobot.run", "--clock", "virtual", "--policy", str(path),
                         "--seconds", "0.5"], cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True,

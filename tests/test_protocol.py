@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import math
+import random
 import subprocess
 import sys
 import uuid
@@ -16,8 +17,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from deploy import protocol as P
+from odd_gym import actuators
 from odd_gym.actuators import C620_CURRENT_COUNTS, C620_MAX_CURRENT_A, ENCODER_COUNTS_PER_TURN
 from odd_gym.errors import ProtocolError
+from odd_gym.params import RobotParams
 
 SPECS = P.FRAME_SPEC
 SPEC_IDS = [f"0x{f.frame_id:03X}-{f.name}" for f in SPECS]
@@ -369,8 +372,6 @@ def test_multi_turn_tracking_through_the_codec(start, steps):
 def test_multi_turn_at_full_m3508_speed_with_lost_frames():
     """At the M3508's ideal no-load rotor speed (~11 300 rpm at 24 V, ~1540 counts per 1 kHz frame) one lost
     frame still tracks, two in a row alias -- the reason a gap must be checked against speed_rpm."""
-    from odd_gym.params import RobotParams
-
     p = RobotParams()
     rotor_rpm = p.no_load_wheel_speed * p.gear_ratio * 60 / (2 * math.pi)
     assert 10_000 < rotor_rpm < 12_000
@@ -387,8 +388,6 @@ def test_multi_turn_tracker_from_odd_gym_sensors_through_the_codec():
     tracker_cls = getattr(sensors, "MultiTurnTracker", None)
     if tracker_cls is None:
         pytest.skip("odd_gym.sensors has no MultiTurnTracker yet")
-    import random
-
     rng = random.Random(1234)
     tracker = tracker_cls(4)
     true = [rng.randrange(8192) for _ in range(4)]
@@ -424,13 +423,9 @@ def test_sim_wheel_encoders_through_the_codec():
 
 def test_current_counts_agree_with_odd_gym_actuators():
     """The hot-path encoder and odd_gym.actuators.amps_to_counts (numpy, used by the motor model) round alike."""
-    from odd_gym import actuators
-
     amps_to_counts = getattr(actuators, "amps_to_counts", None)
     if amps_to_counts is None:
         pytest.skip("odd_gym.actuators has no amps_to_counts")
-    import random
-
     rng = random.Random(7)
     vals = [rng.uniform(-25, 25) for _ in range(2000)] + [k * LSB_A / 2 for k in range(-40, 41)] + [20.0, -20.0]
     for i in range(0, len(vals) - 3, 4):

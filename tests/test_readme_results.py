@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from eval import benchmark, readme
+from odd_gym.model.solver import DEFAULT_SOLVER
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORT = ROOT / "reports" / "benchmark"
@@ -147,8 +148,6 @@ def test_the_rebuilt_commands_defaults_are_the_benchmarks():
     """The rebuilt command leaves out the flags whose value is eval.benchmark's default."""
     assert (readme.DEFAULT_SEEDS, readme.QUICK_SEEDS) == (benchmark.DEFAULT_SEEDS, benchmark.QUICK_SEEDS)
     assert readme.DEFAULT_WORKERS == benchmark.BenchmarkConfig().workers
-    from odd_gym.model.solver import DEFAULT_SOLVER
-
     assert readme.DEFAULT_SOLVER == DEFAULT_SOLVER
 
 

@@ -6,20 +6,33 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import pickle
 import re
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
+from gymnasium.wrappers import RecordVideo
 
 import odd_gym  # noqa: F401  (registers ODD-v0)
+from deploy.runtime import log_columns
 from odd_gym.config import ConfigError, EnvConfig
+from odd_gym.env import NoDisplayError, OddEnv, SnapshotWriteError
 from odd_gym.errors import InvalidActionError, InvalidParamsError
 from odd_gym.params import RobotParams
+from odd_gym.randomization import Randomization, sample
+from odd_gym.vector_env import OddVectorEnv
 from odd_gym.yamlio import YamlError, load_file, load_text
+from simrobot import run_virtual
+from sysid.__main__ import main as sysid_main
+from sysid.logs import LogError, read_log
+from train import config as C
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -86,8 +99,6 @@ def test_implausible_robot_parameters_are_refused(tmp_path, change, message):
 
 
 def test_the_shipped_and_benchmark_robots_are_plausible():
-    from odd_gym.randomization import Randomization, sample
-
     RobotParams.default(), RobotParams.realistic()
     for seed in range(30):  # the benchmark's randomised robots stay within the bounds
         sample(seed, Randomization(), RobotParams.default())
@@ -113,8 +124,6 @@ def test_env_config_yaml_refuses_empty_duplicate_and_binary(tmp_path):
 # The env
 # ------------------------------------------------------------------------------------------------
 def _env(**kw):
-    from odd_gym.env import OddEnv
-
     env = OddEnv(**kw)
     env.reset(seed=0, options={"pitch": 0.0, "yaw": 0.0, "command": np.zeros(4)})
     return env
@@ -133,8 +142,6 @@ def test_complex_actions_commands_and_pushes_are_refused():
         env.push(np.array([1j, 0]))
     with pytest.raises(InvalidActionError, match="push duration must lie in"):
         env.push([1.0, 0.0], duration=float("inf"))
-    from odd_gym.vector_env import OddVectorEnv
-
     venv = OddVectorEnv(2)
     venv.reset(seed=0)
     with pytest.raises(InvalidActionError, match="real numbers"):
@@ -142,8 +149,6 @@ def test_complex_actions_commands_and_pushes_are_refused():
 
 
 def test_vector_env_robot_index_and_num_envs_are_checked():
-    from odd_gym.vector_env import OddVectorEnv
-
     venv = OddVectorEnv(2)
     venv.reset(seed=0)
     before = venv.command
@@ -177,8 +182,6 @@ def test_an_absurd_push_is_refused_and_a_blow_up_ends_the_episode():
     assert terminated and reward == 0.0
     env.reset(seed=1)
     assert not env.step(np.zeros(4))[2]  # a reset clears it
-    from odd_gym.vector_env import OddVectorEnv
-
     venv = OddVectorEnv(2, autoreset_mode="SameStep")
     venv.reset(seed=0)
     venv.task.plant.backend.xfrc_applied[1, env.index.platform_body, 0] = 1e12
@@ -205,8 +208,6 @@ def test_the_env_pickles_and_deep_copies_and_continues_bit_for_bit():
 
 
 def test_render_human_without_a_display_is_one_line(monkeypatch):
-    from odd_gym.env import NoDisplayError
-
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(NoDisplayError) as exc:
@@ -215,8 +216,6 @@ def test_render_human_without_a_display_is_one_line(monkeypatch):
 
 
 def test_writes_to_the_data_snapshot_act_or_raise():
-    from odd_gym.env import SnapshotWriteError
-
     pushed, free = _env(), _env()
     body = pushed.index.platform_body
     for k in range(40):  # 60 N for 0.1 s, the usual Gymnasium way (issue 22 item 1: it used to do nothing)
@@ -234,8 +233,6 @@ def test_writes_to_the_data_snapshot_act_or_raise():
     msg = one_line(exc)
     assert "writes to qpos cannot act on the simulation" in msg and "env.unwrapped.push(impulse_Ns)" in msg
     pushed.step(np.zeros(4))  # refused once; the env goes on (the write was not applied)
-    import mujoco
-
     d = pushed.data  # MuJoCo's functions that fill derived fields are fine
     mujoco.mj_subtreeVel(pushed.model, d)
     pushed.step(np.zeros(4))
@@ -253,7 +250,7 @@ def test_render_fps_is_the_policy_rate():
 @pytest.fixture()
 def ppo_main():
     pytest.importorskip("stable_baselines3")
-    from train.ppo import main
+    from train.ppo import main  # noqa: PLC0415 (SB3 loads torch: after the importorskip)
 
     return main
 
@@ -292,14 +289,10 @@ def test_bad_algorithm_settings_are_refused_before_anything_is_built(ppo_main, t
     err = capsys.readouterr().err.strip()
     assert err == f"train.ppo: {message}" or message in err, err
     assert "\n" not in err and not out.exists()
-    from train import config as C
-
     assert C.load(ROOT / "train/configs/ppo.yaml", ["ppo.learning_rate=2e-5"]).ppo.learning_rate == 2e-5
 
 
 def _fake_run(tmp_path: Path) -> Path:
-    from train import config as C
-
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     C.dump(C.load(ROOT / "train/configs/ppo.yaml"), run / "config.yaml")
@@ -322,7 +315,7 @@ def test_resume_with_only_damaged_checkpoints_refuses_and_changes_nothing(ppo_ma
 
 
 def test_the_newest_intact_checkpoint_is_chosen(tmp_path):
-    from train import checkpoints
+    from train import checkpoints  # noqa: PLC0415 (SB3 loads torch: the other refusals run without it)
 
     d = tmp_path / "checkpoints"
     d.mkdir()
@@ -342,8 +335,7 @@ def test_the_newest_intact_checkpoint_is_chosen(tmp_path):
 @pytest.mark.parametrize("content", [None, b'{"seed": 1, "resu', b"[1, 2]"])
 def test_a_lost_or_cut_meta_json_is_rebuilt_and_kept(tmp_path, content):
     pytest.importorskip("stable_baselines3")
-    from train import config as C
-    from train.ppo import _commit_resume, read_meta
+    from train.ppo import _commit_resume, read_meta  # noqa: PLC0415 (SB3 loads torch: after the importorskip)
 
     run = _fake_run(tmp_path)
     if content is not None:
@@ -365,8 +357,6 @@ def test_a_lost_or_cut_meta_json_is_rebuilt_and_kept(tmp_path, content):
 @pytest.fixture(scope="module")
 def stand_log(tmp_path_factory) -> Path:
     """A real runtime log of the ``stand`` excitation run on the simulated robot (2.5 s)."""
-    from simrobot import run_virtual
-
     path = tmp_path_factory.mktemp("sysid") / "stand.csv"
     res, *_ = run_virtual(2.5, policy="excite:stand", seed=7, log_path=str(path))
     assert not res.fault
@@ -374,15 +364,11 @@ def stand_log(tmp_path_factory) -> Path:
 
 
 def _sysid(argv: list[str], capsys) -> tuple[int, str]:
-    from sysid.__main__ import main
-
-    rc = main(argv)
+    rc = sysid_main(argv)
     return rc, capsys.readouterr().err.strip()
 
 
 def test_sysid_tolerates_a_cut_last_line_and_refuses_a_bad_earlier_one(stand_log, tmp_path):
-    from sysid.logs import LogError, read_log
-
     text = stand_log.read_text()
     whole = read_log(stand_log, "stand")
     assert whole.notes == []
@@ -405,8 +391,6 @@ def test_sysid_tolerates_a_cut_last_line_and_refuses_a_bad_earlier_one(stand_log
 
 
 def test_sysid_refuses_a_run_that_faulted_and_fell(stand_log, tmp_path, capsys):
-    from deploy.runtime import log_columns
-
     cols = log_columns()
     lines = stand_log.read_text().splitlines()
     rows = [line.split(",") for line in lines[1:]]
@@ -442,10 +426,6 @@ def test_resume_falls_back_to_the_last_intact_checkpoint_and_rebuilds_meta(tmp_p
     """A real tiny run; then its newest checkpoint is cut and its meta.json lost: the resume continues from the
     previous checkpoint, says so in one line each, and keeps what it replaced."""
     pytest.importorskip("stable_baselines3")
-    import os
-    import subprocess
-    import sys
-
     env = dict(os.environ, MUJOCO_GL="osmesa", OMP_NUM_THREADS="1")
     tiny = ["n_envs=4", "ppo.n_steps=64", "ppo.batch_size=128", "ppo.n_epochs=1",
             "policy.hidden=[16,16]", "ppo.vf_hidden=[16,16]", "eval_every=0", "progress=false",
@@ -515,8 +495,6 @@ def test_random_actions_step_or_are_refused():
 @pytest.mark.integration  # renders and encodes a video, ~3 s
 def test_record_video_writes_one_frame_per_policy_step(tmp_path):
     pytest.importorskip("moviepy")
-    from gymnasium.wrappers import RecordVideo
-
     env = RecordVideo(gym.make("ODD-v0", render_mode="rgb_array", width=64, height=48), str(tmp_path),
                       episode_trigger=lambda e: True)
     env.reset(seed=0)

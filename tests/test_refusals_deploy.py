@@ -4,7 +4,9 @@ are called in-process (their ``main``); the simulated robot never starts (every 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 import math
 import os
@@ -16,16 +18,20 @@ import numpy as np
 import pytest
 
 import deploy.cli as dcli
+import policies
 import simrobot.robot as srobot
 import simrobot.run as srun
 from deploy.budgets import friction_current, hold_current
 from deploy.calibration import MAX_GYRO_BIAS, Calibration, compute_calibration
-from deploy.runtime import Runtime, RuntimeConfig, VirtualClock, check_fallback, command_limits
+from deploy.faults import FaultSpec
+from deploy.runtime import RobotLike, Runtime, RuntimeConfig, VirtualClock, check_fallback, command_limits
 from odd_gym.config import CommandRanges
 from odd_gym.errors import CalibrationError, PolicyMismatchError
 from odd_gym.params import RobotParams
 from policies import learned
 from policies.action_map import IK_SCALE, ActionMapSpec
+from policies.pid import CascadePid
+from simrobot.process import SimProcess
 from tests.test_supervisor import FakeBus, ScriptedPolicy, _Msg, frames
 
 PARAMS = RobotParams.default()
@@ -33,9 +39,6 @@ PARAMS = RobotParams.default()
 
 def call(main, args) -> tuple[int, str, str]:
     """``main(args)`` in-process: (exit status, stdout, stderr); an argparse exit counts as its status."""
-    import contextlib
-    import io
-
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
@@ -79,8 +82,6 @@ class _NegatedPid:
     """The tuned PID with its output negated: declares itself a balancer, pushes the robot over."""
 
     def __init__(self):
-        from policies.pid import CascadePid
-
         self._pid = CascadePid(PARAMS, 0.005)
         self.dt, self.action_mode, self.obs_version, self.balancer = 0.005, "speed", self._pid.obs_version, True
 
@@ -92,9 +93,6 @@ class _NegatedPid:
 
 
 def test_the_fallback_check_looks_at_what_it_is_and_what_it_does():
-    import policies
-    from deploy.runtime import RobotLike
-
     for name in ("pid", "lqr"):
         check_fallback(policies.make(name, RobotLike(PARAMS, 0.005)), PARAMS)  # the designed balancers pass
     with pytest.raises(PolicyMismatchError, match="does not catch a lean of \\+0.05 rad"):
@@ -337,8 +335,6 @@ def test_a_low_current_limit_for_the_bring_up_is_a_note_not_a_refusal():
     assert code == 0, (out, err)
     assert err.strip() == ("note: --current-limit 3 A is below the 7.0 A the four motors need to hold the robot at "
                            "0.6 rad of tilt: for the wheels-off bring-up, not for balancing")
-    from deploy.faults import FaultSpec
-
     assert FaultSpec.parse("current=esc1@1:-5").current  # a signed current is a reading, not a refusal
 
 
@@ -369,8 +365,6 @@ def test_the_simulated_robots_cli_refuses_an_fd_that_is_no_socket(tmp_path):
 def test_the_childs_error_is_the_refusals_reason_whole():
     """When the simulated robot's process fails before it is ready, its own last line (not a cut traceback) is the
     reason the runtime's one-line refusal gives."""
-    from simrobot.process import SimProcess
-
     sp = SimProcess(1.0)
     sp._cmd = [sys.executable, "-c", "import sys; print('warming up', file=sys.stderr); "
                "sys.exit('error: --params x.yaml: the model cannot be built (a long reason, kept whole)')"]

@@ -4,6 +4,8 @@ on synthetic runs. The ranking itself over real controllers is ``python -m eval.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,6 +13,7 @@ import pytest
 import odd_gym  # noqa: F401  (registers the ids)
 import policies
 from eval import reward_check
+from eval.ablation import summarise
 from odd_gym.config import ConfigError, EnvConfig, MeasuredReward
 
 SCALE = np.array([0.25, 0.04, 0.1, 0.02])  # m/s, m/s, rad/s, m/s: docs/reward.md
@@ -127,10 +130,6 @@ def test_analysis_counts_reversed_clear_pairs_and_unseparated_variants():
 
 
 def test_ablation_summarises_groups_over_seeds_from_a_benchmark_folder():
-    from pathlib import Path
-
-    from eval.ablation import summarise
-
     bench = Path(__file__).resolve().parent.parent / "reports" / "benchmark"
     text = summarise(bench, {"a": ["learned", "learned"], "b": ["lqr"]})
     lines = {ln.split(" | ")[0].strip("| "): ln for ln in text.splitlines() if ln.startswith("| ")}

@@ -5,6 +5,7 @@ The runs are faked here (what one run returns); the real ones are the benchmark'
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from simrobot import bench
 
@@ -40,8 +41,6 @@ def test_idle_loop_reports_the_floor_without_asserting_speed(monkeypatch, capsys
 
 
 def test_idle_loop_refuses_a_bad_length(capsys) -> None:
-    import pytest
-
     with pytest.raises(SystemExit) as exc:
         bench.main(["--idle-loop", "--seconds", "nan"])
     assert exc.value.code == 2 and "--seconds" in capsys.readouterr().err

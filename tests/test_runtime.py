@@ -14,8 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import deploy.rt
 from deploy import protocol as P
+from deploy.calibration import Calibration, compute_calibration
 from deploy.runtime import (
+    HoldingSpeedLoop,
     RealClock,
     Runtime,
     RuntimeConfig,
@@ -100,8 +103,6 @@ def test_observation_matches_the_env_layout_from_frames():
 
 
 def test_mirrored_esc_sign_from_calibration():
-    from deploy.calibration import Calibration
-
     st = RobotState(PARAMS, Calibration(esc_signs=(1, -1, 1, -1)))
     for fid, data in frames(1, rpm=100):
         st.ingest(fid, data, 0.0)
@@ -112,8 +113,6 @@ def test_mirrored_esc_sign_from_calibration():
 def test_mirrored_esc_gets_the_opposite_current_on_the_bus():
     """A mirror-mounted motor (sign -1) must receive the negated current: otherwise its feedback (flipped)
     and its command (not flipped) would form a positive feedback loop."""
-    from deploy.calibration import Calibration
-
     bus = FakeBus()
     clock = VirtualClock()
     cfg = RuntimeConfig(action_mode="current")
@@ -200,7 +199,7 @@ def test_coerce_action_accepts_real_arrays_and_lists():
                                                   for k in ("str", "dict", "object", "complex", "None"))])
 def test_a_policy_turning_odd_while_armed_hands_over_to_the_fallback(kind):
     """No traceback out of Runtime.run, no truncated complex: DEGRADED, the fallback balances."""
-    from simrobot.harness import run_virtual
+    from simrobot.harness import run_virtual  # noqa: PLC0415 (MuJoCo: the robot-side tests run without it)
 
     res, rt, robot, _ = run_virtual(1.5, config=RuntimeConfig(console=False),
                                     wrap_policy=lambda p: OddOutput(BAD_OUTPUTS[kind], after=150, inner=p))
@@ -226,8 +225,8 @@ def test_the_fallback_is_pluggable_and_checked():
 
 def test_the_lqr_can_be_the_fallback():
     """``--fallback lqr``: the LQR (policies.make("lqr")) takes over from a failing policy and balances."""
-    from simrobot import fault_suite as fs
-    from simrobot.harness import run_virtual
+    from simrobot import fault_suite as fs  # noqa: PLC0415 (MuJoCo: the robot-side tests run without it)
+    from simrobot.harness import run_virtual  # noqa: PLC0415 (MuJoCo: the robot-side tests run without it)
 
     clock = VirtualClock()
     res, rt, robot, _ = run_virtual(1.6, seed=1, config=RuntimeConfig(console=False, fallback="lqr"), clock=clock,
@@ -244,7 +243,7 @@ def test_run_refuses_a_non_finite_duration():
 
 
 def test_every_transition_is_a_log_row_and_a_console_line(tmp_path, capsys):
-    from simrobot.harness import run_virtual
+    from simrobot.harness import run_virtual  # noqa: PLC0415 (MuJoCo: the robot-side tests run without it)
 
     log = tmp_path / "ev.csv"
     res, rt, robot, _ = run_virtual(1.2, log_path=str(log), inject="silence=heartbeat@0.7",
@@ -263,7 +262,7 @@ def test_every_transition_is_a_log_row_and_a_console_line(tmp_path, capsys):
 
 
 def test_virtual_sim_run_balances_and_logs_csv(tmp_path):
-    from simrobot.harness import run_virtual
+    from simrobot.harness import run_virtual  # noqa: PLC0415 (MuJoCo: the robot-side tests run without it)
 
     log = tmp_path / "run.csv"
     res, rt, robot, _ = run_virtual(2.0, log_path=str(log))
@@ -280,7 +279,7 @@ def test_virtual_sim_run_balances_and_logs_csv(tmp_path):
 
 
 def test_dry_run_never_sends():
-    from simrobot.harness import run_virtual
+    from simrobot.harness import run_virtual  # noqa: PLC0415 (MuJoCo: the robot-side tests run without it)
 
     res, rt, robot, _ = run_virtual(0.5, config=RuntimeConfig(dry_run=True))
     assert robot.rx_commands == [] and rt.counters["sent"] == 0 and rt.counters["frames"] > 2000
@@ -300,8 +299,6 @@ def test_cli_refuses_unknown_policy_and_wrong_calibration(tmp_path):
     r = subprocess.run([sys.executable, "-m", "simrobot.run", "--policy", "no_such_policy"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "refused" in r.stderr
-    from deploy.calibration import Calibration
-
     Calibration(params_digest="0" * 64).save(tmp_path / "c.json")
     r = subprocess.run([sys.executable, "-m", "simrobot.run", "--calibration", str(tmp_path / "c.json")],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
@@ -309,8 +306,6 @@ def test_cli_refuses_unknown_policy_and_wrong_calibration(tmp_path):
 
 
 def test_calibration_round_trip(tmp_path):
-    from deploy.calibration import Calibration, compute_calibration
-
     c = compute_calibration({"tilt": [[0.01, -0.02]] * 10, "gyro": [[0.001, 0.0, -0.002]] * 10, "d": [0.318] * 10,
                              "angles": [[1, 2, 3, 4]]}, 0.32, PARAMS.digest())
     c.save(tmp_path / "c.json")
@@ -360,8 +355,6 @@ def test_cli_sim_real_time_exits_zero(tmp_path):
 
 def test_the_fallback_speed_loop_takes_over_bumplessly():
     """Preloaded with the nominal loop's integrators, the fallback's first output at zero speed error is them."""
-    from deploy.runtime import HoldingSpeedLoop
-
     loop = HoldingSpeedLoop(PARAMS)
     loop.preload([1.5, -2.0, 30.0, 0.0])
     out = loop.call_list([3.0] * 4, [3.0] * 4, 1e-3)
@@ -372,18 +365,16 @@ def test_pm_qos_hold_notes_refusal_and_opt_out(tmp_path, monkeypatch) -> None:
     """The 0 us wake-up latency (deploy.rt.hold_cpu_awake): a path it cannot open comes back as a note (never an
     exception: the run goes on), ``$ODD_RT_PMQOS=0`` skips it with a note, and a writable file gets the 4-byte 0
     and stays open (the hold lasts while the file is open)."""
-    import deploy.rt as rt
-
-    monkeypatch.setattr(rt, "_LATENCY_FD", None)
-    notes = rt.hold_cpu_awake(str(tmp_path / "missing" / "cpu_dma_latency"))
-    assert len(notes) == 1 and "refused" in notes[0] and rt._LATENCY_FD is None
+    monkeypatch.setattr(deploy.rt, "_LATENCY_FD", None)
+    notes = deploy.rt.hold_cpu_awake(str(tmp_path / "missing" / "cpu_dma_latency"))
+    assert len(notes) == 1 and "refused" in notes[0] and deploy.rt._LATENCY_FD is None
     monkeypatch.setenv("ODD_RT_PMQOS", "0")
-    assert "ODD_RT_PMQOS=0" in rt.hold_cpu_awake(str(tmp_path / "qos"))[0]
+    assert "ODD_RT_PMQOS=0" in deploy.rt.hold_cpu_awake(str(tmp_path / "qos"))[0]
     monkeypatch.delenv("ODD_RT_PMQOS")
     f = tmp_path / "qos"
     f.write_bytes(b"")
-    assert rt.hold_cpu_awake(str(f)) == []
-    fd = rt._LATENCY_FD
+    assert deploy.rt.hold_cpu_awake(str(f)) == []
+    fd = deploy.rt._LATENCY_FD
     assert fd is not None and f.read_bytes() == (0).to_bytes(4, "little")
-    assert rt.hold_cpu_awake(str(f)) == [] and rt._LATENCY_FD == fd  # held once per process
+    assert deploy.rt.hold_cpu_awake(str(f)) == [] and deploy.rt._LATENCY_FD == fd  # held once per process
     os.close(fd)

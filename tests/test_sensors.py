@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from odd_gym.actuators import ENCODER_COUNTS_PER_TURN, M3508_GEAR_RATIO
+from odd_gym.params import RobotParams
 from odd_gym.sensors import (
     DrawWire,
     Imu,
@@ -286,8 +287,6 @@ def test_rate_estimator_arrays_and_validation():
 
 
 def test_constructor_variants_and_speed_feedback():
-    from odd_gym.params import RobotParams
-
     p = RobotParams.default()
     assert WheelEncoders(p).gear_ratio == p.gear_ratio
     assert WheelEncoders(gear_ratio=36.0).gear_ratio == 36.0

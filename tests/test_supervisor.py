@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +22,7 @@ from deploy.supervisor import (
     DISARMED,
     FAULT,
     FAULTS,
+    CycleReport,
     Limits,
     Supervisor,
     round_toward_zero,
@@ -404,8 +407,6 @@ def _judge(state, sup, k, **kw):
 
 
 def test_the_decision_names_the_controller_and_the_limit():
-    from deploy.supervisor import CycleReport
-
     state, sup = RobotState(PARAMS), Supervisor(PARAMS)
     d = _judge(state, sup, 1, enable=False)
     assert d.state == DISARMED and d.controller is None and d.current_limit == 0.0 and d.reason == ""
@@ -449,8 +450,6 @@ def test_the_policy_cpu_limit_is_what_note_policy_time_degrades_on():
 
 
 def test_a_failed_send_one_too_many_is_announced_and_trips():
-    from deploy.supervisor import CycleReport
-
     state, sup, k = armed_pair()
     t = k * 1e-3
     for _ in range(sup.limits.max_send_failures - 1):
@@ -470,9 +469,6 @@ def test_a_failed_send_one_too_many_is_announced_and_trips():
 
 def test_the_runtime_changes_the_supervisor_only_through_the_three_calls():
     """deploy/runtime.py never trips, degrades, clamps or notes anything on the supervisor itself."""
-    import ast
-    from pathlib import Path
-
     src = Path(__file__).resolve().parents[1] / "deploy" / "runtime.py"
     allowed = {"judge", "judge_output", "record_sends", "warm_up", "request_arm", "limits", "log", "state", "fault",
                "fault_time", "fault_detail", "degraded", "degraded_time", "degraded_detail", "armed_at", "events",

@@ -8,14 +8,18 @@ import numpy as np
 import pytest
 
 import policies
-from deploy.runtime import RobotLike
-from odd_gym import layout
+import sysid.replay as rp
+from deploy.runtime import RobotLike, log_columns
+from odd_gym import kinematics, layout
 from odd_gym.params import RobotParams
 from policies.excitation import RUNS, ExcitationPolicy
+from simrobot.harness import run_stand, run_virtual
+from simrobot.robot import Latency
 from sysid.__main__ import main as sysid_main
 from sysid.fit import get_value, set_values
 from sysid.logs import LogError, read_log
 from sysid.replay import ImuBias
+from sysid.report import spacing_mode
 from sysid.roundtrip import TOLERANCE, perturbed, roundtrip
 
 D = RobotParams.default()
@@ -50,8 +54,6 @@ def test_log_reader_refuses_what_it_cannot_use(tmp_path):
     bad.write_text("t,cycle,state\n0.001,0,0\n")
     with pytest.raises(LogError, match="missing columns"):
         read_log(bad, "stand")
-    from deploy.runtime import log_columns
-
     cols = log_columns()
     never = tmp_path / "never.csv"
     never.write_text(",".join(cols) + "\n" + "\n".join(",".join(["0"] * len(cols)) for _ in range(20)) + "\n")
@@ -72,8 +74,6 @@ def test_values_and_biases_round_trip_through_set_values():
 
 
 def test_stand_robot_keeps_the_wheels_in_the_air():
-    from simrobot.harness import run_stand
-
     res, rt, robot = run_stand(1.5, params=D)
     assert res.fault == 0 and res.armed_at == res.armed_at
     assert robot.held
@@ -125,10 +125,6 @@ def test_full_round_trip(tmp_path):
 def test_spacing_mode_is_the_kinematics_ddot_row():
     """The report's d-mode current weights come from the forward kinematics: (i1 - i2 - i3 + i4) / 4 for the
     default +-45 deg rollers, and driving the wheels along them moves d only."""
-    from odd_gym import kinematics
-    from odd_gym.params import RobotParams
-    from sysid.report import spacing_mode
-
     p = RobotParams.default()
     m = spacing_mode(p)
     np.testing.assert_allclose(m, [0.25, -0.25, -0.25, 0.25], atol=1e-12)
@@ -142,10 +138,6 @@ def test_the_runtime_sees_the_tilt_one_policy_step_late_as_the_replay_models(tmp
     """Why sysid.replay.TILT_LAG_STEPS is 1: the same run of the same simulated robot logged through a bus without
     transport latency and through the default one (0.2 ms from sample to bus) differs in the tilt by exactly one
     policy step (the attitude frame misses the policy's cycle), and in nothing else by a clean shift."""
-    import sysid.replay as rp  # noqa: PLC0415
-    from simrobot.harness import run_virtual  # noqa: PLC0415
-    from simrobot.robot import Latency  # noqa: PLC0415
-
     truth = perturbed()
     logs = []
     for tx in (0.0, Latency().tx_latency):

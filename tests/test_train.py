@@ -18,6 +18,18 @@ import pytest
 import yaml
 
 pytest.importorskip("stable_baselines3")
+import torch  # noqa: E402
+from stable_baselines3 import SAC  # noqa: E402
+from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
+
+from policies.action_map import ActionMapSpec  # noqa: E402
+from train import checkpoints  # noqa: E402
+from train import config as train_config  # noqa: E402
+from train.ppo import StopRequest, TrainCallback, latest_checkpoint, make_model, make_normalizer  # noqa: E402
+from train.randomization import EnvSpec, Pushes, TrainRandomization  # noqa: E402
+from train.vec_adapter import Sb3VecEnv  # noqa: E402
+from train.vec_env import make_vec_env  # noqa: E402
+from train.vec_train import TrainVecEnv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ["n_envs=4", "ppo.n_steps=64", "ppo.batch_size=128",
@@ -55,8 +67,6 @@ def test_tiny_run_writes_its_folder(tmp_path):
     assert (out / "final" / "model.zip").is_file() and (out / "final" / "vecnormalize.pkl").is_file()
     meta_x = json.loads((out / "export" / "learned.json").read_text())
     assert meta_x["provenance"]["seed"] == 1 and (out / "export" / "learned.onnx").is_file()
-    from train import config as train_config
-
     written = train_config.load_run(out)  # the resolved config, typed, every value
     assert written == train_config.load(ROOT / "train/configs/ppo.yaml", [*TINY, "total_timesteps=2048",
                                                                           "checkpoint_every=1024"])
@@ -94,8 +104,6 @@ def test_kill_and_resume_loses_at_most_one_interval(tmp_path):
 
 def test_resume_ignores_a_checkpoint_cut_off_while_saving(tmp_path):
     """A kill during ``model.save`` leaves a partial file; resume must take the last complete one."""
-    from train.ppo import latest_checkpoint
-
     d = tmp_path / "checkpoints"
     d.mkdir()
     for name in ("model_1024.zip", "model_2048.zip", "partial_3072.zip", "vecnormalize_3072.pkl"):
@@ -106,10 +114,6 @@ def test_resume_ignores_a_checkpoint_cut_off_while_saving(tmp_path):
 def test_decision_holds_for_decimation_env_steps():
     """TrainVecEnv(decimation=k), PID base: one step() advances the env k steps (the reward is their mean); 0 is
     refused."""
-    from policies.action_map import ActionMapSpec
-    from train.randomization import EnvSpec, Pushes, TrainRandomization
-    from train.vec_train import TrainVecEnv
-
     kw = dict(action=ActionMapSpec(base="pid", correction="loops"), randomization=TrainRandomization(enabled=False),
               pushes=Pushes(enabled=False))
     env = TrainVecEnv(EnvSpec(decimation=3, **kw), 1, seed=0, nthread=1)
@@ -143,10 +147,6 @@ def test_a_config_typo_is_refused_before_training(tmp_path):
 
 
 def test_vecnormalize_discounts_with_the_running_algorithms_gamma():
-    from train import config as train_config
-    from train.ppo import make_normalizer
-    from train.vec_env import make_vec_env
-
     for algo in ("ppo", "sac"):
         cfg = train_config.load(ROOT / f"train/configs/{algo}.yaml", ["n_envs=1"])
         assert cfg.ppo.gamma != cfg.sac.gamma  # 0.995 vs 0.99: the test can tell them apart
@@ -210,14 +210,6 @@ def test_ctrl_c_saves_sac_with_its_replay_buffer_and_resume_loads_it(tmp_path):
 def test_checkpoints_keep_the_newest_replay_buffers_only(tmp_path):
     """checkpoints.save: companions first under partial_* names, the model last; old checkpoints pruned to
     ``keep``, replay buffers to ``keep_replay``."""
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from train import checkpoints
-    from train.randomization import EnvSpec
-    from train.vec_adapter import Sb3VecEnv
-    from train.vec_train import TrainVecEnv
-
     venv = VecNormalize(Sb3VecEnv(TrainVecEnv(EnvSpec(), 1, seed=0, nthread=1), seed=0))
     model = SAC("MlpPolicy", venv, buffer_size=500, learning_starts=10**6, policy_kwargs=dict(net_arch=[8]),
                 device="cpu")
@@ -237,12 +229,6 @@ def test_checkpoints_keep_the_newest_replay_buffers_only(tmp_path):
 def test_updates_run_on_update_threads_and_collection_on_torch_threads(tmp_path, algo):
     """``update_threads``: the network updates (``train``) get the cores while the envs wait; collection keeps
     ``torch_threads`` so torch does not compete with the envs' MuJoCo threads."""
-    import torch
-
-    from train import config as train_config
-    from train.ppo import StopRequest, TrainCallback, make_model, make_normalizer
-    from train.vec_env import make_vec_env
-
     tiny = TINY if algo == "ppo" else TINY_SAC
     cfg = train_config.load(ROOT / f"train/configs/{algo}.yaml",
                             [*tiny, "torch_threads=1", "update_threads=2", "total_timesteps=400",

@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
+from stable_baselines3 import PPO
 
 import odd_gym  # noqa: F401  (registers ODD-v0)
 from odd_gym.env import OddEnv
@@ -43,8 +44,6 @@ def test_adapter_needs_same_step_autoreset():
 
 
 def test_ppo_learns_on_the_adapter():
-    from stable_baselines3 import PPO
-
     env = Sb3VecEnv(OddVectorEnv(4, autoreset_mode="SameStep"), seed=0)
     model = PPO("MlpPolicy", env, n_steps=32, batch_size=64, n_epochs=1, device="cpu", seed=0,
                 policy_kwargs={"net_arch": [16]})

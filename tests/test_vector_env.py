@@ -19,6 +19,7 @@ from odd_gym.model import build_model
 from odd_gym.params import RobotParams
 from odd_gym.plant import PLANT_ONLY_FIELDS, Plant
 from odd_gym.randomization import Randomization
+from odd_gym.sensors import SensorNoise
 from odd_gym.vector_env import OddVectorEnv
 
 
@@ -223,8 +224,6 @@ def test_interpreted_kernels_give_the_compiled_numbers():
 
 
 def test_sensor_noise_per_robot():
-    from odd_gym.sensors import SensorNoise
-
     quiet = SensorNoise.none()
     v = OddVectorEnv(2, sensor_noise=quiet)
     v.set_robot(1, noise=dataclasses.replace(quiet, gyro_std=0.5))
