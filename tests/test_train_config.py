@@ -142,6 +142,7 @@ def test_extra_reward_penalty_terms():
         ExtraReward(rel_floor=0.0)
     with pytest.raises(ValueError, match="lin_rel"):
         ExtraReward(lin_rel=-1.0)
-    for bad in ({"rel_settle_s": -1.0}, {"rel_settle_s": math.inf}, {"rel_cap": 0.0}, {"rel_cap": math.nan}):
+    for bad in ({"rel_settle_s": -1.0}, {"rel_settle_s": math.inf}, {"rel_cap": 0.0}, {"rel_cap": math.nan},
+                {"rel_cap": math.inf}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             ExtraReward(**bad)

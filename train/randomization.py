@@ -85,9 +85,9 @@ class ExtraReward:
     """s: ``lin_rel`` counts only on robots neither pushed nor given a new command (nor reset) within the last
     ``rel_settle_s`` seconds, so that it prices a drift once settled and not the lean that catches a push or
     starts a speed change (0: always counts)."""
-    rel_cap: float = math.inf
+    rel_cap: float | None = None
     """the largest ``|v_xy error|^2 / (|v_xy command| + rel_floor)^2`` ``lin_rel`` counts per step: a ceiling, so
-    that no error costs more than falling ends."""
+    that no error costs more than falling ends (None: no ceiling)."""
     du_sq: float = 0.0
     """penalty on the squared step-to-step change of the network's output (summed over its outputs): without it
     the policy learns a 100 Hz limit cycle that holds the motor currents at their limit half of the time."""
@@ -101,8 +101,8 @@ class ExtraReward:
             raise ValueError(f"extra_reward.rel_floor must be > 0 m/s, got {self.rel_floor}")
         if not (math.isfinite(self.rel_settle_s) and self.rel_settle_s >= 0):
             raise ValueError(f"extra_reward.rel_settle_s must be a finite number >= 0 s, got {self.rel_settle_s}")
-        if not self.rel_cap > 0:  # inf allowed (no ceiling); NaN refused
-            raise ValueError(f"extra_reward.rel_cap must be > 0, got {self.rel_cap}")
+        if self.rel_cap is not None and not (math.isfinite(self.rel_cap) and self.rel_cap > 0):
+            raise ValueError(f"extra_reward.rel_cap must be a finite number > 0 or null, got {self.rel_cap}")
 
     @property
     def tracking(self) -> bool:
@@ -117,7 +117,9 @@ class ExtraReward:
         lin = e[:, 0] ** 2 + e[:, 1] ** 2
         out = self.lin_sq * lin + self.yaw_sq * e[:, 2] ** 2 + self.d_sq * e[:, 3] ** 2
         if self.lin_rel:
-            rel = np.minimum(lin / (np.hypot(command[:, 0], command[:, 1]) + self.rel_floor) ** 2, self.rel_cap)
+            rel = lin / (np.hypot(command[:, 0], command[:, 1]) + self.rel_floor) ** 2
+            if self.rel_cap is not None:
+                rel = np.minimum(rel, self.rel_cap)
             if self.rel_settle_s and calm_s is not None:
                 rel = np.where(calm_s >= self.rel_settle_s, rel, 0.0)
             out = out + self.lin_rel * rel
