@@ -44,19 +44,19 @@ def make(name_or_path: str, env: Any, *, allow_param_mismatch: bool = False) -> 
     """Build the policy called ``name_or_path`` (see :data:`NAMES`) for ``env``'s robot and control period."""
     params, dt = _robot_of(env)
     if name_or_path == "pid":
-        from policies.pid import CascadePid
+        from policies.pid import CascadePid  # noqa: PLC0415 (a policy's module loads when it is made: `import policies` loads none)
 
         return CascadePid(params, dt)
     if name_or_path == "lqr":
-        from policies import lqr
+        from policies import lqr  # noqa: PLC0415 (a policy's module loads when it is made: `import policies` loads none)
 
         return lqr.make(params, dt)
     if str(name_or_path).startswith("excite:"):
-        from policies.excitation import PREFIX, ExcitationPolicy
+        from policies.excitation import PREFIX, ExcitationPolicy  # noqa: PLC0415 (a policy's module loads when it is made: `import policies` loads none)
 
         return ExcitationPolicy(params, dt, str(name_or_path)[len(PREFIX):])
     if name_or_path in ("learned", "scratch") or str(name_or_path).endswith(".onnx"):
-        from policies import learned
+        from policies import learned  # noqa: PLC0415 (a policy's module loads when it is made: `import policies` loads none)
 
         path = {"learned": learned.SHIPPED_PATH, "scratch": learned.SCRATCH_PATH}.get(name_or_path, name_or_path)
         mode = getattr(getattr(env, "unwrapped", env), "action_mode", "speed")

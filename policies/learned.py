@@ -21,6 +21,7 @@ policy file that does not match is refused before the runtime arms. The digest o
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import warnings
@@ -108,8 +109,6 @@ def check_metadata(meta: dict[str, Any], params: Any, dt: float, action_mode: st
 
 
 def file_sha256(path: str | Path) -> str:
-    import hashlib
-
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
@@ -212,7 +211,7 @@ class OnnxPolicy(_Base):
     def __init__(self, path: str | Path, params: Any, dt: float, action_mode: str = "speed",
                  allow_param_mismatch: bool = False) -> None:
         super().__init__(path, params, dt, action_mode, allow_param_mismatch)
-        import onnxruntime as ort
+        import onnxruntime as ort  # noqa: PLC0415 (the robot extra: the numpy interpreter runs without it)
 
         so = ort.SessionOptions()
         so.intra_op_num_threads = 1
@@ -339,7 +338,7 @@ def load(path: str | Path, params: Any, dt: float, action_mode: str = "speed", *
         raise ValueError(f"runtime must be auto, onnxruntime or numpy, got {runtime!r}")
     if runtime in ("auto", "onnxruntime"):
         try:
-            import onnxruntime  # noqa: F401
+            import onnxruntime  # noqa: F401, PLC0415 (is the robot extra installed?)
         except ImportError:
             if runtime == "onnxruntime":
                 raise

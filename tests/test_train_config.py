@@ -16,6 +16,8 @@ from policies.action_map import ActionMapSpec
 from policies.learned import RESIDUAL_PATH, metadata_path
 from train import config as C
 from train import ppo as train_ppo
+from train.randomization import ExtraReward
+from train.vec_train import TrainVecEnv
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = sorted((ROOT / "train/configs").glob("*.yaml"))
@@ -83,10 +85,6 @@ def test_lr_final_decays_the_learning_rate_linearly_over_the_run():
 
 def test_the_extended_randomisation_draws_the_built_robots_imperfections():
     """``env.randomization.extended``: roller angles, wheel radii and slide friction vary between drawn robots."""
-    import numpy as np
-
-    from train.vec_train import TrainVecEnv
-
     cfg = C.load(ROOT / "train/configs/e2e_rl2.yaml", ["n_envs=4"])
     assert cfg.env.randomization.extended
     env = TrainVecEnv(cfg.env, 4, seed=5, nthread=1)
@@ -124,8 +122,6 @@ def test_a_repeated_set_keeps_every_item(main, capsys):
 def test_extra_reward_penalty_terms():
     """``env.extra_reward``'s tracking terms, by hand: the quadratic ones and the speed error relative to the
     commanded speed (a standing drift against the floor); bad weights are refused."""
-    from train.randomization import ExtraReward
-
     vel = np.array([[0.1, 0.0, 0.2, 0.01], [1.1, 0.0, 0.0, 0.0]])
     cmd = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]])
     xr = ExtraReward(lin_sq=2.0, yaw_sq=0.5, d_sq=10.0)

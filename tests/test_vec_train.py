@@ -5,7 +5,11 @@ teacher driving the ik map is the tuned PID, and an exported ik policy acts as i
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +19,7 @@ from odd_gym.env import OddEnv
 from odd_gym.kinematics import wheel_rates
 from odd_gym.params import RobotParams
 from odd_gym.vector_env import OddVectorEnv
+from policies import learned
 from policies.action_map import INPUT_NAMES, ActionMapSpec
 from policies.pid import CascadePid
 from train.randomization import Curriculum, EnvSpec, ExtraReward, Pushes, TrainRandomization
@@ -212,12 +217,11 @@ def test_decimation_holds_the_output_and_averages_the_reward():
 
 def test_sb3_ppo_runs_on_it_and_exported_policy_acts_as_in_training(tmp_path):
     torch = pytest.importorskip("torch")
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3 import PPO  # noqa: PLC0415 (the train extra, after its importorskip)
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415 (same)
 
-    from policies import learned
-    from train.export import export
-    from train.vec_adapter import Sb3VecEnv
+    from train.export import export  # noqa: PLC0415 (loads torch: after its importorskip)
+    from train.vec_adapter import Sb3VecEnv  # noqa: PLC0415 (loads SB3: same)
 
     spec = dataclasses.replace(EnvSpec(action=IK), **QUIET)
     venv = VecNormalize(Sb3VecEnv(TrainVecEnv(spec, 4, seed=0, nthread=1), seed=0), norm_reward=False)
@@ -244,11 +248,6 @@ def test_sb3_ppo_runs_on_it_and_exported_policy_acts_as_in_training(tmp_path):
 def test_imitation_only_run_writes_and_exports_an_ik_policy(tmp_path):
     """``train.ppo`` with imitation and ``total_timesteps: 0``: DAgger rounds logged, the clone exported with the ik
     map and its inputs in the metadata, loadable without torch-side state."""
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
     root = Path(__file__).resolve().parent.parent
     out = tmp_path / "run"
     args = [sys.executable, "-m", "train.ppo", "--config", str(root / "train/configs/e2e.yaml"), "--out", str(out),
@@ -263,8 +262,6 @@ def test_imitation_only_run_writes_and_exports_an_ik_policy(tmp_path):
     meta = json.loads((out / "export" / "learned.json").read_text())
     assert meta["base"] == "ik" and meta["inputs"] == list(INPUT_NAMES)
     assert meta["input_size"] == layout.OBS_SIZE + 4 and meta["provenance"]["timesteps"] == 0
-    from policies import learned
-
     pol = learned.load(out / "export" / "learned.onnx", P, 0.005, runtime="numpy")
     pol.reset()
     a = pol.act(np.zeros(layout.OBS_SIZE, dtype=np.float32))
