@@ -16,7 +16,7 @@ from policies.action_map import ActionMapSpec
 from policies.learned import RESIDUAL_PATH, metadata_path
 from train import config as C
 from train import ppo as train_ppo
-from train.randomization import ExtraReward
+from train.randomization import EnvSpec, ExtraReward
 from train.vec_train import TrainVecEnv
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -138,6 +138,13 @@ def test_extra_reward_penalty_terms():
         ExtraReward(rel_floor=0.0)
     with pytest.raises(ValueError, match="lin_rel"):
         ExtraReward(lin_rel=-1.0)
+    # the position drift: 5 x (0.2 m)^2 on robot 0; refused without the map's x_int; refused on a map without it
+    pos = ExtraReward(pos_sq=5.0)
+    np.testing.assert_allclose(pos.penalty(vel, cmd, x_int=np.array([0.2, 0.0])), [0.2, 0.0])
+    with pytest.raises(ValueError, match="x_int"):
+        pos.penalty(vel, cmd)
+    with pytest.raises(ValueError, match="x_int"):
+        EnvSpec(extra_reward=pos)
     for bad in ({"rel_settle_s": -1.0}, {"rel_settle_s": math.inf}, {"rel_cap": 0.0}, {"rel_cap": math.nan},
                 {"rel_cap": math.inf}):
         with pytest.raises(ValueError, match=next(iter(bad))):

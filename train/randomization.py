@@ -88,12 +88,17 @@ class ExtraReward:
     rel_cap: float | None = None
     """the largest ``|v_xy error|^2 / (|v_xy command| + rel_floor)^2`` ``lin_rel`` counts per step: a ceiling, so
     that no error costs more than falling ends (None: no ceiling)."""
+    pos_sq: float = 0.0
+    """``- pos_sq x_int^2`` (1/m^2): the forward position drift, the action map's ``x_int`` input (the integral of
+    the forward-speed error, m, +-1 m), which the PID's position loop holds near zero; a drift at a small speed
+    grows it without bound where a speed term prices it at the speed's square. Needs ``x_int`` among
+    ``env.action.inputs``."""
     du_sq: float = 0.0
     """penalty on the squared step-to-step change of the network's output (summed over its outputs): without it
     the policy learns a 100 Hz limit cycle that holds the motor currents at their limit half of the time."""
 
     def __post_init__(self) -> None:
-        for name in ("lin_sq", "yaw_sq", "d_sq", "lin_rel", "du_sq"):
+        for name in ("lin_sq", "yaw_sq", "d_sq", "lin_rel", "pos_sq", "du_sq"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"extra_reward.{name} must be a finite number >= 0, got {v}")
@@ -107,12 +112,14 @@ class ExtraReward:
     @property
     def tracking(self) -> bool:
         """Whether any tracking term is on (:meth:`penalty` is 0 otherwise)."""
-        return bool(self.lin_sq or self.yaw_sq or self.d_sq or self.lin_rel)
+        return bool(self.lin_sq or self.yaw_sq or self.d_sq or self.lin_rel or self.pos_sq)
 
-    def penalty(self, velocity: np.ndarray, command: np.ndarray, calm_s: np.ndarray | None = None) -> np.ndarray:
+    def penalty(self, velocity: np.ndarray, command: np.ndarray, calm_s: np.ndarray | None = None,
+                x_int: np.ndarray | None = None) -> np.ndarray:
         """The tracking terms' cost per robot (subtracted from the reward) from the true body velocity and the
         command, both (n, 4) [xdot_B, ydot_B, phidot_B, ddot] (m/s, rad/s); ``calm_s`` (n,): seconds since each
-        robot was last pushed, given a new command or reset (``rel_settle_s``; None: all settled)."""
+        robot was last pushed, given a new command or reset (``rel_settle_s``; None: all settled); ``x_int`` (n,):
+        the action map's forward position drift (m; ``pos_sq``, required when it is on)."""
         e = velocity - command
         lin = e[:, 0] ** 2 + e[:, 1] ** 2
         out = self.lin_sq * lin + self.yaw_sq * e[:, 2] ** 2 + self.d_sq * e[:, 3] ** 2
@@ -123,6 +130,10 @@ class ExtraReward:
             if self.rel_settle_s and calm_s is not None:
                 rel = np.where(calm_s >= self.rel_settle_s, rel, 0.0)
             out = out + self.lin_rel * rel
+        if self.pos_sq:
+            if x_int is None:
+                raise ValueError("extra_reward.pos_sq needs the action map's x_int")
+            out = out + self.pos_sq * np.asarray(x_int) ** 2
         return out
 
 
@@ -177,3 +188,6 @@ class EnvSpec:
             raise ValueError(f"decimation must be >= 1, got {self.decimation!r}")
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {self.max_episode_steps!r}")
+        if self.extra_reward.pos_sq and "x_int" not in self.action.inputs:
+            raise ValueError("extra_reward.pos_sq prices the action map's x_int input: add x_int to "
+                             f"env.action.inputs (now {list(self.action.inputs)})")

@@ -206,7 +206,8 @@ class TrainVecEnv(VectorEnv):
                 cmd = info["command"]
                 self._calm = np.where((cmd != self._cmd_prev).any(axis=1), 0.0, self._calm + self.dt)
                 self._cmd_prev = np.array(cmd, dtype=np.float64)
-                reward = reward - xr.penalty(info["body_velocity"], cmd, self._calm)
+                reward = reward - xr.penalty(info["body_velocity"], cmd, self._calm,
+                                             self.amap.x_int if xr.pos_sq else None)
             obs = np.asarray(obs, dtype=np.float64)
             obs[:, PREV] = a  # what the policy commanded (the robot runtime records the same)
             self._obs = obs
