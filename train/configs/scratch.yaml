@@ -30,7 +30,9 @@ ppo:
   clip_range: 0.2
   target_kl: 0.02
   vf_hidden: [128, 128]
-  log_std_init: -2.0       # std 0.14 of the [-1, 1] outputs: 2.7 m/s^2 of forward acceleration noise
+  log_std_init: [-2.0, -3.5, -3.5, -2.0]  # per output: forward acceleration std 0.14 (2.7 m/s^2 of noise), the ydot
+                           # and phidot corrections 0.03 (9 mm/s, 30 mrad/s: the PID's errors are 15, 25), ddot 0.14
+                           # (the slide-spreading reflex that survives a sideways push is found through it)
   privileged_critic: true  # the critic sees the plant's truth and the drawn robot (train/asymmetric.py)
 
 imitation:
@@ -46,8 +48,10 @@ env:
   decimation: 1
   max_episode_steps: 2000
   config: {}               # ODD-v1's task and reward as gym.make gives them
-  extra_reward:            # one training-only term: - 2 |v_xy error|^2 (m/s)^2 beside ODD-v1's Huber terms, which
-    lin_sq: 2.0            # are linear beyond 0.75 m/s of xdot error (a 2nd scratch run drifted at 1 m/s standing)
+  extra_reward:            # training-only terms: - 2 |v_xy error|^2 (m/s)^2 beside ODD-v1's Huber terms, which
+    lin_sq: 2.0            # are linear beyond 0.75 m/s of xdot error (a 2nd scratch run drifted at 1 m/s standing),
+    pos_sq: 5.0            # and - 5 x_int^2 (m): the forward position drift, which a speed term prices at the
+                           # drift speed's square (standing drift 56-127 mm/s without it, 6-14 with it)
   randomization:
     enabled: true
     widen: 1.0
