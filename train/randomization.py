@@ -66,10 +66,10 @@ class Pushes:
 @dataclass(frozen=True)
 class ExtraReward:
     """Training-only penalties added to the env's reward (the trainer's, not the task's; docs/reward.md):
-    ``- lin_sq |v_xy error|^2 - yaw_sq (phidot error)^2 - d_sq (ddot error)^2 - lin_rel (relative planar error)^2``
-    (:meth:`penalty`, per env step) ``- du_sq |u_t - u_{t-1}|^2`` (per decision). ODD-v1's Huber terms grow only
-    linearly beyond 3 scales and v0's Gaussian kernels not at all beyond ~2 sigma, so a policy drifting at 1 m/s
-    loses little more than one off by 0.5 m/s; the squared terms restore the gradient.
+    ``- lin_sq |v_xy error|^2 - yaw_sq (phidot error)^2 - d_sq (ddot error)^2 - lin_rel (relative planar error)^2
+    - pos_sq x_int^2`` (:meth:`penalty`, per env step) ``- du_sq |u_t - u_{t-1}|^2`` (per decision). ODD-v1's
+    Huber terms grow only linearly beyond 3 scales and v0's Gaussian kernels not at all beyond ~2 sigma, so a policy
+    drifting at 1 m/s loses little more than one off by 0.5 m/s; the squared terms restore the gradient.
     """
 
     lin_sq: float = 0.0

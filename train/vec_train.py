@@ -204,10 +204,12 @@ class TrainVecEnv(VectorEnv):
             obs, reward, term, _, info = self.venv.step(applied)
             if xr.tracking:
                 cmd = info["command"]
-                self._calm = np.where((cmd != self._cmd_prev).any(axis=1), 0.0, self._calm + self.dt)
-                self._cmd_prev = np.array(cmd, dtype=np.float64)
-                reward = reward - xr.penalty(info["body_velocity"], cmd, self._calm,
-                                             self.amap.x_int if xr.pos_sq else None)
+                calm = None
+                if xr.rel_settle_s:  # the settle clock only where a term reads it (a hot path)
+                    self._calm = np.where((cmd != self._cmd_prev).any(axis=1), 0.0, self._calm + self.dt)
+                    self._cmd_prev[:] = cmd
+                    calm = self._calm
+                reward = reward - xr.penalty(info["body_velocity"], cmd, calm, self.amap.x_int if xr.pos_sq else None)
             obs = np.asarray(obs, dtype=np.float64)
             obs[:, PREV] = a  # what the policy commanded (the robot runtime records the same)
             self._obs = obs

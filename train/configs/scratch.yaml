@@ -51,7 +51,7 @@ env:
   extra_reward:            # training-only terms: - 2 |v_xy error|^2 (m/s)^2 beside ODD-v1's Huber terms, which
     lin_sq: 2.0            # are linear beyond 0.75 m/s of xdot error (a 2nd scratch run drifted at 1 m/s standing),
     pos_sq: 5.0            # and - 5 x_int^2 (m): the forward position drift, which a speed term prices at the
-                           # drift speed's square (standing drift 56-127 mm/s without it, 6-14 with it)
+                           # drift speed's square (standing drift 56-127 mm/s without it, 6-30 with it)
   randomization:
     enabled: true
     widen: 1.0
